@@ -1,0 +1,156 @@
+"""Adaptive thresholds mu_ik(t) on ||Gamma_k r_i|| (paper eqs. 32-35 and MATH.md).
+
+Everything reduces to N x N matrices: ``L_bar_k = (L + e_k e_k^T) (x) I_2`` and the norm of a row
+``a (x) I_2`` is ``||a||``. Functions of t are computed once, on the agent tick grid t = m dt, by
+stepping ``rho_k(t) = e_i^T M_k exp(-k_o M_k t)`` with the exact one-step exponential (stable also
+when M_k is nearly defective, unlike an eigen-decomposition).
+
+Tables are (T, O, N): tick, observer row (``observers[o]`` is the 0-based robot), target robot k.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm, solve_continuous_lyapunov
+
+PLANAR = 2
+
+
+@dataclass(frozen=True)
+class ThresholdTable:
+    mode: str
+    values: np.ndarray  # (T, O, N) m, mu_ik at t = m dt
+    observers: tuple[int, ...]  # 0-based robot of each observer row
+
+    def row(self, observer: int) -> np.ndarray:
+        """(T, N) m: the thresholds one observer uses."""
+        return self.values[:, self.observers.index(observer), :]
+
+
+def grounded_laplacians(laplacian: np.ndarray) -> np.ndarray:
+    """``M_k = L + e_k e_k^T`` for every k: (N, N, N), the N x N reduction of ``L_bar_k``."""
+    count = laplacian.shape[0]
+    stack = np.repeat(laplacian[None], count, axis=0).astype(float)
+    stack[np.arange(count), np.arange(count), np.arange(count)] += 1.0
+    return stack
+
+
+def lyapunov_decay(grounded: np.ndarray, k_o: float) -> tuple[float, float]:
+    """Remark 3.2: ``(kappa, lambda)`` with ``||exp(-k_o L_bar_k t)|| <= kappa exp(-lambda t)``.
+
+    H solves ``k_o (L_bar^T H + H L_bar) = 2 I``; kappa = sqrt(lmax/lmin), lambda = 1/lmax.
+    """
+    h = solve_continuous_lyapunov(grounded.T, (2.0 / k_o) * np.eye(grounded.shape[0]))
+    eigenvalues = np.linalg.eigvalsh((h + h.T) / 2)
+    return math.sqrt(eigenvalues[-1] / eigenvalues[0]), 1.0 / eigenvalues[-1]
+
+
+def paper_threshold(
+    laplacian: np.ndarray,
+    k_o: float,
+    measurement_noise: float,
+    model_uncertainty: float,
+    initial_error_bound: float,
+    times: np.ndarray,
+    observers: Sequence[int],
+) -> np.ndarray:
+    """Eq. (35): ``(sqrt(n) d_i + delta_ik)[kappa y0 e^{-lt} + kappa (k_o nu + sqrt(N) eta)(1 - e^{-lt})/l] + delta_ik nu``.
+
+    Returns (T, O, N) m for ``times`` (T,) s.
+    """
+    count = laplacian.shape[0]
+    grounded = grounded_laplacians(laplacian)
+    decay = np.array([lyapunov_decay(grounded[k], k_o) for k in range(count)])  # (N, 2): kappa, lambda
+    kappa, lam = decay[:, 0], decay[:, 1]
+    e = np.exp(-np.outer(times, lam))  # (T, N)
+    lumped_noise = k_o * measurement_noise + math.sqrt(count) * model_uncertainty
+    bracket = kappa * initial_error_bound * e + kappa * lumped_noise * (1 - e) / lam  # (T, N)
+    observers = list(observers)
+    degree = np.diag(laplacian)[observers]  # (O,)
+    delta = np.eye(count)[observers]  # (O, N)
+    gain = math.sqrt(PLANAR) * degree[:, None] + delta  # (O, N)
+    return gain[None] * bracket[:, None, :] + measurement_noise * delta[None]
+
+
+@dataclass(frozen=True)
+class ExactTerms:
+    """The three functions of t in the exact bound, per (tick, observer row, target)."""
+
+    initial: np.ndarray  # (T, O, N): ||Gamma_i L_bar_k exp(-k_o L_bar_k t)||
+    eta_integral: np.ndarray  # (T, O, N) s: int_0^t |rho_k(s) . 1| ds
+    nu_integral: np.ndarray  # (T, O, N) s: int_0^t |rho_k(s)_k| ds
+
+
+def exact_terms(
+    laplacian: np.ndarray, k_o: float, dt: float, ticks: int, observers: Sequence[int], substeps: int | None = None
+) -> ExactTerms:
+    """Step ``rho_k`` over ``ticks`` agent periods of ``dt`` s; trapezoidal quadrature on ``substeps`` per period.
+
+    ``substeps`` defaults to what resolves the fastest mode of ``k_o M_k`` (>= 10 points per time constant).
+    """
+    count = laplacian.shape[0]
+    observers = list(observers)
+    grounded = grounded_laplacians(laplacian)
+    if substeps is None:
+        fastest = k_o * float(np.max(np.abs(np.linalg.eigvals(grounded[0]))) + 1.0)
+        substeps = max(1, math.ceil(dt * fastest * 10))
+    h = dt / substeps
+    step = np.stack([expm(-k_o * h * grounded[k]) for k in range(count)])  # (N, N, N)
+    rho = grounded[:, observers, :].copy()  # (K=N, O, N): rho_k rows for every observer
+    targets = np.arange(count)
+
+    def integrands(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        eta = np.abs(r.sum(axis=2))  # (K, O)
+        nu = np.abs(r[targets, :, targets])  # (K, O): column k of rho_k
+        return eta, nu
+
+    initial = np.empty((ticks, len(observers), count))
+    eta_integral = np.zeros_like(initial)
+    nu_integral = np.zeros_like(initial)
+    eta_acc = np.zeros((count, len(observers)))
+    nu_acc = np.zeros_like(eta_acc)
+    eta_prev, nu_prev = integrands(rho)
+    scale = float(np.linalg.norm(rho)) or 1.0
+    for m in range(ticks):
+        initial[m] = np.linalg.norm(rho, axis=2).T
+        eta_integral[m] = eta_acc.T
+        nu_integral[m] = nu_acc.T
+        if float(np.linalg.norm(rho)) < 1e-13 * scale:  # decayed: integrals have converged
+            initial[m + 1 :] = 0.0
+            eta_integral[m + 1 :] = eta_acc.T
+            nu_integral[m + 1 :] = nu_acc.T
+            break
+        for _ in range(substeps):
+            rho = np.matmul(rho, step)
+            eta_next, nu_next = integrands(rho)
+            eta_acc += 0.5 * h * (eta_prev + eta_next)
+            nu_acc += 0.5 * h * (nu_prev + nu_next)
+            eta_prev, nu_prev = eta_next, nu_next
+    return ExactTerms(initial=initial, eta_integral=eta_integral, nu_integral=nu_integral)
+
+
+def exact_threshold(
+    terms: ExactTerms, observers: Sequence[int], k_o: float, measurement_noise: float, model_uncertainty: float,
+    initial_error_bound: float,
+) -> np.ndarray:
+    """The tightest rigorous bound (MATH.md):
+    ``delta_ik nu + ||Gamma_i L_bar_k e^{-k_o L_bar_k t}|| y0 + eta int |..(1_N (x) I)| + k_o nu int |..Gamma_k^T|``.
+    """
+    count = terms.initial.shape[2]
+    delta = np.eye(count)[list(observers)]
+    return (
+        measurement_noise * delta[None]
+        + initial_error_bound * terms.initial
+        + model_uncertainty * terms.eta_integral
+        + k_o * measurement_noise * terms.nu_integral
+    )
+
+
+def calibrated_threshold(terms: ExactTerms, observers: Sequence[int], steady: np.ndarray, initial_error_bound: float) -> np.ndarray:
+    """Empirical bound: ``steady[i, k]`` (largest fault-free residual x margin, (N, N) m) plus the rigorous
+    initial-condition term."""
+    return steady[list(observers)][None] + initial_error_bound * terms.initial

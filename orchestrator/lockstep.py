@@ -1,0 +1,53 @@
+"""The lockstep runner: the very agent and plant nodes of the emulator, on the in-memory bus, in one
+process, deterministically (``zenfdi simulate``).
+
+Order within an agent period: every agent ticks on the poses stamped t_n and the Y_j its neighbours
+published at t_(n-1) (synchronous update, one period of message age); then the plant integrates the
+period in ``plant_steps_per_tick`` steps with the commands just sent.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.node import AgentNode
+from zenfdi.orchestrator.recorder import Recorder
+from zenfdi.plant.node import PlantNode, plant_rng
+from zenfdi.bus.memory import MemoryBus
+from zenfdi.keys import Keys
+from zenfdi.scenario import Scenario
+
+POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
+
+
+def simulate(scenario: Scenario, out: Path, figures: bool = True, progress: Any = None) -> dict[str, Any]:
+    """Run the scenario to its end and write the results layout in ``out``; returns the summary."""
+    now = [0.0]
+    bus = MemoryBus(clock=lambda: now[0])
+    keys = Keys("lockstep")
+    count = scenario.robots.count
+    table = thresholds_for(scenario, range(count))
+    recorder = Recorder(bus, scenario, keys, out)
+    agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys) for i in range(count)]
+    plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
+    agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
+    plant.publish_poses(0.0, 0.0)
+    for n in range(scenario.ticks):
+        now[0] = n * agent_dt
+        for agent in agents:
+            agent.tick(n, now[0], agent_dt)
+        for s in range(ratio):
+            m = n * ratio + s
+            now[0] = m * plant_dt
+            plant.step(m, now[0], publish=s == ratio - 1)
+        if n % POLL_EVERY == 0:
+            recorder.poll()
+            if progress is not None:
+                progress(n / scenario.ticks)
+    end = scenario.ticks * agent_dt
+    for agent in agents:
+        agent.finish(end)
+    plant.finish(end)
+    return recorder.finish("lockstep", figures=figures)

@@ -1,0 +1,1 @@
+"""The plant: integrates every robot, applies faults and noise, publishes noisy poses."""

@@ -1,0 +1,5 @@
+import sys
+
+from zenfdi.cli import main
+
+sys.exit(main())

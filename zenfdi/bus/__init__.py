@@ -1,0 +1,67 @@
+"""One small transport interface, two implementations (httpx-style transports).
+
+- :class:`zenfdi.bus.memory.MemoryBus`: in one process, synchronous and deterministic; used by the
+  lockstep runner and unit tests.
+- :class:`zenfdi.bus.zenoh_bus.ZenohBus`: a Zenoh session; the only module that imports ``zenoh``.
+
+Receiving is pull-based so that a fixed-rate loop decides when to look: a subscription keeps up to
+``depth`` samples (oldest dropped first) and :meth:`Subscription.drain` returns and forgets them.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+
+class Subscription(Protocol):
+    def drain(self) -> list[tuple[str, bytes, float]]:
+        """Samples received since the last drain, oldest first: (key, payload, receipt wall time s)."""
+        ...
+
+
+class AliveWatch(Protocol):
+    def drain(self) -> list[tuple[str, bool]]:
+        """Liveliness changes since the last drain: (token key, alive). Tokens alive at declaration come first."""
+        ...
+
+
+class AliveToken(Protocol):
+    def undeclare(self) -> None: ...
+
+
+class Bus(Protocol):
+    def publish(self, key: str, payload: bytes) -> None: ...
+
+    def subscribe(self, key_expr: str, depth: int = 64) -> Subscription: ...
+
+    def declare_alive(self, key: str) -> AliveToken: ...
+
+    def watch_alive(self, key_expr: str) -> AliveWatch: ...
+
+    def serve(self, key: str, payload: bytes) -> None:
+        """Answer every query on ``key`` with ``payload`` from now on."""
+        ...
+
+    def fetch(self, key: str, timeout: float) -> bytes | None:
+        """Query ``key`` once; the first answer, or None if nobody answered within ``timeout`` s."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def key_matches(key_expr: str, key: str) -> bool:
+    """Zenoh-style matching: ``*`` is one chunk, ``**`` any number; wildcards never match ``@`` chunks."""
+    return _match(key_expr.split("/"), key.split("/"))
+
+
+def _match(pattern: list[str], chunks: list[str]) -> bool:
+    if not pattern:
+        return not chunks
+    head, rest = pattern[0], pattern[1:]
+    if head == "**":
+        return any(_match(rest, chunks[i:]) for i in range(len(chunks) + 1) if not any(c.startswith("@") for c in chunks[:i]))
+    if not chunks:
+        return False
+    if head == "*":
+        return not chunks[0].startswith("@") and _match(rest, chunks[1:])
+    return head == chunks[0] and _match(rest, chunks[1:])

@@ -1,0 +1,103 @@
+"""In-memory bus: same interface as Zenoh, synchronous delivery, deterministic order."""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+
+from zenfdi.bus import key_matches
+
+
+class MemorySubscription:
+    def __init__(self, key_expr: str, depth: int) -> None:
+        self.key_expr = key_expr
+        self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
+
+    def deliver(self, key: str, payload: bytes, received: float) -> None:
+        self._samples.append((key, payload, received))
+
+    def drain(self) -> list[tuple[str, bytes, float]]:
+        samples = list(self._samples)
+        self._samples.clear()
+        return samples
+
+
+class MemoryAliveWatch:
+    def __init__(self, key_expr: str) -> None:
+        self.key_expr = key_expr
+        self._events: deque[tuple[str, bool]] = deque()
+
+    def deliver(self, key: str, alive: bool) -> None:
+        self._events.append((key, alive))
+
+    def drain(self) -> list[tuple[str, bool]]:
+        events = list(self._events)
+        self._events.clear()
+        return events
+
+
+class MemoryToken:
+    def __init__(self, bus: "MemoryBus", key: str) -> None:
+        self._bus, self.key = bus, key
+
+    def undeclare(self) -> None:
+        self._bus._set_alive(self.key, False)
+
+
+class MemoryBus:
+    """``clock`` gives the receipt time stamped on samples (the lockstep runner passes its run time)."""
+
+    def __init__(self, clock: Callable[[], float] = lambda: 0.0) -> None:
+        self._clock = clock
+        self._subscriptions: list[MemorySubscription] = []
+        self._watches: list[MemoryAliveWatch] = []
+        self._alive: set[str] = set()
+        self._served: dict[str, bytes] = {}
+        self._routes: dict[str, list[MemorySubscription]] = {}  # key -> matching subscriptions
+        self.published = 0
+
+    def publish(self, key: str, payload: bytes) -> None:
+        self.published += 1
+        route = self._routes.get(key)
+        if route is None:
+            route = self._routes[key] = [s for s in self._subscriptions if key_matches(s.key_expr, key)]
+        now = self._clock()
+        for subscription in route:
+            subscription.deliver(key, payload, now)
+
+    def subscribe(self, key_expr: str, depth: int = 64) -> MemorySubscription:
+        subscription = MemorySubscription(key_expr, depth)
+        self._subscriptions.append(subscription)
+        self._routes.clear()
+        return subscription
+
+    def declare_alive(self, key: str) -> MemoryToken:
+        self._set_alive(key, True)
+        return MemoryToken(self, key)
+
+    def _set_alive(self, key: str, alive: bool) -> None:
+        if (key in self._alive) == alive:
+            return
+        (self._alive.add if alive else self._alive.discard)(key)
+        for watch in self._watches:
+            if key_matches(watch.key_expr, key):
+                watch.deliver(key, alive)
+
+    def watch_alive(self, key_expr: str) -> MemoryAliveWatch:
+        watch = MemoryAliveWatch(key_expr)
+        for key in sorted(self._alive):
+            if key_matches(key_expr, key):
+                watch.deliver(key, True)
+        self._watches.append(watch)
+        return watch
+
+    def serve(self, key: str, payload: bytes) -> None:
+        self._served[key] = payload
+
+    def fetch(self, key: str, timeout: float) -> bytes | None:
+        return self._served.get(key)
+
+    def close(self) -> None:
+        self._subscriptions.clear()
+        self._routes.clear()
+        self._watches.clear()

@@ -1,0 +1,104 @@
+"""Every Zenoh key expression of a run, built in one place: ``zenfdi/<run>/...``.
+
+Robot numbers in keys are 1-based. Control keys sit under ``@ctl`` so that no wildcard a robot may
+declare (``robot/*/y``) matches them.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+_RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+
+
+def check_run_id(run: str) -> str:
+    from zenfdi.errors import RunError
+
+    if not _RUN_ID.match(run):
+        raise RunError(f"run id: expected 1-64 of letters, digits, '_', '.', '-' but found {run!r}")
+    return run
+
+
+@dataclass(frozen=True)
+class Keys:
+    run: str
+
+    @property
+    def root(self) -> str:
+        return f"zenfdi/{self.run}"
+
+    def y(self, robot: int) -> str:
+        return f"{self.root}/robot/{robot}/y"
+
+    def pose(self, robot: int) -> str:
+        return f"{self.root}/robot/{robot}/pose"
+
+    def cmd(self, robot: int) -> str:
+        return f"{self.root}/robot/{robot}/cmd"
+
+    def alarm(self, robot: int) -> str:
+        return f"{self.root}/alarm/{robot}"
+
+    def telemetry(self, robot: int) -> str:
+        return f"{self.root}/telemetry/{robot}"
+
+    def stats(self, robot: int) -> str:
+        return f"{self.root}/stats/{robot}"
+
+    @property
+    def alarms(self) -> str:
+        return f"{self.root}/alarm/*"
+
+    @property
+    def telemetries(self) -> str:
+        return f"{self.root}/telemetry/*"
+
+    @property
+    def all_stats(self) -> str:
+        return f"{self.root}/stats/*"
+
+    @property
+    def plant_telemetry(self) -> str:
+        return f"{self.root}/plant/telemetry"
+
+    @property
+    def plant_events(self) -> str:
+        return f"{self.root}/plant/event"
+
+    @property
+    def plant_stats(self) -> str:
+        return f"{self.root}/plant/stats"
+
+    @property
+    def start(self) -> str:
+        return f"{self.root}/@ctl/start"
+
+    @property
+    def stop(self) -> str:
+        return f"{self.root}/@ctl/stop"
+
+    @property
+    def scenario(self) -> str:
+        return f"{self.root}/@ctl/scenario"
+
+    def alive_agent(self, robot: int) -> str:
+        return f"{self.root}/@alive/agent/{robot}"
+
+    @property
+    def alive_agents(self) -> str:
+        return f"{self.root}/@alive/agent/*"
+
+    @property
+    def alive_plant(self) -> str:
+        return f"{self.root}/@alive/plant"
+
+    @property
+    def alive_orchestrator(self) -> str:
+        return f"{self.root}/@alive/orchestrator"
+
+
+def robot_of(key: str) -> int | None:
+    """The robot number that ends a key such as ``.../alarm/3``; None when it is not a number."""
+    last = key.rsplit("/", 1)[-1]
+    return int(last) if last.isdigit() else None
