@@ -8,9 +8,11 @@ period in ``plant_steps_per_tick`` steps with the commands just sent.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.calibration import thresholds_for
 from zenfdi.agents.node import AgentNode
 from zenfdi.orchestrator.recorder import Recorder
@@ -22,8 +24,17 @@ from zenfdi.scenario import Scenario
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
 
 
-def simulate(scenario: Scenario, out: Path, figures: bool = True, progress: Any = None) -> dict[str, Any]:
-    """Run the scenario to its end and write the results layout in ``out``; returns the summary."""
+def simulate(
+    scenario: Scenario,
+    out: Path,
+    figures: bool = True,
+    progress: Callable[[float], None] | None = None,
+    on_tick: Callable[[int, list[AgentOutputs | None]], None] | None = None,
+) -> dict[str, Any]:
+    """Run the scenario to its end and write the results layout in ``out``; returns the summary.
+
+    ``progress`` gets the fraction done now and then; ``on_tick`` every agent's outputs at every tick.
+    """
     now = [0.0]
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
@@ -36,8 +47,9 @@ def simulate(scenario: Scenario, out: Path, figures: bool = True, progress: Any 
     plant.publish_poses(0.0, 0.0)
     for n in range(scenario.ticks):
         now[0] = n * agent_dt
-        for agent in agents:
-            agent.tick(n, now[0], agent_dt)
+        outputs = [agent.tick(n, now[0], agent_dt) for agent in agents]
+        if on_tick is not None:
+            on_tick(n, outputs)
         for s in range(ratio):
             m = n * ratio + s
             now[0] = m * plant_dt

@@ -1,0 +1,24 @@
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from zenfdi.scenario import Scenario, read_yaml, scenario_from_dict, set_dotted
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "configs"
+
+
+def scenario_variant(name: str = "paper-simulation", **overrides: Any) -> Scenario:
+    """A shipped scenario with dotted-key overrides (``agents__rate=25`` style keys use ``__`` for dots)."""
+    data = read_yaml(CONFIGS / f"{name}.yaml")
+    for key, value in overrides.items():
+        data = set_dotted(data, key.replace("__", "."), value)
+    return scenario_from_dict(data, base_dir=CONFIGS)
+
+
+@pytest.fixture
+def noise_free() -> dict[str, Any]:
+    return {"plant__measurement_noise": 0.0, "plant__model_uncertainty": 0.0}

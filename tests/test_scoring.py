@@ -1,0 +1,36 @@
+"""Scoring of alarm events into detections, clearings and false alarms."""
+
+from __future__ import annotations
+
+from zenfdi.orchestrator.scoring import score
+
+
+def event(t, observer, target, raised):
+    return {"t": t, "observer": observer, "target": target, "raised": raised}
+
+
+def test_detection_clearing_and_false_alarms():
+    faults = [{"robot": 2, "kind": "stop", "start": 10.0, "end": 20.0}]
+    events = [
+        event(5.0, 1, 2, True),  # before the fault: false alarm, still up at onset
+        event(11.0, 2, 2, True),
+        event(21.0, 2, 2, False),  # raised during the fault, lasting past its end: not false
+        event(25.0, 1, 2, False),
+        event(30.0, 3, 2, True),  # after the end: false
+        event(31.0, 3, 2, False),
+        event(12.0, 3, 1, True),  # robot 1 is never faulty
+    ]
+    result = score(faults, events, count=3, duration=40.0)
+    fault = result["faults"][0]
+    assert fault["detected_by"] == {"1": 10.0, "2": 11.0, "3": None}
+    assert fault["cleared_by"] == {"1": 25.0, "2": 21.0, "3": 31.0}
+    assert fault["delay"] == {"first": 0.0, "median": 0.5, "last": None}
+    assert not fault["detected_by_all"] and fault["detected_by_any"]
+    assert [(a["observer"], a["target"], a["t"]) for a in result["false_alarms"]] == [(1, 2, 5.0), (3, 1, 12.0), (3, 2, 30.0)]
+    assert result["missed_detections"] == [{"robot": 2, "kind": "stop", "start": 10.0, "observer": 3}]
+
+
+def test_alarm_still_up_at_the_end_never_clears():
+    faults = [{"robot": 1, "kind": "stop", "start": 1.0, "end": 2.0}]
+    result = score(faults, [event(1.5, 1, 1, True)], count=1, duration=10.0)
+    assert result["faults"][0]["cleared_by"] == {"1": None}
