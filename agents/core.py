@@ -50,6 +50,7 @@ class AgentOutputs:
     y: np.ndarray  # (N, 2) m: Y_i after the step, to publish
     command: np.ndarray  # (2,) m/s: u_i = Gamma_i u_hat_i (8), to send to the plant
     x_hat: np.ndarray  # (N, 2) m: estimate used at this tick
+    u_hat: np.ndarray  # (N, 2) m/s: estimated collective input (14)
     residual: np.ndarray  # (N, 2) m: r_i (20)
     residuals: np.ndarray  # (N,) m: ||Gamma_k r_i||
     thresholds: np.ndarray  # (N,) m: mu_ik(t)
@@ -84,7 +85,7 @@ def agent_step(
     alarms, raised, cleared = decide_alarms(state.alarms, norms, mu, dt, params.clear_hold)
     observer = observer_step(state.observer, r, u_hat, params.k_o, dt)
     outputs = AgentOutputs(
-        y=observer.y, command=u_hat[params.robot].copy(), x_hat=x_hat, residual=r, residuals=norms, thresholds=mu,
+        y=observer.y, command=u_hat[params.robot].copy(), x_hat=x_hat, u_hat=u_hat, residual=r, residuals=norms, thresholds=mu,
         raised=raised, cleared=cleared,
     )
     return AgentState(observer=observer, alarms=alarms), outputs

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
+from zenfdi.agents.observer import observer_step
 from zenfdi import wire
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
@@ -52,6 +53,8 @@ class AgentNode:
         self.ticks = 0
         self.waiting_ticks = 0  # ticks spent waiting for a first pose
         self._telemetry: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._last: tuple[int, AgentOutputs] | None = None  # previous tick and its outputs
+        self.caught_up_ticks = 0
 
     # --- receive ---------------------------------------------------------------------------------
 
@@ -87,14 +90,23 @@ class AgentNode:
 
     # --- tick ------------------------------------------------------------------------------------
 
-    def tick(self, tick: int, wall: float, dt: float) -> AgentOutputs | None:
-        """Run tick number ``tick`` (run time tick * agent dt) at wall time ``wall``, integrating over ``dt`` s."""
+    def tick(self, tick: int, wall: float) -> AgentOutputs | None:
+        """Run tick number ``tick`` (run time tick * agent dt) at wall time ``wall``."""
         self._receive()
         if self._pose is None:
             self.waiting_ticks += 1
             return None
+        dt = self.scenario.agent_dt
         if self.state is None:
             self.state = initial_agent_state(self.params, self._pose)
+        elif self._last is not None and tick - self._last[0] > 1:
+            # ticks were skipped: the plant held u_i all along, so integrate the observer over the gap
+            # with the last residual and input before stepping on
+            gap = (tick - self._last[0] - 1) * dt
+            previous = self._last[1]
+            observer = observer_step(self.state.observer, previous.residual, previous.u_hat, self.params.k_o, gap)
+            self.state = AgentState(observer=observer, alarms=self.state.alarms)
+            self.caught_up_ticks += tick - self._last[0] - 1
         heard = []
         for link in self.links.values():
             if link.y is not None:
@@ -102,6 +114,7 @@ class AgentNode:
                 link.age.append(wall - link.sent_wall)
         t = tick * self.scenario.agent_dt
         self.state, out = agent_step(self.state, self.params, self._pose, heard, tick, t, dt)
+        self._last = (tick, out)
         self.ticks += 1
         self._publish(t, wall, out)
         return out
@@ -146,6 +159,7 @@ class AgentNode:
             "robot": self.robot,
             "ticks": self.ticks,
             "waiting_ticks": self.waiting_ticks,
+            "caught_up_ticks": self.caught_up_ticks,
             "published": self.seq,
             "dropped": self.drops.as_dict(),
             "links": {

@@ -47,7 +47,7 @@ def simulate(
     plant.publish_poses(0.0, 0.0)
     for n in range(scenario.ticks):
         now[0] = n * agent_dt
-        outputs = [agent.tick(n, now[0], agent_dt) for agent in agents]
+        outputs = [agent.tick(n, now[0]) for agent in agents]
         if on_tick is not None:
             on_tick(n, outputs)
         for s in range(ratio):

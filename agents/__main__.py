@@ -1,0 +1,7 @@
+"""`python -m zenfdi.agents` is `zenfdi agent`."""
+
+import sys
+
+from zenfdi.cli import main
+
+sys.exit(main(["agent", *sys.argv[1:]]))

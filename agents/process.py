@@ -1,0 +1,60 @@
+"""The agent process: one robot's node on a Zenoh session, at a fixed rate (``zenfdi agent``)."""
+
+from __future__ import annotations
+
+import time
+
+from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.node import AgentNode
+from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+from zenfdi.errors import RunError
+from zenfdi.keys import Keys, check_run_id
+from zenfdi.process import (
+    FixedRate,
+    OrchestratorWatch,
+    StopFlag,
+    fetch_scenario,
+    install_stop_signals,
+    stopped_by_orchestrator,
+    wait_for_start,
+)
+from zenfdi.stats import percentiles
+
+
+def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode: str = "client", wait: float = 30.0) -> dict:
+    stop = StopFlag()
+    install_stop_signals(stop)
+    keys = Keys(check_run_id(run))
+    with ZenohBus.open(zenoh_config(mode, listen, connect), wait, describe=f"for agent {robot} ") as bus:
+        watch = OrchestratorWatch(bus, keys, stop)
+        scenario = fetch_scenario(bus, keys, wait, stop)
+        if not 1 <= robot <= scenario.robots.count:
+            raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")
+        table = thresholds_for(scenario, [robot - 1])
+        node = AgentNode(bus, scenario, robot, table.row(robot - 1), keys)
+        start_sub, stop_sub = bus.subscribe(keys.start, depth=8), bus.subscribe(keys.stop, depth=8)
+        token = bus.declare_alive(keys.alive_agent(robot))  # ready: the orchestrator may start us now
+        start = wait_for_start(start_sub, watch, stop, wait)
+        rate = FixedRate(start=start, period=scenario.agent_dt, stop=stop)
+        cpu: list[float] = []
+        while not stop:
+            tick = rate.next_tick()
+            if tick is None or tick >= scenario.ticks:
+                break
+            begin = time.thread_time()
+            node.tick(tick, time.time())
+            cpu.append(time.thread_time() - begin)
+            stopped_by_orchestrator(stop_sub, watch, stop)
+        stats = node.finish(
+            time.time(),
+            extra={
+                "missed_ticks": rate.missed,
+                "scheduled_ticks": rate.tick + 1,
+                "lateness_s": percentiles(rate.lateness),
+                "cpu_per_tick_s": percentiles(cpu),
+                "cpu_process_s": time.process_time(),
+                "stopped_by": stop.reason or "end of run",
+            },
+        )
+        token.undeclare()
+    return stats

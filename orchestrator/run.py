@@ -1,0 +1,204 @@
+"""The emulator's orchestrator (``zenfdi run``): launch, gate on liveliness, start, record, stop, score.
+
+Embedded default: this process opens a Zenoh *router* listening on a free loopback port and spawns
+the plant and one agent process per robot as clients of it. With ``launch="none"`` it launches
+nothing and waits for the expected processes to appear (docker-compose, other hosts).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import resource
+import socket
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from zenfdi import wire
+from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+from zenfdi.errors import RunError
+from zenfdi.keys import Keys, check_run_id, robot_of
+from zenfdi.orchestrator.children import Children
+from zenfdi.orchestrator.recorder import Recorder
+from zenfdi.process import StopFlag, install_stop_signals
+from zenfdi.scenario import Scenario, scenario_to_yaml
+from zenfdi.stats import percentiles
+
+CHECKPOINT_EVERY = 10.0  # s between trace checkpoints on disk
+POLL_PERIOD = 0.02  # s
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def default_run_id(scenario: Scenario) -> str:
+    stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return check_run_id(f"{scenario.name[:40]}-{stamp}")
+
+
+class Orchestrator:
+    def __init__(
+        self,
+        scenario: Scenario,
+        out: Path,
+        run_id: str | None = None,
+        launch: str = "all",
+        listen: list[str] | None = None,
+        connect: list[str] | None = None,
+        wait: float = 30.0,
+        echo: bool = True,
+    ) -> None:
+        if launch not in ("all", "none"):
+            raise RunError(f"--launch: expected all or none but found {launch!r}")
+        self.scenario, self.out, self.launch, self.wait = scenario, Path(out), launch, wait
+        self.run_id = check_run_id(run_id) if run_id else default_run_id(scenario)
+        self.keys = Keys(self.run_id)
+        if not listen and not connect:
+            listen = [f"tcp/127.0.0.1:{free_port()}"]
+        self.listen, self.connect = listen or [], connect or []
+        # with only a listen endpoint we are the router; connecting to one, we are its client
+        self.mode = "client" if self.connect else "router"
+        self.children = Children(echo=echo)
+        self.stop = StopFlag()
+        self.lost: list[dict[str, Any]] = []
+        self.interrupted: str | None = None
+
+    def endpoint_for_children(self) -> list[str]:
+        return self.connect or [e.replace("0.0.0.0", "127.0.0.1") for e in self.listen]
+
+    def _spawn(self) -> None:
+        base = [sys.executable, "-m", "zenfdi"]
+        connect = [arg for e in self.endpoint_for_children() for arg in ("--connect", e)]
+        common = ["--run", self.run_id, *connect, "--wait", str(self.wait)]
+        self.children.spawn("plant", [*base, "plant", *common])
+        for robot in range(1, self.scenario.robots.count + 1):
+            self.children.spawn(f"agent-{robot}", [*base, "agent", "--robot", str(robot), *common])
+
+    def _await_processes(self, bus: ZenohBus, watch) -> None:
+        expected = {self.keys.alive_plant} | {self.keys.alive_agent(i) for i in range(1, self.scenario.robots.count + 1)}
+        present: set[str] = set()
+        deadline = time.monotonic() + self.wait
+        while expected - present:
+            for key, alive in watch.drain():
+                (present.add if alive else present.discard)(key)
+            for child in self.children.exited():
+                last = child.tail[-1] if child.tail else "(no output)"
+                raise RunError(f"{child.name} exited with code {child.process.returncode} before the start: {last}")
+            if self.stop:
+                raise RunError(f"interrupted ({self.stop.reason}) while waiting for the processes")
+            if time.monotonic() > deadline:
+                missing = ", ".join(sorted(k.rsplit("@alive/", 1)[-1] for k in expected - present))
+                raise RunError(f"expected every process to declare its liveliness within {self.wait:.0f} s but {missing} did not")
+            watch.wait(0.1)
+
+    def run(self) -> dict[str, Any]:
+        install_stop_signals(self.stop)
+        started = time.time()
+        try:
+            with ZenohBus.open(zenoh_config(self.mode, self.listen, self.connect), self.wait, "for the orchestrator ") as bus:
+                return self._run(bus, started)
+        finally:
+            self.children.stop_all(grace=0.0)
+
+    def _run(self, bus: ZenohBus, started: float) -> dict[str, Any]:
+        scenario, keys = self.scenario, self.keys
+        bus.serve(keys.scenario, wire.pack_control("scenario", yaml=scenario_to_yaml(scenario)))
+        token = bus.declare_alive(keys.alive_orchestrator)
+        recorder = Recorder(bus, scenario, keys, self.out)
+        watch = bus.watch_alive(f"{keys.root}/@alive/**")
+        plant_watch = bus.watch_alive(keys.alive_plant)
+        print(f"orchestrator | run {self.run_id}: {self.mode} on {', '.join(self.listen or self.connect)}, "
+              f"{scenario.robots.count} agents at {scenario.agents.rate:g} Hz, plant at {scenario.plant.rate:g} Hz", flush=True)
+        if self.launch == "all":
+            self._spawn()
+        self._await_processes(bus, watch)
+        plant_watch.drain()
+        start_wall = time.time() + scenario.emulator.start_delay
+        for _ in range(3):  # repeated: a start lost by one process must not stall the run
+            bus.publish(keys.start, wire.pack_control("start", start_wall=start_wall, run=self.run_id))
+            time.sleep(0.05)
+        print(f"orchestrator | all {scenario.robots.count + 1} processes ready; t = 0 at {start_wall:.3f}", flush=True)
+        end_wall = start_wall + scenario.duration
+        next_checkpoint = start_wall + CHECKPOINT_EVERY
+        while time.time() < end_wall + 0.2 and not self.stop:
+            recorder.poll()
+            for key, alive in watch.drain():
+                if alive or time.time() >= end_wall - scenario.agent_dt:
+                    continue  # tokens going away at the end of the run are processes ending normally
+                robot = robot_of(key)
+                if robot is not None and "/agent/" in key:
+                    self.lost.append({"robot": robot, "t": round(time.time() - start_wall, 3)})
+                    print(f"orchestrator | agent {robot} lost at t = {self.lost[-1]['t']} s", flush=True)
+                    if scenario.emulator.on_agent_loss == "stop":
+                        self.stop.set(f"agent {robot} lost")
+                elif key == keys.alive_plant:
+                    self.stop.set("plant lost")
+            if time.time() > next_checkpoint:
+                recorder.write_traces()
+                next_checkpoint += CHECKPOINT_EVERY
+            self.stop.wait(POLL_PERIOD)
+        self.interrupted = self.stop.reason or None
+        bus.publish(keys.stop, wire.pack_control("stop"))
+        self._collect_stats(recorder)
+        how = self.children.stop_all(grace=2.0)
+        token.undeclare()
+        extra = {
+            "run_id": self.run_id,
+            "interrupted": self.interrupted,
+            "lost_agents": self.lost,
+            "process_exit": how,
+            "network": network_figures(scenario, recorder.agent_stats),
+            "timing": timing_figures(scenario, recorder, time.time() - started),
+        }
+        summary = recorder.finish("emulator", extra=extra)
+        print(f"orchestrator | results in {self.out}" + (f" (interrupted: {self.interrupted})" if self.interrupted else ""), flush=True)
+        return summary
+
+    def _collect_stats(self, recorder: Recorder, wait: float = 3.0) -> None:
+        """Wait (bounded) for the final statistics of every process still alive."""
+        lost = {entry["robot"] for entry in self.lost}
+        expected = set(range(1, self.scenario.robots.count + 1)) - lost
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            recorder.poll()
+            if expected <= set(recorder.agent_stats) and recorder.plant_stats is not None:
+                return
+            time.sleep(POLL_PERIOD)
+
+
+def network_figures(scenario: Scenario, agent_stats: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Per directed link j -> i: sent by j, delivered to i, stale, latency and age at use."""
+    links: dict[str, Any] = {}
+    for j, i in scenario.arcs():
+        receiver = agent_stats.get(i, {}).get("links", {}).get(str(j), {})
+        sent = agent_stats.get(j, {}).get("published")
+        links[f"{j}->{i}"] = {
+            "sent": sent,
+            "delivered": receiver.get("received"),
+            "stale": receiver.get("stale"),
+            "latency_s": receiver.get("latency_s"),
+            "age_s": receiver.get("age_s"),
+        }
+    return {"links": links}
+
+
+def timing_figures(scenario: Scenario, recorder: Recorder, wall: float) -> dict[str, Any]:
+    agents = recorder.agent_stats
+    missed = {str(r): s.get("missed_ticks") for r, s in sorted(agents.items())}
+    scheduled = sum(s.get("scheduled_ticks", 0) for s in agents.values())
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    return {
+        "wall_s": wall,
+        "missed_ticks": missed,
+        "missed_tick_fraction": (sum(v or 0 for v in missed.values()) / scheduled) if scheduled else None,
+        "agent_cpu_per_tick_s": {str(r): s.get("cpu_per_tick_s") for r, s in sorted(agents.items())},
+        "cpu_s": {
+            "children": children.ru_utime + children.ru_stime,
+            "orchestrator": me.ru_utime + me.ru_stime,
+        },
+    }

@@ -1,0 +1,153 @@
+"""The Zenoh bus: the one module that imports ``zenoh``.
+
+Topology everywhere (embedded default, docker-compose, multi-host): one router, every process a
+client of it. Since Zenoh 1.9 a router does not relay between peers, and only clients can be
+policed by the router's access control, so robots are clients.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+
+import zenoh
+
+from zenfdi.errors import RunError
+
+DEFAULT_PORT = 7447
+
+
+def zenoh_config(
+    mode: str = "client",
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    lease_ms: int | None = 1000,
+    namespace: str | None = None,
+) -> zenoh.Config:
+    """The one place that builds Zenoh configs: multicast scouting off, explicit endpoints.
+
+    ``lease_ms`` set on a process makes a frozen process visible to others after about that long
+    (ZENOH.md: the lease must be set on the process that may freeze).
+    """
+    if mode not in ("client", "peer", "router"):
+        raise RunError(f"zenoh mode: expected client, peer or router but found {mode!r}")
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/delay", "0")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    if namespace:
+        conf.insert_json5("namespace", json.dumps(namespace))
+    return conf
+
+
+def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> zenoh.Session:
+    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once)."""
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError as exc:
+            if time.monotonic() >= deadline:
+                first = str(exc).splitlines()[0][:160]
+                raise RunError(f"zenoh: could not open a session {describe}within {wait:.0f} s: {first}") from None
+            time.sleep(0.1)
+
+
+class ZenohSubscription:
+    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
+        self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
+        self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._samples.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
+
+    def drain(self) -> list[tuple[str, bytes, float]]:
+        out = []
+        popleft = self._samples.popleft
+        while True:
+            try:
+                out.append(popleft())
+            except IndexError:
+                return out
+
+
+class ZenohAliveWatch:
+    def __init__(self, session: zenoh.Session, key_expr: str) -> None:
+        self._events: deque[tuple[str, bool]] = deque()
+        self._changed = threading.Event()
+        self._subscriber = session.liveliness().declare_subscriber(key_expr, self._on_sample, history=True)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._events.append((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+        self._changed.set()
+
+    def wait(self, timeout: float) -> bool:
+        """Block until a change arrives (or ``timeout`` s); True if one did."""
+        changed = self._changed.wait(timeout)
+        self._changed.clear()
+        return changed
+
+    def drain(self) -> list[tuple[str, bool]]:
+        out = []
+        while True:
+            try:
+                out.append(self._events.popleft())
+            except IndexError:
+                return out
+
+
+class ZenohBus:
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        self._queryables: list[zenoh.Queryable] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    @classmethod
+    def open(cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> "ZenohBus":
+        return cls(open_session(conf, wait, describe))
+
+    def publish(self, key: str, payload: bytes) -> None:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self._publishers[key] = self.session.declare_publisher(key)
+        publisher.put(payload)
+
+    def subscribe(self, key_expr: str, depth: int = 64) -> ZenohSubscription:
+        return ZenohSubscription(self.session, key_expr, depth)
+
+    def declare_alive(self, key: str) -> zenoh.LivelinessToken:
+        return self.session.liveliness().declare_token(key)
+
+    def watch_alive(self, key_expr: str) -> ZenohAliveWatch:
+        return ZenohAliveWatch(self.session, key_expr)
+
+    def serve(self, key: str, payload: bytes) -> None:
+        def answer(query: zenoh.Query) -> None:
+            query.reply(key, payload)
+
+        self._queryables.append(self.session.declare_queryable(key, answer))
+
+    def fetch(self, key: str, timeout: float) -> bytes | None:
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is not None:
+                return reply.ok.payload.to_bytes()
+        return None
+
+    def close(self) -> None:
+        self.session.close()
+
+    def __enter__(self) -> "ZenohBus":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
