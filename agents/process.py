@@ -15,6 +15,7 @@ from zenfdi.process import (
     StopFlag,
     fetch_scenario,
     install_stop_signals,
+    drain_starts,
     stopped_by_orchestrator,
     wait_for_start,
 )
@@ -44,7 +45,8 @@ def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode:
             begin = time.thread_time()
             node.tick(tick, time.time())
             cpu.append(time.thread_time() - begin)
-            stopped_by_orchestrator(stop_sub, watch, stop)
+            stopped_by_orchestrator(stop_sub, watch, stop, node.drops)
+            drain_starts(start_sub, node.drops)
         stats = node.finish(
             time.time(),
             extra={

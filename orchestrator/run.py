@@ -74,9 +74,10 @@ class Orchestrator:
         base = [sys.executable, "-m", "zenfdi"]
         connect = [arg for e in self.endpoint_for_children() for arg in ("--connect", e)]
         common = ["--run", self.run_id, *connect, "--wait", str(self.wait)]
-        self.children.spawn("plant", [*base, "plant", *common])
+        children = [self.children.spawn("plant", [*base, "plant", *common])]
         for robot in range(1, self.scenario.robots.count + 1):
-            self.children.spawn(f"agent-{robot}", [*base, "agent", "--robot", str(robot), *common])
+            children.append(self.children.spawn(f"agent-{robot}", [*base, "agent", "--robot", str(robot), *common]))
+        print("orchestrator | spawned " + " ".join(f"{c.name}={c.pid}" for c in children), flush=True)
 
     def _await_processes(self, bus: ZenohBus, watch) -> None:
         expected = {self.keys.alive_plant} | {self.keys.alive_agent(i) for i in range(1, self.scenario.robots.count + 1)}

@@ -13,6 +13,7 @@ from zenfdi.process import (
     StopFlag,
     fetch_scenario,
     install_stop_signals,
+    drain_starts,
     stopped_by_orchestrator,
     wait_for_start,
 )
@@ -44,7 +45,8 @@ def run_plant(run: str, connect: list[str], listen: list[str], mode: str = "clie
             node.step(previous + 1, time.time(), dt=(step - previous) * scenario.plant_dt)
             cpu.append(time.thread_time() - begin)
             previous = step
-            stopped_by_orchestrator(stop_sub, watch, stop)
+            stopped_by_orchestrator(stop_sub, watch, stop, node.drops)
+            drain_starts(start_sub, node.drops)
         stats = node.finish(
             time.time(),
             extra={

@@ -22,3 +22,14 @@ def scenario_variant(name: str = "paper-simulation", **overrides: Any) -> Scenar
 @pytest.fixture
 def noise_free() -> dict[str, Any]:
     return {"plant__measurement_noise": 0.0, "plant__model_uncertainty": 0.0}
+
+
+@pytest.fixture
+def processes():
+    """PIDs a test starts; at the end every one must be gone by itself (then they are killed anyway)."""
+    from tests.processes import reap
+
+    pids: list[int] = []
+    yield pids
+    left = reap(pids)
+    assert not left, f"processes left behind: {left}"

@@ -19,6 +19,7 @@ from zenfdi.bus import Bus
 from zenfdi.errors import RunError, WireError
 from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario, scenario_from_yaml
+from zenfdi.stats import DropCounter
 
 
 class StopFlag:
@@ -108,6 +109,15 @@ class OrchestratorWatch:
                 self._stop.set("orchestrator gone")
 
 
+def drain_starts(start_subscription, drops: DropCounter) -> None:
+    """After the start, further start messages (repeats, or junk) are only counted when malformed."""
+    for _key, payload, _ in start_subscription.drain():
+        try:
+            wire.unpack_control(payload, "start")
+        except WireError as exc:
+            drops.drop("control", str(exc))
+
+
 def wait_for_start(bus_start_subscription, watch: OrchestratorWatch, stop: StopFlag, wait: float) -> float:
     """Block until the start message; returns the wall time of t = 0."""
     deadline = time.monotonic() + wait
@@ -127,12 +137,13 @@ def wait_for_start(bus_start_subscription, watch: OrchestratorWatch, stop: StopF
     raise RunError(f"stopped ({stop.reason}) before the start")
 
 
-def stopped_by_orchestrator(stop_subscription, watch: OrchestratorWatch, stop: StopFlag) -> None:
-    """Set ``stop`` on a stop message or when the orchestrator is gone."""
+def stopped_by_orchestrator(stop_subscription, watch: OrchestratorWatch, stop: StopFlag, drops: DropCounter) -> None:
+    """Set ``stop`` on a stop message or when the orchestrator is gone; count malformed control messages."""
     for _key, payload, _ in stop_subscription.drain():
         try:
             wire.unpack_control(payload, "stop")
-        except WireError:
+        except WireError as exc:
+            drops.drop("control", str(exc))
             continue
         stop.set("stop message")
     watch.check()
