@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
-from zenfdi.agents.observer import observer_step
+from zenfdi.agents.observer import hold_input
 from zenfdi import wire
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
@@ -54,6 +54,10 @@ class AgentNode:
         self.waiting_ticks = 0  # ticks spent waiting for a first pose
         self._telemetry: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         self._last: tuple[int, AgentOutputs] | None = None  # previous tick and its outputs
+        for key in (keys.y(robot), keys.cmd(robot), keys.telemetry(robot)):
+            bus.advertise(key)
+        for key in (keys.alarm(robot), keys.stats(robot)):
+            bus.advertise(key, must_arrive=True)
         self.caught_up_ticks = 0
 
     # --- receive ---------------------------------------------------------------------------------
@@ -100,11 +104,9 @@ class AgentNode:
         if self.state is None:
             self.state = initial_agent_state(self.params, self._pose)
         elif self._last is not None and tick - self._last[0] > 1:
-            # ticks were skipped: the plant held u_i all along, so integrate the observer over the gap
-            # with the last residual and input before stepping on
+            # ticks were skipped: the plant held the last commands all along
             gap = (tick - self._last[0] - 1) * dt
-            previous = self._last[1]
-            observer = observer_step(self.state.observer, previous.residual, previous.u_hat, self.params.k_o, gap)
+            observer = hold_input(self.state.observer, self._last[1].u_hat, gap)
             self.state = AgentState(observer=observer, alarms=self.state.alarms)
             self.caught_up_ticks += tick - self._last[0] - 1
         heard = []

@@ -52,3 +52,10 @@ def residual_norms(r: np.ndarray) -> np.ndarray:
 def observer_step(state: ObserverState, r: np.ndarray, u_hat: np.ndarray, k_o: float, dt: float) -> ObserverState:
     """One explicit-Euler step of ``Y_dot = k_o r_i`` (7) and ``U_dot = u_hat_i`` over dt s."""
     return ObserverState(y=state.y + (k_o * dt) * r, u_integral=state.u_integral + dt * u_hat)
+
+
+def hold_input(state: ObserverState, u_hat: np.ndarray, dt: float) -> ObserverState:
+    """Ticks were missed for ``dt`` s: the commands were held all along, so ``U`` integrates them; ``Y``
+    is left as it was (one Euler step over a long gap would be unstable once k_o dt lambda > 2, and
+    skipping corrections only delays convergence)."""
+    return ObserverState(y=state.y, u_integral=state.u_integral + dt * u_hat)

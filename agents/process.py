@@ -36,7 +36,8 @@ def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode:
         start_sub, stop_sub = bus.subscribe(keys.start, depth=8), bus.subscribe(keys.stop, depth=8)
         token = bus.declare_alive(keys.alive_agent(robot))  # ready: the orchestrator may start us now
         start = wait_for_start(start_sub, watch, stop, wait)
-        rate = FixedRate(start=start, period=scenario.agent_dt, stop=stop)
+        phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if scenario.emulator.tick_phase == "staggered" else 0.0
+        rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)
         cpu: list[float] = []
         while not stop:
             tick = rate.next_tick()
@@ -51,6 +52,7 @@ def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode:
             time.time(),
             extra={
                 "missed_ticks": rate.missed,
+                "skips": rate.skips[:50],
                 "scheduled_ticks": rate.tick + 1,
                 "lateness_s": percentiles(rate.lateness),
                 "cpu_per_tick_s": percentiles(cpu),

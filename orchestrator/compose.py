@@ -34,7 +34,8 @@ def compose_document(scenario: Scenario, scenario_file: str, run_id: str, image:
     inside = str(PurePosixPath("/app/configs") / PurePosixPath(scenario_file).name)
     services: dict[str, dict] = {}
     for name, argv in service_commands(scenario, inside, run_id).items():
-        service: dict = {"image": image, "command": argv, "init": True, "stop_grace_period": "5s"}
+        # every service names the same image and can build it, so `docker compose up --build` never pulls
+        service: dict = {"image": image, "build": ".", "command": argv, "init": True, "stop_grace_period": "5s"}
         if name == "router":
             service["ports"] = [f"{DEFAULT_PORT}:{DEFAULT_PORT}"]
         else:
@@ -42,7 +43,6 @@ def compose_document(scenario: Scenario, scenario_file: str, run_id: str, image:
         if name == "orchestrator":
             service["volumes"] = ["./results:/results", "./configs:/app/configs:ro"]
         services[name] = service
-    services["router"]["build"] = "."
     return {"name": f"zenfdi-{run_id}".lower(), "services": services}
 
 

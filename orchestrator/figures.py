@@ -83,10 +83,13 @@ def render_figures(out: Path) -> list[Path]:
         _shade_faults(axes, faults, None, scenario.duration)
         written.append(_save(fig, figures / "errors.png"))
 
-    for k in range(1, count + 1):
-        present = {i: tr for i, tr in observers.items() if tr is not None and len(tr["t"])}
+    present = {i: tr for i, tr in observers.items() if tr is not None and len(tr["t"])}
+    for k in monitored_robots(count, faults):
         if not present:
             break
+        if len(present) > MAX_PANELS:
+            written.append(_overlaid_residuals(scenario, present, k, faults, figures))
+            continue
         fig, axes = plt.subplots(len(present), 1, figsize=(7, 1.6 * len(present) + 0.8), sharex=True, squeeze=False)
         for ax, (i, trace) in zip(axes[:, 0], present.items()):
             ax.plot(trace["t"], trace["residual"][:, k - 1], lw=0.8, label=f"||r_{k}|| by robot {i}")
@@ -100,6 +103,33 @@ def render_figures(out: Path) -> list[Path]:
         fig.suptitle(f"{scenario.name}: residual on robot {k} ({scenario.thresholds.mode} threshold)", fontsize=10)
         written.append(_save(fig, figures / f"residuals-robot-{k}.png"))
     return written
+
+
+MAX_PANELS = 8  # observers shown one per panel; above, overlaid in one panel
+MAX_MONITORED = 12  # robots given a residual figure each; above, the faulty ones and robot 1
+
+
+def monitored_robots(count: int, faults: list[dict]) -> list[int]:
+    """Every robot for small teams; for large ones robot 1 (healthy reference) and the faulty ones."""
+    if count <= MAX_MONITORED:
+        return list(range(1, count + 1))
+    return sorted({1} | {f["robot"] for f in faults})
+
+
+def _overlaid_residuals(scenario, present: dict, k: int, faults: list[dict], figures: Path) -> Path:
+    """Large teams: residual / threshold of every observer, overlaid (above 1 means flagged)."""
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for i, trace in present.items():
+        ratio = trace["residual"][:, k - 1] / np.maximum(trace["threshold"][:, k - 1], 1e-12)
+        ax.plot(trace["t"], ratio, lw=0.5, alpha=0.6)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="threshold")
+    ax.set_ylabel(f"||r_{k}|| / mu_i{k}")
+    ax.set_xlabel("t [s]")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    _shade_faults([ax], faults, k, scenario.duration)
+    ax.set_title(f"{scenario.name}: residual on robot {k} over threshold, all {len(present)} observers", fontsize=10)
+    return _save(fig, figures / f"residuals-robot-{k}.png")
 
 
 def _shade_faults(axes, faults: list[dict], robot: int | None, duration: float) -> None:

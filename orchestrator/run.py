@@ -65,6 +65,7 @@ class Orchestrator:
         self.children = Children(echo=echo)
         self.stop = StopFlag()
         self.lost: list[dict[str, Any]] = []
+        self.rejoined: list[dict[str, Any]] = []
         self.interrupted: str | None = None
 
     def endpoint_for_children(self) -> list[str]:
@@ -117,6 +118,7 @@ class Orchestrator:
         if self.launch == "all":
             self._spawn()
         self._await_processes(bus, watch)
+        print(f"orchestrator | every process declared its liveliness {time.time() - started:.1f} s after launch", flush=True)
         plant_watch.drain()
         start_wall = time.time() + scenario.emulator.start_delay
         for _ in range(3):  # repeated: a start lost by one process must not stall the run
@@ -128,9 +130,14 @@ class Orchestrator:
         while time.time() < end_wall + 0.2 and not self.stop:
             recorder.poll()
             for key, alive in watch.drain():
-                if alive or time.time() >= end_wall - scenario.agent_dt:
-                    continue  # tokens going away at the end of the run are processes ending normally
                 robot = robot_of(key)
+                if alive:
+                    if robot is not None and "/agent/" in key and any(e["robot"] == robot for e in self.lost):
+                        self.rejoined.append({"robot": robot, "t": round(time.time() - start_wall, 3)})
+                        print(f"orchestrator | agent {robot} back at t = {self.rejoined[-1]['t']} s", flush=True)
+                    continue
+                if time.time() >= end_wall - scenario.agent_dt:
+                    continue  # tokens going away at the end of the run are processes ending normally
                 if robot is not None and "/agent/" in key:
                     self.lost.append({"robot": robot, "t": round(time.time() - start_wall, 3)})
                     print(f"orchestrator | agent {robot} lost at t = {self.lost[-1]['t']} s", flush=True)
@@ -151,6 +158,7 @@ class Orchestrator:
             "run_id": self.run_id,
             "interrupted": self.interrupted,
             "lost_agents": self.lost,
+            "rejoined_agents": self.rejoined,
             "process_exit": how,
             "network": network_figures(scenario, recorder.agent_stats),
             "timing": timing_figures(scenario, recorder, time.time() - started),
@@ -159,11 +167,11 @@ class Orchestrator:
         print(f"orchestrator | results in {self.out}" + (f" (interrupted: {self.interrupted})" if self.interrupted else ""), flush=True)
         return summary
 
-    def _collect_stats(self, recorder: Recorder, wait: float = 3.0) -> None:
+    def _collect_stats(self, recorder: Recorder) -> None:
         """Wait (bounded) for the final statistics of every process still alive."""
-        lost = {entry["robot"] for entry in self.lost}
+        lost = {entry["robot"] for entry in self.lost} - {entry["robot"] for entry in self.rejoined}
         expected = set(range(1, self.scenario.robots.count + 1)) - lost
-        deadline = time.monotonic() + wait
+        deadline = time.monotonic() + 3.0 + 0.05 * self.scenario.robots.count
         while time.monotonic() < deadline:
             recorder.poll()
             if expected <= set(recorder.agent_stats) and recorder.plant_stats is not None:

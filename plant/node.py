@@ -56,6 +56,11 @@ class PlantNode:
         self.events: list[dict] = []
         self.seq = 0
         self.steps = 0
+        for i in range(1, count + 1):
+            bus.advertise(keys.pose(i))
+        bus.advertise(keys.plant_telemetry)
+        for key in (keys.plant_events, keys.plant_stats):
+            bus.advertise(key, must_arrive=True)
         self._measurement_noise = NoiseSource(rng, scenario.plant.measurement_noise, count)
         self._model_uncertainty = NoiseSource(rng, scenario.plant.model_uncertainty, count)
         self._telemetry: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []

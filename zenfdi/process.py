@@ -59,6 +59,7 @@ class FixedRate:
     tick: int = -1
     missed: int = 0  # ticks skipped because they started a whole period late
     lateness: list[float] = field(default_factory=list)  # s between a deadline and its tick's start
+    skips: list[tuple[int, int]] = field(default_factory=list)  # (tick run, ticks skipped before it)
 
     def next_tick(self) -> int | None:
         """Index of the tick to run now, or None when stopped while waiting."""
@@ -71,6 +72,7 @@ class FixedRate:
         if behind > 0:
             self.missed += behind
             target += behind
+            self.skips.append((target, behind))
         self.lateness.append(now - (self.start + target * self.period))
         self.tick = target
         return target

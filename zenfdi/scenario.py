@@ -250,6 +250,9 @@ class Emulator(Strict):
     on_agent_loss: Literal["continue", "stop"] = "continue"
     telemetry_every: int = Field(default=5, ge=1)  # ticks per telemetry batch
     start_delay: PositiveFloat = 0.5  # s between the start message and t = 0
+    # aligned: every agent ticks at t = n dt; staggered: robot i at n dt + (i-1) dt / N, so that N
+    # processes on few cores do not all wake at once (robots' clocks are never aligned anyway)
+    tick_phase: Literal["aligned", "staggered"] = "aligned"
 
 
 class Scenario(Strict):

@@ -30,6 +30,12 @@ class AliveToken(Protocol):
 
 
 class Bus(Protocol):
+    def advertise(self, key: str, must_arrive: bool = False) -> None:
+        """Declare in advance a key this process will publish on (before the run starts, so that no
+        declaration traffic lands in the fixed-rate loop). ``must_arrive``: block rather than drop
+        under congestion (alarms, final statistics)."""
+        ...
+
     def publish(self, key: str, payload: bytes) -> None: ...
 
     def subscribe(self, key_expr: str, depth: int = 64) -> Subscription: ...

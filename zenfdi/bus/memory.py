@@ -56,6 +56,9 @@ class MemoryBus:
         self._routes: dict[str, list[MemorySubscription]] = {}  # key -> matching subscriptions
         self.published = 0
 
+    def advertise(self, key: str, must_arrive: bool = False) -> None:
+        return None  # delivery is synchronous and never dropped
+
     def publish(self, key: str, payload: bytes) -> None:
         self.published += 1
         route = self._routes.get(key)

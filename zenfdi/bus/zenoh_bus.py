@@ -23,13 +23,15 @@ def zenoh_config(
     mode: str = "client",
     listen: list[str] | None = None,
     connect: list[str] | None = None,
-    lease_ms: int | None = 1000,
+    lease_ms: int | None = 3000,
     namespace: str | None = None,
 ) -> zenoh.Config:
     """The one place that builds Zenoh configs: multicast scouting off, explicit endpoints.
 
     ``lease_ms`` set on a process makes a frozen process visible to others after about that long
-    (ZENOH.md: the lease must be set on the process that may freeze).
+    (ZENOH.md: the lease must be set on the process that may freeze). A killed process is seen at
+    once whatever the lease (its socket closes); 1 s leases expired spuriously with 51 processes on
+    2 cores, hence 3 s.
     """
     if mode not in ("client", "peer", "router"):
         raise RunError(f"zenoh mode: expected client, peer or router but found {mode!r}")
@@ -37,6 +39,7 @@ def zenoh_config(
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/delay", "0")
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     if connect:
@@ -116,10 +119,16 @@ class ZenohBus:
     def open(cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> "ZenohBus":
         return cls(open_session(conf, wait, describe))
 
+    def advertise(self, key: str, must_arrive: bool = False) -> None:
+        if key not in self._publishers:
+            congestion = zenoh.CongestionControl.BLOCK if must_arrive else zenoh.CongestionControl.DROP
+            self._publishers[key] = self.session.declare_publisher(key, congestion_control=congestion)
+
     def publish(self, key: str, payload: bytes) -> None:
         publisher = self._publishers.get(key)
         if publisher is None:
-            publisher = self._publishers[key] = self.session.declare_publisher(key)
+            self.advertise(key)
+            publisher = self._publishers[key]
         publisher.put(payload)
 
     def subscribe(self, key_expr: str, depth: int = 64) -> ZenohSubscription:
