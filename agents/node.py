@@ -15,9 +15,9 @@ from zenfdi.agents.observer import hold_input
 from zenfdi import wire
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
-from zenfdi.graph import in_neighbours
 from zenfdi.keys import Keys
-from zenfdi.scenario import Scenario
+from zenfdi.network import LinkModel
+from zenfdi.scenario import MESSAGE_FAULTS, BiasedYFault, Fault, FrozenYFault, LinkSettings, Scenario, SilentFault
 from zenfdi.stats import DropCounter, percentiles
 
 
@@ -30,8 +30,10 @@ class NeighbourLink:
     seq: int = -1
     y: np.ndarray | None = None
     sent_wall: float = 0.0
-    latency: list[float] = field(default_factory=list)  # s, publish -> receipt
+    latency: list[float] = field(default_factory=list)  # s, publish -> receipt (transport only)
+    delay: list[float] = field(default_factory=list)  # s, publish -> release by the link model
     age: list[float] = field(default_factory=list)  # s, publish -> the tick that uses it
+    timed_out: int = 0  # ticks at which Y_j was older than network.neighbour_timeout
 
 
 class AgentNode:
@@ -40,7 +42,11 @@ class AgentNode:
         self.robot = robot  # 1-based
         self.params = AgentParams.from_scenario(scenario, robot - 1, thresholds)
         self.count = scenario.robots.count
-        self.neighbours = [j + 1 for j in in_neighbours(scenario.adjacency(), robot - 1)]  # 1-based
+        self.neighbours = sorted({j for j, i in scenario.listened_arcs() if i == robot})  # 1-based
+        self.start_wall = 0.0  # wall time of t = 0: run time = wall - start_wall (0 in lockstep)
+        self.link_models = {j: LinkModel.for_link(scenario.network, scenario.seed, j, robot) for j in self.neighbours}
+        self.faults: list[Fault] = [f for f in scenario.faults if f.kind in MESSAGE_FAULTS and f.robot == robot]
+        self._frozen_y: dict[int, np.ndarray] = {}  # fault index -> Y held
         self._senders = range(1, self.count + 1)
         self._pose_sub = bus.subscribe(keys.pose(robot), depth=8)
         self._y_subs = {j: bus.subscribe(keys.y(j), depth=64) for j in self.neighbours}
@@ -59,6 +65,8 @@ class AgentNode:
         for key in (keys.alarm(robot), keys.stats(robot)):
             bus.advertise(key, must_arrive=True)
         self.caught_up_ticks = 0
+        self.published_y = 0
+        self._now = 0.0
 
     # --- receive ---------------------------------------------------------------------------------
 
@@ -74,9 +82,12 @@ class AgentNode:
             if body["q"] > self._pose_seq:
                 self._pose, self._pose_seq = pose, body["q"]
             break
+        now = self._now
         for j, subscription in self._y_subs.items():
-            link = self.links[j]
+            link, model = self.links[j], self.link_models[j]
             for _key, payload, received in subscription.drain():
+                model.offer((payload, received), received - self.start_wall)
+            for released, (payload, received) in model.release(now):
                 try:
                     body = wire.unpack(payload, "y", senders=self._senders)
                     if body["s"] != j:
@@ -87,6 +98,7 @@ class AgentNode:
                     continue
                 link.received += 1
                 link.latency.append(received - body["w"])
+                link.delay.append(released - (body["w"] - self.start_wall))
                 if body["q"] <= link.seq:
                     link.stale += 1
                     continue
@@ -96,6 +108,7 @@ class AgentNode:
 
     def tick(self, tick: int, wall: float) -> AgentOutputs | None:
         """Run tick number ``tick`` (run time tick * agent dt) at wall time ``wall``."""
+        self._now = wall - self.start_wall
         self._receive()
         if self._pose is None:
             self.waiting_ticks += 1
@@ -110,10 +123,15 @@ class AgentNode:
             self.state = AgentState(observer=observer, alarms=self.state.alarms)
             self.caught_up_ticks += tick - self._last[0] - 1
         heard = []
+        timeout = self.scenario.network.neighbour_timeout
         for link in self.links.values():
             if link.y is not None:
+                age = wall - link.sent_wall
+                if timeout is not None and age > timeout:
+                    link.timed_out += 1
+                    continue
                 heard.append(link.y)
-                link.age.append(wall - link.sent_wall)
+                link.age.append(age)
         t = tick * self.scenario.agent_dt
         self.state, out = agent_step(self.state, self.params, self._pose, heard, tick, t, dt)
         self._last = (tick, out)
@@ -121,9 +139,27 @@ class AgentNode:
         self._publish(t, wall, out)
         return out
 
+    def _published_y(self, t: float, y: np.ndarray) -> np.ndarray | None:
+        """Y_i as the message faults active at t make it (None: silent)."""
+        for index, fault in enumerate(self.faults):
+            if not (fault.start <= t and (fault.end is None or t < fault.end)):
+                self._frozen_y.pop(index, None)
+                continue
+            if isinstance(fault, SilentFault):
+                return None
+            if isinstance(fault, FrozenYFault):
+                y = self._frozen_y.setdefault(index, y.copy())
+            elif isinstance(fault, BiasedYFault):
+                y = y.copy()
+                y[fault.block - 1] += np.asarray(fault.vector)
+        return y
+
     def _publish(self, t: float, wall: float, out: AgentOutputs) -> None:
         self.seq += 1
-        self.bus.publish(self.keys.y(self.robot), wire.pack("y", self.robot, self.seq, t, wall, y=out.y))
+        y = self._published_y(t, out.y) if self.faults else out.y
+        if y is not None:
+            self.published_y += 1
+            self.bus.publish(self.keys.y(self.robot), wire.pack("y", self.robot, self.seq, t, wall, y=y))
         self.bus.publish(self.keys.cmd(self.robot), wire.pack("cmd", self.robot, self.seq, t, wall, u=out.command))
         for targets, raised in ((out.raised, True), (out.cleared, False)):
             for k in targets:
@@ -154,6 +190,21 @@ class AgentNode:
             ),
         )
 
+    # --- runtime control -----------------------------------------------------------------------
+
+    def add_fault(self, fault: Fault) -> None:
+        if fault.kind in MESSAGE_FAULTS and fault.robot == self.robot:
+            self.faults.append(fault)
+
+    def end_fault(self, fault: Fault, end: float) -> None:
+        for index, held in enumerate(self.faults):
+            if held == fault:
+                self.faults[index] = held.model_copy(update={"end": end})
+
+    def change_link(self, source: int, settings: LinkSettings) -> None:
+        if source in self.link_models:
+            self.link_models[source].change(settings)
+
     # --- end -------------------------------------------------------------------------------------
 
     def stats(self) -> dict:
@@ -162,13 +213,19 @@ class AgentNode:
             "ticks": self.ticks,
             "waiting_ticks": self.waiting_ticks,
             "caught_up_ticks": self.caught_up_ticks,
-            "published": self.seq,
+            "published": self.published_y,
             "dropped": self.drops.as_dict(),
             "links": {
                 str(j): {
                     "received": link.received,
                     "stale": link.stale,
+                    "offered": self.link_models[j].counters.offered,
+                    "dropped_cut": self.link_models[j].counters.dropped_cut,
+                    "dropped_loss": self.link_models[j].counters.dropped_loss,
+                    "duplicated": self.link_models[j].counters.duplicated,
+                    "timed_out_ticks": link.timed_out,
                     "latency_s": percentiles(link.latency),
+                    "delay_s": percentiles(link.delay),
                     "age_s": percentiles(link.age),
                 }
                 for j, link in self.links.items()

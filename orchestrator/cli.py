@@ -34,7 +34,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     _check_endpoints(args)
     scenario = _scenario(args)
     orchestrator = Orchestrator(
-        scenario, Path(args.out), run_id=args.run_id, launch=args.launch, listen=args.listen, connect=args.connect, wait=args.wait
+        scenario, Path(args.out), run_id=args.run_id, launch=args.launch, listen=args.listen, connect=args.connect, wait=args.wait,
+        figures=not args.no_figures,
     )
     if args.check:
         print(json.dumps({"run_id": orchestrator.run_id, "mode": orchestrator.mode, "listen": orchestrator.listen,
@@ -95,6 +96,44 @@ def cmd_router(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_inject(args: argparse.Namespace) -> int:
+    """Talk to a live run: add or end a fault, change a link. The orchestrator validates and answers."""
+    import yaml
+
+    from zenfdi import wire
+    from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+    from zenfdi.errors import WireError
+    from zenfdi.keys import Keys, check_run_id
+
+    _check_endpoints(args)
+    keys = Keys(check_run_id(args.run))
+    if args.what == "end-fault":
+        if not args.value.isdigit():
+            raise RunError(f"end-fault: expected a fault index (0, 1, ...) but found {args.value!r}")
+        request = wire.pack_control("inject", action="end_fault", index=int(args.value))
+    else:
+        try:
+            data = yaml.safe_load(args.value)
+        except yaml.YAMLError as exc:
+            raise RunError(f"{args.what}: expected a YAML mapping such as '{{robot: 2, kind: stop}}' but the parser said: "
+                           f"{str(exc).splitlines()[0]}") from None
+        if not isinstance(data, dict):
+            raise RunError(f"{args.what}: expected a YAML mapping such as '{{robot: 2, kind: stop}}' but found {args.value!r}")
+        request = wire.pack_control("inject", action=args.what, **{args.what: data})
+    with ZenohBus.open(zenoh_config("client", args.listen, args.connect), args.wait, "for inject ") as bus:
+        answer = bus.fetch(keys.inject, timeout=args.wait, payload=request)
+    if answer is None:
+        raise RunError(f"no run {args.run!r} answered on {keys.inject} within {args.wait:.0f} s")
+    try:
+        body = wire.unpack_control(answer, "injected")
+    except WireError as exc:
+        raise RunError(f"the orchestrator's answer: {exc}") from None
+    if not body.get("ok"):
+        raise RunError(str(body.get("message")))
+    print(body.get("message"))
+    return 0
+
+
 def cmd_compose(args: argparse.Namespace) -> int:
     from zenfdi.cli import _scenario
     from zenfdi.keys import check_run_id
@@ -111,12 +150,28 @@ def cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.campaign import load_campaign, run_campaign
+
+    if args.jobs < 1:
+        raise RunError(f"--jobs: expected at least 1 but found {args.jobs}")
+    if args.check:
+        spec, runs = load_campaign(Path(args.campaign))
+        print(f"campaign {spec.name}: {len(runs)} runs valid")
+        return 0
+    result = run_campaign(Path(args.campaign), Path(args.out), runner=args.runner, jobs=args.jobs)
+    print(f"{result['runs']} runs ({result['ran']} run now), {len(result['failures'])} failed; "
+          f"report in {Path(args.out) / 'report.md'}, table in {Path(args.out) / 'campaign.csv'}")
+    return 1 if result["failures"] else 0
+
+
 def add_process_commands(sub: argparse._SubParsersAction, scenario_args: Callable[[argparse.ArgumentParser], None]) -> None:
     p = sub.add_parser("run", help="the emulator: one process per robot over Zenoh (the main job)")
     scenario_args(p)
     p.add_argument("--out", required=True, help="results folder")
     p.add_argument("--run-id", help="run id used in every key (default: scenario name and time)")
     p.add_argument("--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere")
+    p.add_argument("--no-figures", action="store_true")
     _endpoints(p)
     p.set_defaults(func=cmd_run)
 
@@ -132,6 +187,22 @@ def add_process_commands(sub: argparse._SubParsersAction, scenario_args: Callabl
     p = sub.add_parser("router", help="a Zenoh router (a Python session in router mode)")
     _endpoints(p)
     p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("inject", help="add or end a fault, or change a link, in a live run")
+    p.add_argument("--run", required=True, help="run id of the live run")
+    p.add_argument("what", choices=("fault", "end-fault", "link"))
+    p.add_argument("value", help="fault: YAML entry as in a scenario (start defaults to now); end-fault: its index; "
+                                 "link: YAML {from: j, to: i, <link settings>}")
+    _endpoints(p)
+    p.set_defaults(func=cmd_inject, wait=5.0)
+
+    p = sub.add_parser("campaign", help="run a grid of scenario sweeps x seeds and report")
+    p.add_argument("campaign", help="campaign YAML file")
+    p.add_argument("--out", required=True, help="campaign folder (rerun to resume)")
+    p.add_argument("--runner", choices=("emulator", "lockstep"), help="override the campaign's runner")
+    p.add_argument("--jobs", type=int, default=1, help="runs at once")
+    p.add_argument("--check", action="store_true", help="validate every run and exit")
+    p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("compose", help="write a docker-compose file for a scenario")
     scenario_args(p)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from zenfdi.orchestrator.scoring import score
+from zenfdi.orchestrator.scoring import impairment, score
 from zenfdi import wire
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
@@ -157,12 +157,27 @@ class Recorder:
         ends = [b[-1]["t"][-1] for b in self._observer_rows.values() if b]
         return float(max(ends)) if ends else 0.0
 
-    def finish(self, runner: str, extra: dict[str, Any] | None = None, figures: bool = True) -> dict[str, Any]:
-        """Write traces and summary.json (and figures); returns the summary."""
+    def finish(
+        self,
+        runner: str,
+        extra: dict[str, Any] | None = None,
+        figures: bool = True,
+        faults: list | None = None,
+        injected: set[int] | None = None,
+        link_changes: list[dict[str, Any]] | None = None,
+    ) -> dict[str, Any]:
+        """Write traces and summary.json (and figures); returns the summary.
+
+        ``faults`` replaces the scenario's list when faults were injected or ended at run time.
+        """
         self.poll()
         self._alarm_file.close()
         self.write_traces()
-        scored = score(fault_records(self.scenario), self.alarm_events, self.count, self.scenario.duration)
+        records = [f.model_dump(mode="json") for f in faults] if faults is not None else fault_records(self.scenario)
+        for index in injected or ():
+            records[index]["injected"] = True
+        impaired = impairment(self.scenario.network, self.scenario.listened_arcs(), link_changes or [])
+        scored = score(records, self.alarm_events, self.count, self.scenario.duration, impaired)
         summary = {
             "scenario": self.scenario.name,
             "runner": runner,
@@ -180,6 +195,7 @@ class Recorder:
                 "plant": (self.plant_stats or {}).get("dropped"),
             },
             "agents": {str(r): s for r, s in sorted(self.agent_stats.items())},
+            "network": network_figures(self.scenario, self.agent_stats),
             "plant": self.plant_stats,
             **(extra or {}),
         }
@@ -189,6 +205,31 @@ class Recorder:
 
             render_figures(self.out)
         return summary
+
+
+def network_figures(scenario: Scenario, agent_stats: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Per directed link j -> i: what was configured and what was measured at the receiver i."""
+    links: dict[str, Any] = {}
+    for j, i in scenario.listened_arcs():
+        receiver = agent_stats.get(i, {}).get("links", {}).get(str(j), {})
+        offered = receiver.get("offered")
+        dropped = (receiver.get("dropped_cut") or 0) + (receiver.get("dropped_loss") or 0)
+        links[f"{j}->{i}"] = {
+            "configured": scenario.network.settings(j, i).model_dump(mode="json"),
+            "sent": agent_stats.get(j, {}).get("published"),
+            "offered": offered,
+            "dropped": dropped,
+            "dropped_cut": receiver.get("dropped_cut"),
+            "dropped_loss": receiver.get("dropped_loss"),
+            "measured_loss": dropped / offered if offered else None,
+            "duplicated": receiver.get("duplicated"),
+            "delivered": receiver.get("received"),
+            "stale": receiver.get("stale"),
+            "latency_s": receiver.get("latency_s"),
+            "delay_s": receiver.get("delay_s"),
+            "age_s": receiver.get("age_s"),
+        }
+    return {"links": links}
 
 
 def _json_default(value: Any) -> Any:

@@ -9,14 +9,22 @@ from __future__ import annotations
 
 import datetime as dt
 import resource
+import secrets
 import socket
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+import threading
+from collections import deque
+
+import yaml
+
 from zenfdi import wire
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+from zenfdi.control import fault_message, link_message, parse_fault, parse_link
+from zenfdi.errors import WireError
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id, robot_of
 from zenfdi.orchestrator.children import Children
@@ -37,7 +45,7 @@ def free_port() -> int:
 
 def default_run_id(scenario: Scenario) -> str:
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return check_run_id(f"{scenario.name[:40]}-{stamp}")
+    return check_run_id(f"{scenario.name[:40]}-{stamp}-{secrets.token_hex(2)}")
 
 
 class Orchestrator:
@@ -51,10 +59,11 @@ class Orchestrator:
         connect: list[str] | None = None,
         wait: float = 30.0,
         echo: bool = True,
+        figures: bool = True,
     ) -> None:
         if launch not in ("all", "none"):
             raise RunError(f"--launch: expected all or none but found {launch!r}")
-        self.scenario, self.out, self.launch, self.wait = scenario, Path(out), launch, wait
+        self.scenario, self.out, self.launch, self.wait, self.figures = scenario, Path(out), launch, wait, figures
         self.run_id = check_run_id(run_id) if run_id else default_run_id(scenario)
         self.keys = Keys(self.run_id)
         if not listen and not connect:
@@ -66,6 +75,13 @@ class Orchestrator:
         self.stop = StopFlag()
         self.lost: list[dict[str, Any]] = []
         self.rejoined: list[dict[str, Any]] = []
+        self.faults = list(scenario.faults)  # scheduled, then injected ones appended (ends may change)
+        self.injected: set[int] = set()  # indices in self.faults that came from `zenfdi inject`
+        self.timeline: list[dict[str, Any]] = []
+        self.link_changes: list[dict[str, Any]] = []
+        self._start_wall: float | None = None
+        self._outbox: deque[tuple[str, bytes]] = deque()  # control messages to publish from the main loop
+        self._inject_lock = threading.Lock()
         self.interrupted: str | None = None
 
     def endpoint_for_children(self) -> list[str]:
@@ -109,6 +125,7 @@ class Orchestrator:
     def _run(self, bus: ZenohBus, started: float) -> dict[str, Any]:
         scenario, keys = self.scenario, self.keys
         bus.serve(keys.scenario, wire.pack_control("scenario", yaml=scenario_to_yaml(scenario)))
+        bus.answer(keys.inject, self._inject)
         token = bus.declare_alive(keys.alive_orchestrator)
         recorder = Recorder(bus, scenario, keys, self.out)
         watch = bus.watch_alive(f"{keys.root}/@alive/**")
@@ -121,6 +138,7 @@ class Orchestrator:
         print(f"orchestrator | every process declared its liveliness {time.time() - started:.1f} s after launch", flush=True)
         plant_watch.drain()
         start_wall = time.time() + scenario.emulator.start_delay
+        self._start_wall = start_wall
         for _ in range(3):  # repeated: a start lost by one process must not stall the run
             bus.publish(keys.start, wire.pack_control("start", start_wall=start_wall, run=self.run_id))
             time.sleep(0.05)
@@ -129,6 +147,8 @@ class Orchestrator:
         next_checkpoint = start_wall + CHECKPOINT_EVERY
         while time.time() < end_wall + 0.2 and not self.stop:
             recorder.poll()
+            while self._outbox:
+                bus.publish(*self._outbox.popleft())
             for key, alive in watch.drain():
                 robot = robot_of(key)
                 if alive:
@@ -140,6 +160,7 @@ class Orchestrator:
                     continue  # tokens going away at the end of the run are processes ending normally
                 if robot is not None and "/agent/" in key:
                     self.lost.append({"robot": robot, "t": round(time.time() - start_wall, 3)})
+                    self.timeline.append({"t": self.lost[-1]["t"], "what": "agent_lost", "robot": robot})
                     print(f"orchestrator | agent {robot} lost at t = {self.lost[-1]['t']} s", flush=True)
                     if scenario.emulator.on_agent_loss == "stop":
                         self.stop.set(f"agent {robot} lost")
@@ -157,15 +178,67 @@ class Orchestrator:
         extra = {
             "run_id": self.run_id,
             "interrupted": self.interrupted,
+            "timeline": sorted(self.timeline, key=lambda e: e["t"]),
             "lost_agents": self.lost,
             "rejoined_agents": self.rejoined,
             "process_exit": how,
-            "network": network_figures(scenario, recorder.agent_stats),
             "timing": timing_figures(scenario, recorder, time.time() - started),
         }
-        summary = recorder.finish("emulator", extra=extra)
+        summary = recorder.finish("emulator", extra=extra, figures=self.figures, faults=self.faults, injected=self.injected,
+                                  link_changes=self.link_changes)
         print(f"orchestrator | results in {self.out}" + (f" (interrupted: {self.interrupted})" if self.interrupted else ""), flush=True)
         return summary
+
+    def _inject(self, request: bytes) -> bytes:
+        """Handle one ``zenfdi inject`` query (on a bus thread): validate, queue, answer in one line."""
+        try:
+            body = wire.unpack_control(request, "inject")
+            if self._start_wall is None:
+                raise WireError("the run has not started yet")
+            now = round(time.time() - self._start_wall, 3)
+            with self._inject_lock:
+                reply = self._apply_injection(body, now)
+            return wire.pack_control("injected", ok=True, message=reply)
+        except WireError as exc:
+            return wire.pack_control("injected", ok=False, message=str(exc))
+
+    def _apply_injection(self, body: dict[str, Any], now: float) -> str:
+        count = self.scenario.robots.count
+        action = body.get("action")
+        if action == "fault":
+            data = dict(body.get("fault") or {})
+            if data.get("start", "now") == "now":
+                data["start"] = now
+            fault = parse_fault(data)
+            if not 1 <= fault.robot <= count:
+                raise WireError(f"fault.robot: expected a robot in 1..{count} but found {fault.robot}")
+            self.faults.append(fault)
+            self.injected.add(len(self.faults) - 1)
+            self._outbox.append((self.keys.fault_control, fault_message("add", fault)))
+            self.timeline.append({"t": now, "what": "fault_injected", "index": len(self.faults) - 1, **fault.model_dump(mode="json")})
+            return f"fault {len(self.faults) - 1} ({fault.kind} on robot {fault.robot}) from t = {fault.start} s"
+        if action == "end_fault":
+            index = body.get("index")
+            if not isinstance(index, int) or not 0 <= index < len(self.faults):
+                raise WireError(f"index: expected a fault index in 0..{len(self.faults) - 1} but found {index!r}")
+            end = max(now, self.faults[index].start + 1e-3)
+            old = self.faults[index]
+            self.faults[index] = old.model_copy(update={"end": end})
+            self._outbox.append((self.keys.fault_control, fault_message("end", old, end)))
+            self.timeline.append({"t": now, "what": "fault_ended", "index": index, "robot": old.robot, "kind": old.kind})
+            return f"fault {index} ({old.kind} on robot {old.robot}) ends at t = {end} s"
+        if action == "link":
+            data = dict(body.get("link") or {})
+            source, target = data.pop("from", None), data.pop("to", None)
+            if (source, target) not in [tuple(a) for a in self.scenario.listened_arcs()]:
+                raise WireError(f"link: expected an arc of the graph (from, to) but found ({source}, {target})")
+            settings = parse_link({**self.scenario.network.settings(source, target).model_dump(), **data})
+            self._outbox.append((self.keys.link_control, link_message(source, target, settings)))
+            change = {"t": now, "what": "link_changed", "from": source, "to": target, **settings.model_dump(mode="json")}
+            self.timeline.append(change)
+            self.link_changes.append(change)
+            return f"link {source}->{target} changed at t = {now} s"
+        raise WireError(f"action: expected fault, end_fault or link but found {action!r}")
 
     def _collect_stats(self, recorder: Recorder) -> None:
         """Wait (bounded) for the final statistics of every process still alive."""
@@ -177,22 +250,6 @@ class Orchestrator:
             if expected <= set(recorder.agent_stats) and recorder.plant_stats is not None:
                 return
             time.sleep(POLL_PERIOD)
-
-
-def network_figures(scenario: Scenario, agent_stats: dict[int, dict[str, Any]]) -> dict[str, Any]:
-    """Per directed link j -> i: sent by j, delivered to i, stale, latency and age at use."""
-    links: dict[str, Any] = {}
-    for j, i in scenario.arcs():
-        receiver = agent_stats.get(i, {}).get("links", {}).get(str(j), {})
-        sent = agent_stats.get(j, {}).get("published")
-        links[f"{j}->{i}"] = {
-            "sent": sent,
-            "delivered": receiver.get("received"),
-            "stale": receiver.get("stale"),
-            "latency_s": receiver.get("latency_s"),
-            "age_s": receiver.get("age_s"),
-        }
-    return {"links": links}
 
 
 def timing_figures(scenario: Scenario, recorder: Recorder, wall: float) -> dict[str, Any]:

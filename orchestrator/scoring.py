@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import statistics
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 
@@ -33,9 +33,21 @@ def _fault_windows(faults: Sequence[dict[str, Any]], robot: int) -> list[tuple[f
     return [(f["start"], f["end"] if f["end"] is not None else float("inf")) for f in faults if f["robot"] == robot]
 
 
-def score(faults: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]], count: int, duration: float) -> dict[str, Any]:
+def score(
+    faults: Sequence[dict[str, Any]],
+    events: Sequence[dict[str, Any]],
+    count: int,
+    duration: float,
+    impaired: "Callable[[float], bool] | None" = None,
+) -> dict[str, Any]:
     """``faults``: dicts with robot, kind, start, end (None: to the end); ``events``: alarm raises/clears
-    with t, observer, target, raised. Robots are 1-based."""
+    with t, observer, target, raised; ``impaired(t)``: whether the network was impaired at t. Robots
+    are 1-based.
+
+    Isolation is correct for a fault when some observer flags its robot during the fault and no
+    observer raises an alarm on a robot without an active fault during that time.
+    """
+    impaired = impaired or (lambda t: False)
     intervals = alarm_intervals(events, duration)
     observers = range(1, count + 1)
     scored_faults = []
@@ -59,6 +71,12 @@ def score(faults: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]], co
                     last_clear = max((c for _, c in spans), default=end)
                     cleared_by[str(i)] = max(end, last_clear)
         delays = sorted(t - start for t in detected_by.values() if t is not None)
+        wrongly_flagged = sorted({
+            e["target"] for e in events
+            if e["raised"] and start <= e["t"] < stop
+            and not any(a <= e["t"] < b for a, b in _fault_windows(faults, e["target"]))
+        })
+        clears = sorted(c - end for c in (cleared_by.values() if end is not None else []) if c is not None)
         scored_faults.append(
             {
                 **fault,
@@ -71,6 +89,13 @@ def score(faults: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]], co
                     "median": statistics.median(delays) if delays else None,
                     "last": delays[-1] if len(delays) == count else None,
                 },
+                "isolation_correct": bool(delays) and not wrongly_flagged,
+                "wrongly_flagged": wrongly_flagged,
+                "time_to_clear": None if end is None else {
+                    "median": statistics.median(clears) if clears else None,
+                    "last": clears[-1] if len(clears) == count else None,
+                },
+                "network_impaired_at_detection": impaired(start + delays[0]) if delays else None,
             }
         )
     false_alarms = []
@@ -79,7 +104,8 @@ def score(faults: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]], co
             continue
         windows = _fault_windows(faults, event["target"])
         if not any(a <= event["t"] < b for a, b in windows):
-            false_alarms.append({"observer": event["observer"], "target": event["target"], "t": event["t"]})
+            false_alarms.append({"observer": event["observer"], "target": event["target"], "t": event["t"],
+                                 "network_impaired": impaired(event["t"])})
     missed = [
         {"robot": f["robot"], "kind": f["kind"], "start": f["start"], "observer": int(i)}
         for f in scored_faults
@@ -91,5 +117,30 @@ def score(faults: Sequence[dict[str, Any]], events: Sequence[dict[str, Any]], co
         "faults": scored_faults,
         "false_alarms": false_alarms,
         "false_alarm_rate_per_robot_hour": len(false_alarms) / robot_hours if robot_hours else 0.0,
+        "false_alarms_while_impaired": sum(a["network_impaired"] for a in false_alarms),
         "missed_detections": missed,
     }
+
+
+def impairment(network: Any, arcs: Sequence[tuple[int, int]], link_changes: Sequence[dict[str, Any]] = ()) -> Callable[[float], bool]:
+    """``t -> whether any link of the run was impaired at t`` (settings, cuts, runtime changes)."""
+    from zenfdi.network import cut_windows
+    from zenfdi.scenario import LinkSettings
+
+    cuts = [w for j, i in arcs for w in cut_windows(network, j, i)]
+    static = any(network.settings(j, i).impaired() for j, i in arcs)
+    changes = sorted(link_changes, key=lambda c: c["t"])
+    keys = ("delay", "jitter", "loss", "burst", "duplicate", "reorder", "reorder_delay")
+
+    def impaired(t: float) -> bool:
+        if any(a <= t < b for a, b in cuts):
+            return True
+        state = {(j, i): network.settings(j, i).impaired() for j, i in arcs} if changes else None
+        if state is None:
+            return static
+        for change in changes:
+            if change["t"] <= t:
+                state[(change["from"], change["to"])] = LinkSettings(**{k: change[k] for k in keys}).impaired()
+        return any(state.values())
+
+    return impaired

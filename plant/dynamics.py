@@ -12,7 +12,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from zenfdi.scenario import AdditiveFault, Fault, StopFault
+from zenfdi.scenario import (
+    ACTUATOR_FAULTS,
+    AdditiveFault,
+    EffectivenessFault,
+    Fault,
+    IntermittentFault,
+    RampFault,
+    StopFault,
+)
 
 
 @dataclass(frozen=True)
@@ -35,8 +43,12 @@ def active_faults(faults: Sequence[Fault], t: float) -> list[Fault]:
     return [f for f in faults if f.start <= t and (f.end is None or t < f.end)]
 
 
-def faulty_input(commands: np.ndarray, faults: Sequence[Fault]) -> np.ndarray:
-    """``u + phi`` (1) for the given active faults; (N, 2) m/s. A stop fault is ``phi = -u``."""
+def faulty_input(commands: np.ndarray, faults: Sequence[Fault], t: float) -> np.ndarray:
+    """``u + phi`` (1) for the faults active at t; (N, 2) m/s.
+
+    stop: ``phi = -u``; additive: constant; ramp: ``rate (t - start)``; intermittent: additive during
+    the on-part of each period; effectiveness: ``phi = (factor - 1) u``. Other kinds act elsewhere.
+    """
     applied = commands.copy()
     for fault in faults:
         row = fault.robot - 1
@@ -44,7 +56,18 @@ def faulty_input(commands: np.ndarray, faults: Sequence[Fault]) -> np.ndarray:
             applied[row] = 0.0
         elif isinstance(fault, AdditiveFault):
             applied[row] += np.asarray(fault.vector)
+        elif isinstance(fault, RampFault):
+            applied[row] += np.asarray(fault.rate) * (t - fault.start)
+        elif isinstance(fault, IntermittentFault):
+            if (t - fault.start) % fault.period < fault.on:
+                applied[row] += np.asarray(fault.vector)
+        elif isinstance(fault, EffectivenessFault):
+            applied[row] *= fault.factor
     return applied
+
+
+def is_actuator_fault(fault: Fault) -> bool:
+    return fault.kind in ACTUATOR_FAULTS
 
 
 def single_integrator_step(state: PlantState, velocity: np.ndarray, dt: float) -> PlantState:

@@ -14,7 +14,7 @@ from zenfdi import wire
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys
-from zenfdi.scenario import Scenario
+from zenfdi.scenario import MEASUREMENT_FAULTS, MESSAGE_FAULTS, Fault, FrozenPoseFault, PoseBiasFault, Scenario
 from zenfdi.stats import DropCounter
 
 PLANT_SENDER = 0
@@ -50,7 +50,8 @@ class PlantNode:
         self._command_seq = np.full(count, -1)
         self._last_command_t = np.zeros(count)  # s run time of the last command received
         self.timed_out = np.zeros(count, bool)
-        self.faults = list(scenario.faults)
+        self.faults: list[Fault] = [f for f in scenario.faults if f.kind not in MESSAGE_FAULTS]
+        self._frozen_pose: dict[int, np.ndarray] = {}  # fault index -> measured pose held
         self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16) for i in range(1, count + 1)}
         self.drops = DropCounter()
         self.events: list[dict] = []
@@ -68,6 +69,15 @@ class PlantNode:
     def publish_poses(self, t: float, wall: float) -> None:
         """Noisy measurements ``x_{i,m} = x_i + nu_i`` (4), one message per robot."""
         measured = self.state.points + self._measurement_noise.draw()
+        for index, fault in enumerate(self.faults):
+            if fault.kind not in MEASUREMENT_FAULTS:
+                continue
+            if not (fault.start <= t and (fault.end is None or t < fault.end)):
+                self._frozen_pose.pop(index, None)
+            elif isinstance(fault, PoseBiasFault):
+                measured[fault.robot - 1] += np.asarray(fault.vector)
+            elif isinstance(fault, FrozenPoseFault):
+                measured[fault.robot - 1] = self._frozen_pose.setdefault(index, measured[fault.robot - 1].copy())
         self.seq += 1
         for i in range(self.count):
             self.bus.publish(self.keys.pose(i + 1), wire.pack("pose", PLANT_SENDER, self.seq, t, wall, x=measured[i]))
@@ -110,7 +120,7 @@ class PlantNode:
         t = step * self.dt
         self._receive(t, wall)
         faults = active_faults(self.faults, t)
-        applied = faulty_input(self.commands, faults)
+        applied = faulty_input(self.commands, faults, t)
         applied += self._model_uncertainty.draw()  # eta (1)
         mask = np.zeros(self.count)
         for fault in faults:
@@ -125,6 +135,15 @@ class PlantNode:
             self.publish_poses(t + dt, wall)
         if len(self._telemetry) >= TELEMETRY_EVERY:
             self.flush_telemetry(wall)
+
+    def add_fault(self, fault: Fault) -> None:
+        if fault.kind not in MESSAGE_FAULTS:
+            self.faults.append(fault)
+
+    def end_fault(self, fault: Fault, end: float) -> None:
+        for index, held in enumerate(self.faults):
+            if held == fault:
+                self.faults[index] = held.model_copy(update={"end": end})
 
     def flush_telemetry(self, wall: float) -> None:
         if not self._telemetry:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+from zenfdi.control import apply_controls
 from zenfdi.keys import Keys, check_run_id
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.process import (
@@ -29,6 +30,8 @@ def run_plant(run: str, connect: list[str], listen: list[str], mode: str = "clie
         scenario = fetch_scenario(bus, keys, wait, stop)
         node = PlantNode(bus, scenario, keys, plant_rng(scenario))
         start_sub, stop_sub = bus.subscribe(keys.start, depth=8), bus.subscribe(keys.stop, depth=8)
+        fault_sub = bus.subscribe(keys.fault_control, depth=64)
+        link_sub = None
         token = bus.declare_alive(keys.alive_plant)
         start = wait_for_start(start_sub, watch, stop, wait)
         node.publish_poses(0.0, time.time())  # the initial poses, before t = 0, for the agents' first tick
@@ -47,6 +50,7 @@ def run_plant(run: str, connect: list[str], listen: list[str], mode: str = "clie
             previous = step
             stopped_by_orchestrator(stop_sub, watch, stop, node.drops)
             drain_starts(start_sub, node.drops)
+            apply_controls(fault_sub, link_sub, node, node.drops)
         stats = node.finish(
             time.time(),
             extra={

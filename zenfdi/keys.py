@@ -79,6 +79,18 @@ class Keys:
         return f"{self.root}/@ctl/stop"
 
     @property
+    def inject(self) -> str:
+        return f"{self.root}/@ctl/inject"
+
+    @property
+    def fault_control(self) -> str:
+        return f"{self.root}/@ctl/fault"
+
+    @property
+    def link_control(self) -> str:
+        return f"{self.root}/@ctl/link"
+
+    @property
     def scenario(self) -> str:
         return f"{self.root}/@ctl/scenario"
 

@@ -233,7 +233,157 @@ class StopFault(FaultWindow):
     kind: Literal["stop"]
 
 
-Fault = Annotated[Union[AdditiveFault, StopFault], Field(discriminator="kind")]
+class RampFault(FaultWindow):
+    """Drift: ``phi(t) = rate (t - start)``, rate in m/s^2."""
+
+    kind: Literal["ramp"]
+    rate: Vector
+
+
+class IntermittentFault(FaultWindow):
+    """Additive ``vector`` during the first ``on`` s of every ``period`` s from start."""
+
+    kind: Literal["intermittent"]
+    vector: Vector
+    period: PositiveFloat
+    on: PositiveFloat
+
+    @model_validator(mode="after")
+    def _duty(self) -> "IntermittentFault":
+        if self.on >= self.period:
+            raise ValueError(f"on: expected less than period={self.period} but found {self.on}")
+        return self
+
+
+class EffectivenessFault(FaultWindow):
+    """Loss of effectiveness: the robot moves with ``factor u`` (0 <= factor < 1), i.e. ``phi = (factor - 1) u``."""
+
+    kind: Literal["effectiveness"]
+    factor: float = Field(ge=0.0, lt=1.0)
+
+
+class PoseBiasFault(FaultWindow):
+    """Measurement fault: the robot's measured pose is off by ``vector`` m."""
+
+    kind: Literal["pose_bias"]
+    vector: Vector
+
+
+class FrozenPoseFault(FaultWindow):
+    """Measurement fault: the robot's measured pose stays what it was at the fault's start."""
+
+    kind: Literal["frozen_pose"]
+
+
+class FrozenYFault(FaultWindow):
+    """Message fault: the agent keeps publishing the Y it had at the fault's start."""
+
+    kind: Literal["frozen_y"]
+
+
+class BiasedYFault(FaultWindow):
+    """Message fault: the agent adds ``vector`` m to block ``block`` (a robot) of the Y it publishes."""
+
+    kind: Literal["biased_y"]
+    vector: Vector
+    block: int
+
+
+class SilentFault(FaultWindow):
+    """Message fault: the agent stops publishing Y (it still commands its robot)."""
+
+    kind: Literal["silent"]
+
+
+Fault = Annotated[
+    Union[
+        AdditiveFault, StopFault, RampFault, IntermittentFault, EffectivenessFault,
+        PoseBiasFault, FrozenPoseFault, FrozenYFault, BiasedYFault, SilentFault,
+    ],
+    Field(discriminator="kind"),
+]
+ACTUATOR_FAULTS = ("additive", "stop", "ramp", "intermittent", "effectiveness")
+MEASUREMENT_FAULTS = ("pose_bias", "frozen_pose")
+MESSAGE_FAULTS = ("frozen_y", "biased_y", "silent")
+
+
+# --- network impairments --------------------------------------------------------------------------
+
+
+class Jitter(Strict):
+    """Random extra delay per message: ``uniform`` on [0, scale], ``exponential`` with mean scale,
+    ``normal`` |N(0, scale)| (half-normal)."""
+
+    kind: Literal["none", "uniform", "exponential", "normal"] = "none"
+    scale: NonNegativeFloat = 0.0  # s
+
+
+class BurstLoss(Strict):
+    """Gilbert-Elliott: a two-state Markov chain per link, stepped once per message."""
+
+    p_good_to_bad: float = Field(ge=0.0, le=1.0)
+    p_bad_to_good: float = Field(gt=0.0, le=1.0)
+    loss_good: float = Field(default=0.0, ge=0.0, le=1.0)
+    loss_bad: float = Field(default=1.0, ge=0.0, le=1.0)
+
+
+class LinkSettings(Strict):
+    """Impairment of one directed link j -> i, applied at the receiver i."""
+
+    delay: NonNegativeFloat = 0.0  # s, fixed
+    jitter: Jitter = Jitter()
+    loss: float = Field(default=0.0, ge=0.0, le=1.0)  # Bernoulli, per message
+    burst: BurstLoss | None = None  # Gilbert-Elliott, on top of loss
+    duplicate: float = Field(default=0.0, ge=0.0, le=1.0)  # probability a message is delivered twice
+    reorder: float = Field(default=0.0, ge=0.0, le=1.0)  # probability a message is held back...
+    reorder_delay: NonNegativeFloat = 0.05  # s ...by this much more, so that later ones overtake it
+
+    def impaired(self) -> bool:
+        return bool(self.delay or self.jitter.scale or self.loss or self.burst or self.duplicate or self.reorder)
+
+
+class LinkOverride(LinkSettings):
+    source: int = Field(alias="from")
+    target: int = Field(alias="to")
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class LinkDown(Strict):
+    source: int = Field(alias="from")
+    target: int = Field(alias="to")
+    start: NonNegativeFloat
+    end: PositiveFloat | None = None
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class Partition(Strict):
+    """Robots in different groups cannot hear each other between start and end (both ways)."""
+
+    groups: list[list[int]]
+    start: NonNegativeFloat
+    end: PositiveFloat | None = None
+
+
+class SwitchingArc(Strict):
+    """An arc [j, i] present only during the listed [start, end] windows (absent otherwise)."""
+
+    arc: tuple[int, int]
+    present: list[tuple[float, float]]
+
+
+class Network(Strict):
+    default: LinkSettings = LinkSettings()
+    links: list[LinkOverride] = []
+    down: list[LinkDown] = []
+    partitions: list[Partition] = []
+    switching: list[SwitchingArc] = []
+    neighbour_timeout: PositiveFloat | None = None  # s: leave out of r_i a Y_j older than this
+
+    def settings(self, source: int, target: int) -> LinkSettings:
+        for override in self.links:
+            if override.source == source and override.target == target:
+                return LinkSettings(**override.model_dump(exclude={"source", "target"}))
+        return self.default
 
 
 # --- thresholds and emulator ----------------------------------------------------------------------
@@ -266,6 +416,7 @@ class Scenario(Strict):
     task: Task
     faults: list[Fault] = []
     thresholds: Thresholds = Thresholds()
+    network: Network = Network()
     emulator: Emulator = Emulator()
 
     @model_validator(mode="after")
@@ -281,6 +432,24 @@ class Scenario(Strict):
         for index, fault in enumerate(self.faults):
             if not 1 <= fault.robot <= count:
                 raise ValueError(f"faults.{index}.robot: expected a robot in 1..{count} but found {fault.robot}")
+        for index, fault in enumerate(self.faults):
+            if isinstance(fault, BiasedYFault) and not 1 <= fault.block <= count:
+                raise ValueError(f"faults.{index}.block: expected a robot in 1..{count} but found {fault.block}")
+        robots = range(1, count + 1)
+        for name, entries in (("links", self.network.links), ("down", self.network.down)):
+            for index, entry in enumerate(entries):
+                if entry.source not in robots or entry.target not in robots or entry.source == entry.target:
+                    raise ValueError(f"network.{name}.{index}: expected two different robots in 1..{count} but found "
+                                     f"from {entry.source} to {entry.target}")
+        for index, partition in enumerate(self.network.partitions):
+            members = [r for group in partition.groups for r in group]
+            if len(partition.groups) < 2 or any(r not in robots for r in members) or len(set(members)) != len(members):
+                raise ValueError(f"network.partitions.{index}.groups: expected two or more disjoint groups of robots in "
+                                 f"1..{count} but found {partition.groups}")
+        for index, switching in enumerate(self.network.switching):
+            j, i = switching.arc
+            if j not in robots or i not in robots or i == j:
+                raise ValueError(f"network.switching.{index}.arc: expected two different robots in 1..{count} but found [{j}, {i}]")
         for index, (j, i) in enumerate(self.graph.arcs or []):
             if not (1 <= j <= count and 1 <= i <= count) or i == j:
                 raise ValueError(f"graph.arcs.{index}: expected two different robots in 1..{count} but found [{j}, {i}]")
@@ -303,7 +472,17 @@ class Scenario(Strict):
         return graphs.named_arcs(self.graph.kind, self.robots.count)
 
     def adjacency(self) -> np.ndarray:
+        """The base graph, which the observer's convergence (and the thresholds) are about."""
         return graphs.adjacency(self.arcs(), self.robots.count)
+
+    def listened_arcs(self) -> list[tuple[int, int]]:
+        """Base arcs plus switching ones: the y keys an agent subscribes to."""
+        arcs = list(self.arcs())
+        for switching in self.network.switching:
+            arc = tuple(switching.arc)
+            if arc not in arcs:
+                arcs.append(arc)  # type: ignore[arg-type]
+        return arcs
 
     @property
     def agent_dt(self) -> float:
@@ -351,7 +530,7 @@ class Scenario(Strict):
 # --- loading --------------------------------------------------------------------------------------
 
 
-def _describe(error: ValidationError) -> str:
+def describe_validation_error(error: ValidationError) -> str:
     first = error.errors()[0]
     location = ".".join(str(part) for part in first["loc"] if not str(part).startswith("function-after"))
     message = first["msg"].removeprefix("Value error, ")
@@ -411,7 +590,7 @@ def scenario_from_dict(data: dict[str, Any], base_dir: Path | None = None) -> Sc
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_describe(exc)) from None
+        raise ScenarioError(describe_validation_error(exc)) from None
 
 
 def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:

@@ -10,6 +10,7 @@ Receiving is pull-based so that a fixed-rate loop decides when to look: a subscr
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 
@@ -48,8 +49,12 @@ class Bus(Protocol):
         """Answer every query on ``key`` with ``payload`` from now on."""
         ...
 
-    def fetch(self, key: str, timeout: float) -> bytes | None:
-        """Query ``key`` once; the first answer, or None if nobody answered within ``timeout`` s."""
+    def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
+        """Query ``key`` once (with ``payload``); the first answer, or None if nobody answered within ``timeout`` s."""
+        ...
+
+    def answer(self, key: str, handler: "Callable[[bytes], bytes]") -> None:
+        """Answer every query on ``key`` with ``handler(query payload)`` (called on a bus thread)."""
         ...
 
     def close(self) -> None: ...

@@ -53,6 +53,7 @@ class MemoryBus:
         self._watches: list[MemoryAliveWatch] = []
         self._alive: set[str] = set()
         self._served: dict[str, bytes] = {}
+        self._handlers: dict[str, Callable[[bytes], bytes]] = {}
         self._routes: dict[str, list[MemorySubscription]] = {}  # key -> matching subscriptions
         self.published = 0
 
@@ -97,8 +98,13 @@ class MemoryBus:
     def serve(self, key: str, payload: bytes) -> None:
         self._served[key] = payload
 
-    def fetch(self, key: str, timeout: float) -> bytes | None:
+    def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
+        if key in self._handlers:
+            return self._handlers[key](payload or b"")
         return self._served.get(key)
+
+    def answer(self, key: str, handler: Callable[[bytes], bytes]) -> None:
+        self._handlers[key] = handler
 
     def close(self) -> None:
         self._subscriptions.clear()

@@ -146,11 +146,18 @@ class ZenohBus:
 
         self._queryables.append(self.session.declare_queryable(key, answer))
 
-    def fetch(self, key: str, timeout: float) -> bytes | None:
-        for reply in self.session.get(key, timeout=timeout):
+    def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
+        for reply in self.session.get(key, timeout=timeout, payload=payload):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
         return None
+
+    def answer(self, key: str, handler) -> None:
+        def on_query(query: zenoh.Query) -> None:
+            request = query.payload.to_bytes() if query.payload is not None else b""
+            query.reply(key, handler(request))
+
+        self._queryables.append(self.session.declare_queryable(key, on_query))
 
     def close(self) -> None:
         self.session.close()
