@@ -7,19 +7,9 @@ import time
 from zenfdi.agents.calibration import thresholds_for
 from zenfdi.agents.node import AgentNode
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
-from zenfdi.control import apply_controls
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id
-from zenfdi.process import (
-    FixedRate,
-    OrchestratorWatch,
-    StopFlag,
-    fetch_scenario,
-    install_stop_signals,
-    drain_starts,
-    stopped_by_orchestrator,
-    wait_for_start,
-)
+from zenfdi.process import Controls, FixedRate, OrchestratorWatch, StopFlag, fetch_scenario, fixed_rate_loop, install_stop_signals, wait_for_start
 from zenfdi.stats import percentiles
 
 
@@ -34,25 +24,13 @@ def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode:
             raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")
         table = thresholds_for(scenario, [robot - 1])
         node = AgentNode(bus, scenario, robot, table.row(robot - 1), keys)
-        start_sub, stop_sub = bus.subscribe(keys.start, depth=8), bus.subscribe(keys.stop, depth=8)
-        fault_sub = bus.subscribe(keys.fault_control, depth=64)
-        link_sub = bus.subscribe(keys.link_control, depth=256)
+        controls = Controls.declare(bus, keys, watch, stop, links=True)
         token = bus.declare_alive(keys.alive_agent(robot))  # ready: the orchestrator may start us now
-        start = wait_for_start(start_sub, watch, stop, wait)
+        start = wait_for_start(controls.start, watch, stop, wait)
         node.start_wall = start
         phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if scenario.emulator.tick_phase == "staggered" else 0.0
         rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)
-        cpu: list[float] = []
-        while not stop:
-            tick = rate.next_tick()
-            if tick is None or tick >= scenario.ticks:
-                break
-            begin = time.thread_time()
-            node.tick(tick, time.time())
-            cpu.append(time.thread_time() - begin)
-            stopped_by_orchestrator(stop_sub, watch, stop, node.drops)
-            drain_starts(start_sub, node.drops)
-            apply_controls(fault_sub, link_sub, node, node.drops)
+        cpu = fixed_rate_loop(rate, scenario.ticks, lambda tick: node.tick(tick, time.time()), lambda: controls.drain(node))
         stats = node.finish(
             time.time(),
             extra={

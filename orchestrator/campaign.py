@@ -273,28 +273,32 @@ def report(spec: CampaignSpec, runs: list[Run], rows: list[dict[str, Any]], out:
 
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
-    fields = list(spec.sweep)
+    fields = [f for f in spec.sweep if f != "thresholds.mode"]  # the mode is a facet, not an axis
     fault_robots = sorted({r["fault_robot"] for r in rows if r.get("fault_robot") is not None})
     kinds = {r["fault_robot"]: r["fault_kind"] for r in rows if r.get("fault_robot") is not None}
+    modes = sorted({r["threshold"] for r in rows})
+    axes_pairs = ([(fields[0], fields[1] if len(fields) > 1 else None)] + ([(fields[1], fields[0])] if len(fields) > 1 else [])) if fields else []
     images: list[str] = []
-    for x, series in ([(fields[0], fields[1] if len(fields) > 1 else None)] + ([(fields[1], fields[0])] if len(fields) > 1 else [])) if fields else []:
-        fig, axes = plt.subplots(2, max(1, len(fault_robots)), figsize=(5 * max(1, len(fault_robots)), 6.5), squeeze=False)
-        for col, robot in enumerate(fault_robots):
-            for row_index, (value, reducer, label) in enumerate((("detected_by_all", _rate, "detected by all observers"),
-                                                                 ("delay_median_s", _median, "median detection delay [s]"))):
-                ax = axes[row_index, col]
-                for key, points in _grouped(rows, x, series, robot, value, reducer).items():
-                    ax.plot(list(points), list(points.values()), "o-", label=f"{series.rsplit('.', 1)[-1]}={key}" if series else None)
-                ax.set_xlabel(x)
-                ax.set_ylabel(label)
-                ax.set_title(f"robot {robot} ({kinds[robot]})", fontsize=9)
-                if series:
-                    ax.legend(fontsize=7)
-        fig.tight_layout()
-        name = f"detection-vs-{x.rsplit('.', 1)[-1]}.png"
-        fig.savefig(figures / name, dpi=100)
-        plt.close(fig)
-        images.append(name)
+    for mode in modes:
+        mode_rows = [r for r in rows if r["threshold"] == mode]
+        for x, series in axes_pairs:
+            fig, axes = plt.subplots(2, max(1, len(fault_robots)), figsize=(5 * max(1, len(fault_robots)), 6.5), squeeze=False)
+            for col, robot in enumerate(fault_robots):
+                for row_index, (value, reducer, label) in enumerate((("detected_by_all", _rate, "detected by all observers"),
+                                                                     ("delay_median_s", _median, "median detection delay [s]"))):
+                    ax = axes[row_index, col]
+                    for key, points in _grouped(mode_rows, x, series, robot, value, reducer).items():
+                        ax.plot(list(points), list(points.values()), "o-", label=f"{series.rsplit('.', 1)[-1]}={key}" if series else None)
+                    ax.set_xlabel(x)
+                    ax.set_ylabel(label)
+                    ax.set_title(f"robot {robot} ({kinds[robot]}), {mode} thresholds", fontsize=9)
+                    if series:
+                        ax.legend(fontsize=7)
+            fig.tight_layout()
+            name = f"detection-vs-{x.rsplit('.', 1)[-1]}" + (f"-{mode}" if len(modes) > 1 else "") + ".png"
+            fig.savefig(figures / name, dpi=100)
+            plt.close(fig)
+            images.append(name)
     # false alarms per point
     per_point: dict[str, list[dict]] = {}
     for row in rows:
@@ -311,15 +315,19 @@ def report(spec: CampaignSpec, runs: list[Run], rows: list[dict[str, Any]], out:
     fig.savefig(figures / "false-alarms.png", dpi=100)
     plt.close(fig)
     images.append("false-alarms.png")
-    margins = margin_sweep(runs, out, spec.margins)
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot([m["margin"] for m in margins], [m["false_alarm_rate_per_robot_hour"] for m in margins], "o-", color="C3", label="false alarms / robot-hour")
-    ax.set_xlabel("threshold margin (multiplier of mu)")
-    ax.set_ylabel("false alarms per robot-hour", color="C3")
+    sweeps = {mode: margin_sweep([r for r in runs if r.scenario.thresholds.mode == mode], out, spec.margins) for mode in modes}
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
     twin = ax.twinx()
-    twin.plot([m["margin"] for m in margins], [m["detection_rate"] for m in margins], "s-", color="C0", label="detection rate")
-    twin.set_ylabel("faults detected by all observers", color="C0")
+    for index, (mode, margins) in enumerate(sweeps.items()):
+        ax.plot([m["margin"] for m in margins], [m["false_alarm_rate_per_robot_hour"] for m in margins], "o-", color=f"C{3 + index}",
+                label=f"{mode}: false alarms / robot-hour")
+        twin.plot([m["margin"] for m in margins], [m["detection_rate"] for m in margins], "s--", color=f"C{index}",
+                  label=f"{mode}: detected by all")
+    ax.set_xlabel("threshold margin (multiplier of mu)")
+    ax.set_ylabel("false alarms per robot-hour")
+    twin.set_ylabel("faults detected by all observers")
     twin.set_ylim(0, 1.05)
+    fig.legend(fontsize=7, loc="upper center")
     fig.tight_layout()
     fig.savefig(figures / "margin-sweep.png", dpi=100)
     plt.close(fig)
@@ -347,8 +355,9 @@ def report(spec: CampaignSpec, runs: list[Run], rows: list[dict[str, Any]], out:
     lines += ["", "## Threshold margin against false alarms", "",
               "The runs' traces replayed with μ scaled by each margin through the same decision rule (30) "
               "and scoring (a margin below 1 gives up the rigorous guarantee of the `exact` mode).", "",
-              "| margin | false alarms / robot-hour | faults detected by all | median delay s |", "|---|---|---|---|"]
-    lines += [f"| {m['margin']} | {m['false_alarm_rate_per_robot_hour']:.1f} | {m['detection_rate']:.2f} | {m['median_delay_s']:.2f} |" for m in margins]
+              "| thresholds | margin | false alarms / robot-hour | faults detected by all | median delay s |", "|---|---|---|---|---|"]
+    lines += [f"| {mode} | {m['margin']} | {m['false_alarm_rate_per_robot_hour']:.1f} | {m['detection_rate']:.2f} | {m['median_delay_s']:.2f} |"
+              for mode, margins in sweeps.items() for m in margins]
     lines += ["", "## Figures", ""] + [f"![{name}](figures/{name})" for name in images] + [
         "", f"Per-run results: `runs/<point>/seed-<s>/`; every run and fault as a row: `campaign.csv`.", ""]
     path = out / "report.md"

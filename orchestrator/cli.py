@@ -159,6 +159,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         spec, runs = load_campaign(Path(args.campaign))
         print(f"campaign {spec.name}: {len(runs)} runs valid")
         return 0
+    if not args.out:
+        raise RunError("--out: expected the campaign folder but found none")
     result = run_campaign(Path(args.campaign), Path(args.out), runner=args.runner, jobs=args.jobs)
     print(f"{result['runs']} runs ({result['ran']} run now), {len(result['failures'])} failed; "
           f"report in {Path(args.out) / 'report.md'}, table in {Path(args.out) / 'campaign.csv'}")
@@ -198,7 +200,7 @@ def add_process_commands(sub: argparse._SubParsersAction, scenario_args: Callabl
 
     p = sub.add_parser("campaign", help="run a grid of scenario sweeps x seeds and report")
     p.add_argument("campaign", help="campaign YAML file")
-    p.add_argument("--out", required=True, help="campaign folder (rerun to resume)")
+    p.add_argument("--out", help="campaign folder (rerun to resume); required unless --check")
     p.add_argument("--runner", choices=("emulator", "lockstep"), help="override the campaign's runner")
     p.add_argument("--jobs", type=int, default=1, help="runs at once")
     p.add_argument("--check", action="store_true", help="validate every run and exit")

@@ -12,10 +12,12 @@ import math
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from zenfdi import wire
 from zenfdi.bus import Bus
+from zenfdi.control import apply_controls
 from zenfdi.errors import RunError, WireError
 from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario, scenario_from_yaml
@@ -149,3 +151,46 @@ def stopped_by_orchestrator(stop_subscription, watch: OrchestratorWatch, stop: S
             continue
         stop.set("stop message")
     watch.check()
+
+
+def fixed_rate_loop(rate: FixedRate, last: int, step: Callable[[int], None], between: Callable[[], None]) -> list[float]:
+    """The shell loop: wait for the next deadline, ``step(tick)``, then ``between()`` (control
+    messages, stop checks), until tick ``last`` or the stop flag. Returns each step's CPU time in s."""
+    cpu: list[float] = []
+    while not rate.stop:
+        tick = rate.next_tick()
+        if tick is None or tick >= last:
+            break
+        begin = time.thread_time()
+        step(tick)
+        cpu.append(time.thread_time() - begin)
+        between()
+    return cpu
+
+
+@dataclass
+class Controls:
+    """The control subscriptions every process drains between steps."""
+
+    start: object
+    stop: object
+    fault: object
+    link: object | None
+    watch: OrchestratorWatch
+    flag: StopFlag
+
+    @classmethod
+    def declare(cls, bus: Bus, keys: Keys, watch: OrchestratorWatch, flag: StopFlag, links: bool) -> "Controls":
+        return cls(
+            start=bus.subscribe(keys.start, depth=8),
+            stop=bus.subscribe(keys.stop, depth=8),
+            fault=bus.subscribe(keys.fault_control, depth=64),
+            link=bus.subscribe(keys.link_control, depth=256) if links else None,
+            watch=watch,
+            flag=flag,
+        )
+
+    def drain(self, node) -> None:
+        stopped_by_orchestrator(self.stop, self.watch, self.flag, node.drops)
+        drain_starts(self.start, node.drops)
+        apply_controls(self.fault, self.link, node, node.drops)

@@ -1,0 +1,28 @@
+name: delay-loss
+base: ../paper-simulation.yaml
+runner: emulator
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+sweep:
+  network.default.delay:
+  - 0.0
+  - 0.05
+  - 0.2
+  network.default.loss:
+  - 0.0
+  - 0.1
+  - 0.3
+set:
+  thresholds.mode: exact
+margins:
+- 0.5
+- 0.75
+- 1.0
+- 1.25
+- 1.5
+- 2.0
+- 3.0

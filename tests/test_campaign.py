@@ -1,0 +1,65 @@
+"""Campaigns: validated before any run, resumable, with a table and a report."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+
+import yaml
+
+from tests.conftest import CONFIGS
+from zenfdi.cli import main
+
+
+def write_campaign(tmp_path, **changes) -> str:
+    spec = {
+        "name": "tiny",
+        "base": str(CONFIGS / "paper-simulation.yaml"),
+        "runner": "lockstep",
+        "seeds": [0],
+        "set": {"duration": 26.0},
+        "sweep": {"network.default.delay": [0.0, 0.1]},
+        "margins": [0.8, 1.0, 1.5],
+        **changes,
+    }
+    path = tmp_path / "campaign.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return str(path)
+
+
+def test_campaign_runs_resumes_and_reports(tmp_path, capsys):
+    campaign, out = write_campaign(tmp_path), tmp_path / "out"
+    assert main(["campaign", campaign, "--out", str(out), "--jobs", "2"]) == 0
+    assert "2 runs (2 run now), 0 failed" in capsys.readouterr().out
+    rows = list(csv.DictReader((out / "campaign.csv").open()))
+    assert {(r["network.default.delay"], r["fault_robot"]) for r in rows} == {("0.0", "3"), ("0.0", "2"), ("0.1", "3"), ("0.1", "2")}
+    delayed = [r for r in rows if r["network.default.delay"] == "0.1" and r["fault_robot"] == "3"][0]
+    assert abs(float(delayed["measured_delay_p50_s"]) - 0.1) < 1e-6
+    report = (out / "report.md").read_text()
+    assert "Threshold margin against false alarms" in report and (out / "figures" / "margin-sweep.png").exists()
+    # resumable: nothing to do again; a lost (or half-written) run is the only one run again
+    assert main(["campaign", campaign, "--out", str(out)]) == 0
+    assert "2 runs (0 run now)" in capsys.readouterr().out
+    run_folder = next((out / "runs").glob("p01-*")) / "seed-0"
+    shutil.rmtree(run_folder)
+    (run_folder.parent / ".tmp-seed-0").mkdir()
+    assert main(["campaign", campaign, "--out", str(out)]) == 0
+    assert "2 runs (1 run now)" in capsys.readouterr().out
+
+
+def test_a_sweep_of_a_field_that_does_not_exist_fails_before_any_run(tmp_path, capsys):
+    campaign = write_campaign(tmp_path, sweep={"network.default.dealy": [0.0, 0.1]})
+    assert main(["campaign", campaign, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "network.default.dealy" in err, err
+    assert not (tmp_path / "out" / "runs").exists()
+
+
+def test_a_bad_value_or_campaign_key_names_the_field(tmp_path, capsys):
+    assert main(["campaign", write_campaign(tmp_path, sweep={"network.default.loss": [0.1, 1.5]}), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "network.default.loss" in err and "loss=1.5" in err, err
+    assert main(["campaign", write_campaign(tmp_path, seeds=[]), "--out", str(tmp_path / "o")]) == 2
+    assert "seeds" in capsys.readouterr().err
+    assert main(["campaign", write_campaign(tmp_path, colour="red"), "--out", str(tmp_path / "o")]) == 2
+    assert "colour" in capsys.readouterr().err
