@@ -9,7 +9,7 @@ from zenfdi.agents.node import AgentNode
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id
-from zenfdi.process import Controls, FixedRate, OrchestratorWatch, StopFlag, fetch_scenario, fixed_rate_loop, install_stop_signals, wait_for_start
+from zenfdi.process import Controls, FixedRate, OrchestratorWatch, StopFlag, fetch_scenario, fixed_rate_loop, install_stop_signals
 from zenfdi.stats import percentiles
 
 
@@ -24,9 +24,9 @@ def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode:
             raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")
         table = thresholds_for(scenario, [robot - 1])
         node = AgentNode(bus, scenario, robot, table.row(robot - 1), keys)
-        controls = Controls.declare(bus, keys, watch, stop, links=True)
+        controls = Controls(bus, keys, watch, stop)
         token = bus.declare_alive(keys.alive_agent(robot))  # ready: the orchestrator may start us now
-        start = wait_for_start(controls.start, watch, stop, wait)
+        start = controls.wait_for_start(wait)
         node.start_wall = start
         phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if scenario.emulator.tick_phase == "staggered" else 0.0
         rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)

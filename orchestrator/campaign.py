@@ -316,7 +316,7 @@ def report(spec: CampaignSpec, runs: list[Run], rows: list[dict[str, Any]], out:
     plt.close(fig)
     images.append("false-alarms.png")
     sweeps = {mode: margin_sweep([r for r in runs if r.scenario.thresholds.mode == mode], out, spec.margins) for mode in modes}
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
     twin = ax.twinx()
     for index, (mode, margins) in enumerate(sweeps.items()):
         ax.plot([m["margin"] for m in margins], [m["false_alarm_rate_per_robot_hour"] for m in margins], "o-", color=f"C{3 + index}",
@@ -324,11 +324,13 @@ def report(spec: CampaignSpec, runs: list[Run], rows: list[dict[str, Any]], out:
         twin.plot([m["margin"] for m in margins], [m["detection_rate"] for m in margins], "s--", color=f"C{index}",
                   label=f"{mode}: detected by all")
     ax.set_xlabel("threshold margin (multiplier of mu)")
-    ax.set_ylabel("false alarms per robot-hour")
-    twin.set_ylabel("faults detected by all observers")
+    ax.set_ylabel("false alarms per robot-hour (o, solid)")
+    ax.set_yscale("symlog", linthresh=1.0)
+    twin.set_ylabel("faults detected by all observers (s, dashed)")
     twin.set_ylim(0, 1.05)
-    fig.legend(fontsize=7, loc="upper center")
     fig.tight_layout()
+    fig.legend(fontsize=7, loc="lower center", ncol=2)
+    fig.subplots_adjust(bottom=0.38)
     fig.savefig(figures / "margin-sweep.png", dpi=100)
     plt.close(fig)
     images.append("margin-sweep.png")

@@ -7,7 +7,7 @@ import time
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.keys import Keys, check_run_id
 from zenfdi.plant.node import PlantNode, plant_rng
-from zenfdi.process import Controls, FixedRate, OrchestratorWatch, StopFlag, fetch_scenario, fixed_rate_loop, install_stop_signals, wait_for_start
+from zenfdi.process import Controls, FixedRate, OrchestratorWatch, StopFlag, fetch_scenario, fixed_rate_loop, install_stop_signals
 from zenfdi.stats import percentiles
 
 
@@ -19,9 +19,9 @@ def run_plant(run: str, connect: list[str], listen: list[str], mode: str = "clie
         watch = OrchestratorWatch(bus, keys, stop)
         scenario = fetch_scenario(bus, keys, wait, stop)
         node = PlantNode(bus, scenario, keys, plant_rng(scenario))
-        controls = Controls.declare(bus, keys, watch, stop, links=False)
+        controls = Controls(bus, keys, watch, stop)
         token = bus.declare_alive(keys.alive_plant)
-        start = wait_for_start(controls.start, watch, stop, wait)
+        start = controls.wait_for_start(wait)
         node.publish_poses(0.0, time.time())  # the initial poses, before t = 0, for the agents' first tick
         # step m integrates [t_m, t_m+1]; it runs at the deadline t_m+1, so its pose is current when sent
         rate = FixedRate(start=start + scenario.plant_dt, period=scenario.plant_dt, stop=stop)

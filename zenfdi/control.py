@@ -36,25 +36,24 @@ def link_message(source: int, target: int, settings: LinkSettings) -> bytes:
     return wire.pack_control("link", source=source, target=target, settings=settings.model_dump(mode="json"))
 
 
-def apply_controls(fault_subscription, link_subscription, node, drops) -> None:
-    """Drain both control subscriptions into ``node`` (add_fault / end_fault / change_link); junk is counted."""
-    for _key, payload, _ in fault_subscription.drain():
-        try:
-            body = wire.unpack_control(payload, "fault")
-            fault = parse_fault(body.get("fault"))
-            if body.get("action") == "add":
-                node.add_fault(fault)
-            elif body.get("action") == "end" and isinstance(body.get("end"), (int, float)):
-                node.end_fault(fault, float(body["end"]))
-            else:
-                raise WireError(f"action: expected add or end (with a time) but found {body.get('action')!r}")
-        except WireError as exc:
-            drops.drop("control", str(exc))
-    for _key, payload, _ in (link_subscription.drain() if link_subscription is not None else []):
-        try:
-            body = wire.unpack_control(payload, "link")
-            settings = parse_link(body.get("settings"))
-            if body.get("target") == getattr(node, "robot", None) and isinstance(body.get("source"), int):
-                node.change_link(body["source"], settings)
-        except WireError as exc:
-            drops.drop("control", str(exc))
+def apply_control(kind: str, payload: bytes, node) -> None:
+    """Apply one ``fault`` or ``link`` control message to ``node`` (add_fault / end_fault / change_link).
+
+    Raises :class:`WireError` for a message that does not decode or validate.
+    """
+    if kind == "fault":
+        body = wire.unpack_control(payload, "fault")
+        fault = parse_fault(body.get("fault"))
+        if body.get("action") == "add":
+            node.add_fault(fault)
+        elif body.get("action") == "end" and isinstance(body.get("end"), (int, float)):
+            node.end_fault(fault, float(body["end"]))
+        else:
+            raise WireError(f"action: expected add or end (with a time) but found {body.get('action')!r}")
+    elif kind == "link":
+        body = wire.unpack_control(payload, "link")
+        settings = parse_link(body.get("settings"))
+        if not isinstance(body.get("source"), int) or not isinstance(body.get("target"), int):
+            raise WireError(f"link: expected integer source and target but found {body.get('source')!r}, {body.get('target')!r}")
+        if body["target"] == getattr(node, "robot", None):  # only the receiver of the link applies it
+            node.change_link(body["source"], settings)

@@ -79,6 +79,11 @@ class Keys:
         return f"{self.root}/@ctl/stop"
 
     @property
+    def controls(self) -> str:
+        """Every control key a process listens to (start, stop, fault, link), in one subscription."""
+        return f"{self.root}/@ctl/*"
+
+    @property
     def inject(self) -> str:
         return f"{self.root}/@ctl/inject"
 

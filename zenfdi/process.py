@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 from zenfdi import wire
 from zenfdi.bus import Bus
-from zenfdi.control import apply_controls
+from zenfdi.control import apply_control
 from zenfdi.errors import RunError, WireError
 from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario, scenario_from_yaml
@@ -113,46 +113,6 @@ class OrchestratorWatch:
                 self._stop.set("orchestrator gone")
 
 
-def drain_starts(start_subscription, drops: DropCounter) -> None:
-    """After the start, further start messages (repeats, or junk) are only counted when malformed."""
-    for _key, payload, _ in start_subscription.drain():
-        try:
-            wire.unpack_control(payload, "start")
-        except WireError as exc:
-            drops.drop("control", str(exc))
-
-
-def wait_for_start(bus_start_subscription, watch: OrchestratorWatch, stop: StopFlag, wait: float) -> float:
-    """Block until the start message; returns the wall time of t = 0."""
-    deadline = time.monotonic() + wait
-    while not stop:
-        for _key, payload, _ in bus_start_subscription.drain():
-            try:
-                body = wire.unpack_control(payload, "start")
-                start = float(body["start_wall"])
-            except (WireError, KeyError, TypeError, ValueError):
-                continue  # a malformed start is ignored; the orchestrator repeats it
-            if math.isfinite(start):
-                return start
-        watch.check()
-        if time.monotonic() >= deadline:
-            raise RunError(f"no start message within {wait:.0f} s")
-        stop.wait(0.01)
-    raise RunError(f"stopped ({stop.reason}) before the start")
-
-
-def stopped_by_orchestrator(stop_subscription, watch: OrchestratorWatch, stop: StopFlag, drops: DropCounter) -> None:
-    """Set ``stop`` on a stop message or when the orchestrator is gone; count malformed control messages."""
-    for _key, payload, _ in stop_subscription.drain():
-        try:
-            wire.unpack_control(payload, "stop")
-        except WireError as exc:
-            drops.drop("control", str(exc))
-            continue
-        stop.set("stop message")
-    watch.check()
-
-
 def fixed_rate_loop(rate: FixedRate, last: int, step: Callable[[int], None], between: Callable[[], None]) -> list[float]:
     """The shell loop: wait for the next deadline, ``step(tick)``, then ``between()`` (control
     messages, stop checks), until tick ``last`` or the stop flag. Returns each step's CPU time in s."""
@@ -168,29 +128,56 @@ def fixed_rate_loop(rate: FixedRate, last: int, step: Callable[[int], None], bet
     return cpu
 
 
-@dataclass
 class Controls:
-    """The control subscriptions every process drains between steps."""
+    """One subscription to every control key of the run (start, stop, fault, link): fewer callback
+    threads per process, which matters with 51 processes on 2 cores. Junk is counted, never fatal."""
 
-    start: object
-    stop: object
-    fault: object
-    link: object | None
-    watch: OrchestratorWatch
-    flag: StopFlag
+    def __init__(self, bus: Bus, keys: Keys, watch: OrchestratorWatch, flag: StopFlag) -> None:
+        self.keys, self.watch, self.flag = keys, watch, flag
+        self._subscription = bus.subscribe(keys.controls, depth=512)
+        self._early: list[tuple[str, bytes]] = []  # fault/link messages that came before the start
+        self.early_drops = DropCounter()
 
-    @classmethod
-    def declare(cls, bus: Bus, keys: Keys, watch: OrchestratorWatch, flag: StopFlag, links: bool) -> "Controls":
-        return cls(
-            start=bus.subscribe(keys.start, depth=8),
-            stop=bus.subscribe(keys.stop, depth=8),
-            fault=bus.subscribe(keys.fault_control, depth=64),
-            link=bus.subscribe(keys.link_control, depth=256) if links else None,
-            watch=watch,
-            flag=flag,
-        )
+    def wait_for_start(self, wait: float) -> float:
+        """Block until the start message; returns the wall time of t = 0."""
+        deadline = time.monotonic() + wait
+        while not self.flag:
+            for key, payload, _ in self._subscription.drain():
+                if key != self.keys.start:
+                    self._early.append((key, payload))
+                    continue
+                try:
+                    start = float(wire.unpack_control(payload, "start")["start_wall"])
+                except (WireError, KeyError, TypeError, ValueError) as exc:
+                    self.early_drops.drop("control", str(exc))  # the orchestrator repeats the start
+                    continue
+                if math.isfinite(start):
+                    return start
+            self.watch.check()
+            if time.monotonic() >= deadline:
+                raise RunError(f"no start message within {wait:.0f} s")
+            self.flag.wait(0.01)
+        raise RunError(f"stopped ({self.flag.reason}) before the start")
 
     def drain(self, node) -> None:
-        stopped_by_orchestrator(self.stop, self.watch, self.flag, node.drops)
-        drain_starts(self.start, node.drops)
-        apply_controls(self.fault, self.link, node, node.drops)
+        """Between steps: stop on a stop message or when the orchestrator is gone; apply faults and
+        link changes to ``node``; count malformed control messages in ``node.drops``."""
+        if self.early_drops.total:
+            for kind, count in self.early_drops.counts.items():
+                node.drops.counts[kind] += count
+            self.early_drops = DropCounter()
+        samples = self._early + [(k, p) for k, p, _ in self._subscription.drain()]
+        self._early = []
+        for key, payload in samples:
+            kind = key.rsplit("/", 1)[-1]
+            try:
+                if kind == "stop":
+                    wire.unpack_control(payload, "stop")
+                    self.flag.set("stop message")
+                elif kind == "start":
+                    wire.unpack_control(payload, "start")  # a repeat: only checked
+                elif kind in ("fault", "link"):
+                    apply_control(kind, payload, node)
+            except WireError as exc:
+                node.drops.drop("control", str(exc))
+        self.watch.check()
