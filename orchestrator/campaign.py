@@ -361,7 +361,7 @@ def report(spec: CampaignSpec, runs: list[Run], rows: list[dict[str, Any]], out:
     lines += [f"| {mode} | {m['margin']} | {m['false_alarm_rate_per_robot_hour']:.1f} | {m['detection_rate']:.2f} | {m['median_delay_s']:.2f} |"
               for mode, margins in sweeps.items() for m in margins]
     lines += ["", "## Figures", ""] + [f"![{name}](figures/{name})" for name in images] + [
-        "", f"Per-run results: `runs/<point>/seed-<s>/`; every run and fault as a row: `campaign.csv`.", ""]
+        "", "Per-run results: `runs/<point>/seed-<s>/`; every run and fault as a row: `campaign.csv`.", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path

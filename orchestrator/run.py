@@ -19,7 +19,6 @@ from typing import Any
 import threading
 from collections import deque
 
-import yaml
 
 from zenfdi import wire
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
@@ -31,7 +30,6 @@ from zenfdi.orchestrator.children import Children
 from zenfdi.orchestrator.recorder import Recorder
 from zenfdi.process import StopFlag, install_stop_signals
 from zenfdi.scenario import Scenario, scenario_to_yaml
-from zenfdi.stats import percentiles
 
 CHECKPOINT_EVERY = 10.0  # s between trace checkpoints on disk
 POLL_PERIOD = 0.02  # s

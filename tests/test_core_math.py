@@ -68,7 +68,7 @@ def test_lyapunov_constants_bound_the_matrix_exponential():
 
 
 def test_exact_terms_match_a_direct_evaluation():
-    lap = laplacian(adjacency(named_arcs("arcs", 5) if False else [(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)], 5))
+    lap = laplacian(adjacency([(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)], 5))  # the paper-simulation graph
     terms = th.exact_terms(lap, 2.0, 0.02, 501, range(5), substeps=20)
     grounded = th.grounded_laplacians(lap)
     for k in (0, 2):

@@ -54,11 +54,6 @@ def laplacian(adjacency_matrix: np.ndarray) -> np.ndarray:
     return np.diag(adjacency_matrix.sum(axis=1)) - adjacency_matrix
 
 
-def in_neighbours(adjacency_matrix: np.ndarray, robot: int) -> list[int]:
-    """0-based in-neighbours of 0-based ``robot``: the robots it receives from."""
-    return [int(j) for j in np.flatnonzero(adjacency_matrix[robot])]
-
-
 def _reached(adjacency_matrix: np.ndarray, start: int, forward: bool) -> set[int]:
     # forward: follow arcs j -> i (who hears start); backward: who start hears, transitively
     links = adjacency_matrix.T if forward else adjacency_matrix
