@@ -24,6 +24,7 @@ from zenfdi import wire
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys, robot_of
+from zenfdi.network import cut_windows
 from zenfdi.scenario import Scenario, scenario_to_yaml
 from zenfdi.stats import DropCounter
 
@@ -215,7 +216,10 @@ def network_figures(scenario: Scenario, agent_stats: dict[int, dict[str, Any]]) 
         offered = receiver.get("offered")
         dropped = (receiver.get("dropped_cut") or 0) + (receiver.get("dropped_loss") or 0)
         links[f"{j}->{i}"] = {
-            "configured": scenario.network.settings(j, i).model_dump(mode="json"),
+            "configured": {
+                **scenario.network.settings(j, i).model_dump(mode="json"),
+                "cut_windows": [[a, None if b == float("inf") else b] for a, b in cut_windows(scenario.network, j, i)],
+            },
             "sent": agent_stats.get(j, {}).get("published"),
             "offered": offered,
             "dropped": dropped,

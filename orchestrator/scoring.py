@@ -118,6 +118,8 @@ def score(
         "false_alarms": false_alarms,
         "false_alarm_rate_per_robot_hour": len(false_alarms) / robot_hours if robot_hours else 0.0,
         "false_alarms_while_impaired": sum(a["network_impaired"] for a in false_alarms),
+        "alarms_raised": sum(1 for e in events if e["raised"]),
+        "alarms_raised_while_impaired": sum(1 for e in events if e["raised"] and impaired(e["t"])),
         "missed_detections": missed,
     }
 

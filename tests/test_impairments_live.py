@@ -31,6 +31,7 @@ def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path,
     delayed = links["2->3"]
     assert 0.099 <= delayed["delay_s"]["p50"] <= 0.11, delayed["delay_s"]
     assert 0.1 <= delayed["age_s"]["p50"] <= 0.1 + 0.02 + 0.01, delayed["age_s"]  # + up to one period
+    assert links["3->4"]["configured"]["cut_windows"] == [[3.0, 6.0]] and links["1->2"]["configured"]["cut_windows"] == []
     for name in ("3->4", "5->1", "4->2"):  # cut both ways for 3 s = 150 messages, then healed
         assert 140 <= links[name]["dropped_cut"] <= 160, (name, links[name])
         assert links[name]["delivered"] >= links[name]["offered"] - 160 - 2, (name, links[name])

@@ -34,3 +34,12 @@ def test_alarm_still_up_at_the_end_never_clears():
     faults = [{"robot": 1, "kind": "stop", "start": 1.0, "end": 2.0}]
     result = score(faults, [event(1.5, 1, 1, True)], count=1, duration=10.0)
     assert result["faults"][0]["cleared_by"] == {"1": None}
+
+
+def test_alarms_are_marked_when_the_network_was_impaired():
+    faults = [{"robot": 1, "kind": "stop", "start": 10.0, "end": None}]
+    events = [event(5.0, 1, 2, True), event(12.0, 2, 1, True), event(30.0, 3, 2, True)]
+    result = score(faults, events, count=3, duration=40.0, impaired=lambda t: 4.0 <= t < 20.0)
+    assert [a["network_impaired"] for a in result["false_alarms"]] == [True, False]
+    assert result["faults"][0]["network_impaired_at_detection"] is True
+    assert (result["alarms_raised"], result["alarms_raised_while_impaired"], result["false_alarms_while_impaired"]) == (3, 2, 1)
