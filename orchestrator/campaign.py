@@ -13,6 +13,7 @@ import itertools
 import json
 import os
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -26,8 +27,12 @@ import numpy as np
 import yaml
 from pydantic import Field, ValidationError
 
-from zenfdi.errors import ScenarioError
+from zenfdi.errors import ScenarioError, ZenfdiError
 from zenfdi.scenario import Scenario, Strict, describe_validation_error, read_yaml, scenario_from_dict, set_dotted
+
+
+class CampaignInterrupted(ZenfdiError):
+    """Ctrl-C during a campaign: finished runs are kept."""
 
 
 class CampaignSpec(Strict):
@@ -89,8 +94,15 @@ def run_dir(out: Path, run: Run) -> Path:
     return out / "runs" / run.name / f"seed-{run.seed}"
 
 
+_running: set[subprocess.Popen] = set()  # runs in flight, to be interrupted with the campaign
+_running_lock = threading.Lock()
+_interrupted = threading.Event()
+
+
 def execute(run: Run, out: Path, runner: str) -> tuple[Run, str | None]:
     """One run in a subprocess, into a temporary folder renamed when it has finished."""
+    if _interrupted.is_set():
+        return run, None
     final = run_dir(out, run)
     temporary = final.parent / f".tmp-seed-{run.seed}"
     shutil.rmtree(temporary, ignore_errors=True)
@@ -98,13 +110,22 @@ def execute(run: Run, out: Path, runner: str) -> tuple[Run, str | None]:
     source = temporary / "input.yaml"
     source.write_text(yaml.safe_dump(run.scenario.model_dump(mode="json"), sort_keys=False))
     command = "run" if runner == "emulator" else "simulate"
-    done = subprocess.run(
+    process = subprocess.Popen(
         [sys.executable, "-m", "zenfdi", command, str(source), "--out", str(temporary), "--no-figures"],
-        stdin=subprocess.DEVNULL, capture_output=True, text=True,
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    if done.returncode != 0 or not (temporary / "summary.json").exists():
-        lines = (done.stderr or done.stdout).strip().splitlines()
-        return run, f"{run.name} seed {run.seed}: exit {done.returncode}: {lines[-1] if lines else 'no output'}"
+    with _running_lock:
+        _running.add(process)
+    try:
+        stdout, stderr = process.communicate()
+    finally:
+        with _running_lock:
+            _running.discard(process)
+    if _interrupted.is_set():
+        return run, None  # left in its temporary folder: the next campaign run does it again
+    if process.returncode != 0 or not (temporary / "summary.json").exists():
+        lines = (stderr or stdout).strip().splitlines()
+        return run, f"{run.name} seed {run.seed}: exit {process.returncode}: {lines[-1] if lines else 'no output'}"
     source.unlink()
     os.replace(temporary, final)
     return run, None
@@ -121,16 +142,28 @@ def run_campaign(path: Path, out: Path, runner: str | None = None, jobs: int = 1
         from tqdm import tqdm
 
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=spec.name, unit="run", disable=not progress)
-        lock = threading.Lock()
-        with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        _interrupted.clear()
+        pool = ThreadPoolExecutor(max_workers=max(1, jobs))
+        try:
             futures = [pool.submit(execute, r, out, runner) for r in todo]
             for future in as_completed(futures):
                 _, error = future.result()
-                with lock:
-                    if error:
-                        failures.append(error)
-                        bar.write(f"failed: {error}")
-                    bar.update(1)
+                if error:
+                    failures.append(error)
+                    bar.write(f"failed: {error}")
+                bar.update(1)
+        except KeyboardInterrupt:
+            # stop queued runs and the ones in flight; what finished stays, the rest is redone on resume
+            _interrupted.set()
+            pool.shutdown(wait=False, cancel_futures=True)
+            with _running_lock:
+                for process in _running:
+                    process.send_signal(signal.SIGINT)
+            pool.shutdown(wait=True)
+            bar.close()
+            done = sum((run_dir(out, r) / "summary.json").exists() for r in runs)
+            raise CampaignInterrupted(f"interrupted: {done} of {len(runs)} runs are finished and kept; rerun the same command to resume")
+        pool.shutdown(wait=True)
         bar.close()
     rows = table_rows(spec, runs, out)
     write_csv(rows, out / "campaign.csv")

@@ -151,7 +151,7 @@ def cmd_compose(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from zenfdi.orchestrator.campaign import load_campaign, run_campaign
+    from zenfdi.orchestrator.campaign import CampaignInterrupted, load_campaign, run_campaign
 
     if args.jobs < 1:
         raise RunError(f"--jobs: expected at least 1 but found {args.jobs}")
@@ -161,7 +161,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         return 0
     if not args.out:
         raise RunError("--out: expected the campaign folder but found none")
-    result = run_campaign(Path(args.campaign), Path(args.out), runner=args.runner, jobs=args.jobs)
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops a campaign like Ctrl-C
+    try:
+        result = run_campaign(Path(args.campaign), Path(args.out), runner=args.runner, jobs=args.jobs)
+    except CampaignInterrupted as exc:
+        print(f"zenfdi campaign: {exc}", file=sys.stderr)
+        return 130
     print(f"{result['runs']} runs ({result['ran']} run now), {len(result['failures'])} failed; "
           f"report in {Path(args.out) / 'report.md'}, table in {Path(args.out) / 'campaign.csv'}")
     return 1 if result["failures"] else 0
