@@ -1,4 +1,4 @@
-"""CLI commands of the emulator's processes: run, agent, plant, router, compose."""
+"""CLI commands of the emulator and campaigns: run, agent, plant, router, inject, campaign, compose."""
 
 from __future__ import annotations
 
