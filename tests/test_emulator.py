@@ -76,6 +76,20 @@ def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path
     assert {"what": "command_timeout", "robot": 3} in [{k: e[k] for k in ("what", "robot")} for e in summary["plant_events"]]
 
 
+def test_losing_an_agent_ends_the_run_when_the_scenario_says_so(tmp_path, processes):
+    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--set", "duration=60", "--set", "faults=[]",
+                 "--set", "emulator.on_agent_loss=stop", registry=processes)
+    pids = run.child_pids()
+    start = started_at(run)
+    assert wait_until(lambda: time.time() > start + 1.0, 30)
+    os.kill(pids["agent-2"], signal.SIGKILL)
+    assert run.wait(timeout=30) == 0
+    summary = summary_of(tmp_path)
+    assert summary["interrupted"] == "agent 2 lost"
+    assert summary["recorded_until"] < 10.0 and [e["robot"] for e in summary["lost_agents"]] == [2]
+    assert wait_until(lambda: not any(pid_alive(p) for p in pids.values()), 5.0)
+
+
 def test_ctrl_c_stops_every_child_within_5_s_and_leaves_valid_results(tmp_path, processes):
     run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--set", "duration=60", registry=processes)
     pids = run.child_pids()
