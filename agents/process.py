@@ -24,13 +24,13 @@ def run_agent(robot: int, run: str, connect: list[str], listen: list[str], mode:
             raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")
         table = thresholds_for(scenario, [robot - 1])
         node = AgentNode(bus, scenario, robot, table.row(robot - 1), keys)
-        controls = Controls(bus, keys, watch, stop)
+        controls = Controls(bus, keys, watch, stop, node)
         token = bus.declare_alive(keys.alive_agent(robot))  # ready: the orchestrator may start us now
         start = controls.wait_for_start(wait)
         node.start_wall = start
         phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if scenario.emulator.tick_phase == "staggered" else 0.0
         rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)
-        cpu = fixed_rate_loop(rate, scenario.ticks, lambda tick: node.tick(tick, time.time()), lambda: controls.drain(node))
+        cpu = fixed_rate_loop(rate, scenario.ticks, lambda tick: node.tick(tick, time.time()), controls.drain)
         stats = node.finish(
             time.time(),
             extra={

@@ -82,11 +82,6 @@ def compile_centroid(spec: Centroid) -> Callable[[float], tuple[np.ndarray, np.n
     raise TypeError(f"unknown centroid kind {spec!r}")
 
 
-def centroid_reference(task: Task, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """Desired centroid (2,) m and its velocity (2,) m/s at time t."""
-    return compile_centroid(task.centroid)(t)
-
-
 def _trapezoid_profile(t: float, duration: float, ramp: float) -> tuple[float, float]:
     """Fraction of the path done (0..1) and its rate (1/s) for a trapezoidal speed profile."""
     if t <= 0:

@@ -122,7 +122,8 @@ class Orchestrator:
 
     def _run(self, bus: ZenohBus, started: float) -> dict[str, Any]:
         scenario, keys = self.scenario, self.keys
-        bus.serve(keys.scenario, wire.pack_control("scenario", yaml=scenario_to_yaml(scenario)))
+        served = wire.pack_control("scenario", yaml=scenario_to_yaml(scenario))
+        bus.answer(keys.scenario, lambda _request: served)
         bus.answer(keys.inject, self._inject)
         token = bus.declare_alive(keys.alive_orchestrator)
         recorder = Recorder(bus, scenario, keys, self.out)

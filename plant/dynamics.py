@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from zenfdi.scenario import (
-    ACTUATOR_FAULTS,
     AdditiveFault,
     EffectivenessFault,
     Fault,
@@ -65,9 +64,6 @@ def faulty_input(commands: np.ndarray, faults: Sequence[Fault], t: float) -> np.
             applied[row] *= fault.factor
     return applied
 
-
-def is_actuator_fault(fault: Fault) -> bool:
-    return fault.kind in ACTUATOR_FAULTS
 
 
 def single_integrator_step(state: PlantState, velocity: np.ndarray, dt: float) -> PlantState:

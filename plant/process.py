@@ -19,7 +19,7 @@ def run_plant(run: str, connect: list[str], listen: list[str], mode: str = "clie
         watch = OrchestratorWatch(bus, keys, stop)
         scenario = fetch_scenario(bus, keys, wait, stop)
         node = PlantNode(bus, scenario, keys, plant_rng(scenario))
-        controls = Controls(bus, keys, watch, stop)
+        controls = Controls(bus, keys, watch, stop, node)
         token = bus.declare_alive(keys.alive_plant)
         start = controls.wait_for_start(wait)
         node.publish_poses(0.0, time.time())  # the initial poses, before t = 0, for the agents' first tick
@@ -31,7 +31,7 @@ def run_plant(run: str, connect: list[str], listen: list[str], mode: str = "clie
             node.step(done[0] + 1, time.time(), dt=(m - done[0]) * scenario.plant_dt)
             done[0] = m
 
-        cpu = fixed_rate_loop(rate, int(round(scenario.duration / scenario.plant_dt)), step, lambda: controls.drain(node))
+        cpu = fixed_rate_loop(rate, int(round(scenario.duration / scenario.plant_dt)), step, controls.drain)
         stats = node.finish(
             time.time(),
             extra={

@@ -22,17 +22,17 @@ def named_arcs(kind: str, count: int) -> list[tuple[int, int]]:
         return [(i - 1 if i > 1 else count, i) for i in robots]
     if kind == "ring":
         arcs = [(i, i % count + 1) for i in robots]
-        return _both_ways(arcs)
+        return both_ways(arcs)
     if kind == "complete":
         return [(j, i) for i in robots for j in robots if i != j]
     if kind == "line":
-        return _both_ways([(i, i + 1) for i in range(1, count)])
+        return both_ways([(i, i + 1) for i in range(1, count)])
     if kind == "star":
-        return _both_ways([(1, i) for i in range(2, count + 1)])
+        return both_ways([(1, i) for i in range(2, count + 1)])
     raise ScenarioError(f"graph.kind: expected one of {', '.join(GRAPH_KINDS)} but found {kind!r}")
 
 
-def _both_ways(arcs: Iterable[tuple[int, int]]) -> list[tuple[int, int]]:
+def both_ways(arcs: Iterable[tuple[int, int]]) -> list[tuple[int, int]]:
     out: list[tuple[int, int]] = []
     for j, i in arcs:
         for arc in ((j, i), (i, j)):

@@ -62,9 +62,10 @@ class LinkModel:
     def for_link(cls, network: Network, seed: int, source: int, target: int) -> "LinkModel":
         return cls(source, target, network.settings(source, target), cut_windows(network, source, target), link_rng(seed, source, target))
 
-    @property
-    def ideal(self) -> bool:
-        return not self.cuts and not self.settings.impaired()
+    ideal: bool = field(init=False)  # no cuts and no impairment: offer() skips every draw
+
+    def __post_init__(self) -> None:
+        self.ideal = not self.cuts and not self.settings.impaired()
 
     def connected(self, t: float) -> bool:
         return not any(a <= t < b for a, b in self.cuts)
@@ -120,3 +121,4 @@ class LinkModel:
     def change(self, settings: LinkSettings) -> None:
         """A runtime link change: new settings from now on (messages in flight keep theirs)."""
         self.settings = settings
+        self.ideal = not self.cuts and not settings.impaired()

@@ -21,7 +21,6 @@ from zenfdi.control import apply_control
 from zenfdi.errors import RunError, WireError
 from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario, scenario_from_yaml
-from zenfdi.stats import DropCounter
 
 
 class StopFlag:
@@ -132,11 +131,10 @@ class Controls:
     """One subscription to every control key of the run (start, stop, fault, link): fewer callback
     threads per process, which matters with 51 processes on 2 cores. Junk is counted, never fatal."""
 
-    def __init__(self, bus: Bus, keys: Keys, watch: OrchestratorWatch, flag: StopFlag) -> None:
-        self.keys, self.watch, self.flag = keys, watch, flag
+    def __init__(self, bus: Bus, keys: Keys, watch: OrchestratorWatch, flag: StopFlag, node) -> None:
+        self.keys, self.watch, self.flag, self.node = keys, watch, flag, node
         self._subscription = bus.subscribe(keys.controls, depth=512)
         self._early: list[tuple[str, bytes]] = []  # fault/link messages that came before the start
-        self.early_drops = DropCounter()
 
     def wait_for_start(self, wait: float) -> float:
         """Block until the start message; returns the wall time of t = 0."""
@@ -149,7 +147,7 @@ class Controls:
                 try:
                     start = float(wire.unpack_control(payload, "start")["start_wall"])
                 except (WireError, KeyError, TypeError, ValueError) as exc:
-                    self.early_drops.drop("control", str(exc))  # the orchestrator repeats the start
+                    self.node.drops.drop("control", str(exc))  # the orchestrator repeats the start
                     continue
                 if math.isfinite(start):
                     return start
@@ -159,13 +157,10 @@ class Controls:
             self.flag.wait(0.01)
         raise RunError(f"stopped ({self.flag.reason}) before the start")
 
-    def drain(self, node) -> None:
+    def drain(self) -> None:
         """Between steps: stop on a stop message or when the orchestrator is gone; apply faults and
-        link changes to ``node``; count malformed control messages in ``node.drops``."""
-        if self.early_drops.total:
-            for kind, count in self.early_drops.counts.items():
-                node.drops.counts[kind] += count
-            self.early_drops = DropCounter()
+        link changes to the node; count malformed control messages in ``node.drops``."""
+        node = self.node
         samples = self._early + [(k, p) for k, p, _ in self._subscription.drain()]
         self._early = []
         for key, payload in samples:

@@ -468,7 +468,7 @@ class Scenario(Strict):
     def arcs(self) -> list[tuple[int, int]]:
         if self.graph.kind == "arcs":
             arcs = [tuple(a) for a in self.graph.arcs or []]
-            return graphs._both_ways(arcs) if self.graph.undirected else arcs  # type: ignore[arg-type]
+            return graphs.both_ways(arcs) if self.graph.undirected else arcs  # type: ignore[arg-type]
         return graphs.named_arcs(self.graph.kind, self.robots.count)
 
     def adjacency(self) -> np.ndarray:

@@ -65,7 +65,8 @@ def array_field(body: dict[str, Any], name: str, shape: tuple[int, ...]) -> np.n
 
 def plain_field(body: dict[str, Any], name: str, kind: type | tuple[type, ...]) -> Any:
     value = body.get(name)
-    if not isinstance(value, kind) or isinstance(value, bool) and kind in (int, float, (int, float)):
+    wants_bool = kind is bool or (isinstance(kind, tuple) and bool in kind)
+    if not isinstance(value, kind) or (isinstance(value, bool) and not wants_bool):  # bool is an int in Python
         names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
         raise WireError(f"{name}: expected {names} but found {value!r}")
     if isinstance(value, float) and not math.isfinite(value):

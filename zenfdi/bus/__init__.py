@@ -45,10 +45,6 @@ class Bus(Protocol):
 
     def watch_alive(self, key_expr: str) -> AliveWatch: ...
 
-    def serve(self, key: str, payload: bytes) -> None:
-        """Answer every query on ``key`` with ``payload`` from now on."""
-        ...
-
     def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
         """Query ``key`` once (with ``payload``); the first answer, or None if nobody answered within ``timeout`` s."""
         ...

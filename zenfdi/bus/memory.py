@@ -52,7 +52,6 @@ class MemoryBus:
         self._subscriptions: list[MemorySubscription] = []
         self._watches: list[MemoryAliveWatch] = []
         self._alive: set[str] = set()
-        self._served: dict[str, bytes] = {}
         self._handlers: dict[str, Callable[[bytes], bytes]] = {}
         self._routes: dict[str, list[MemorySubscription]] = {}  # key -> matching subscriptions
         self.published = 0
@@ -95,13 +94,9 @@ class MemoryBus:
         self._watches.append(watch)
         return watch
 
-    def serve(self, key: str, payload: bytes) -> None:
-        self._served[key] = payload
-
     def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
-        if key in self._handlers:
-            return self._handlers[key](payload or b"")
-        return self._served.get(key)
+        handler = self._handlers.get(key)
+        return handler(payload or b"") if handler is not None else None
 
     def answer(self, key: str, handler: Callable[[bytes], bytes]) -> None:
         self._handlers[key] = handler

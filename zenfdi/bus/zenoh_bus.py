@@ -140,12 +140,6 @@ class ZenohBus:
     def watch_alive(self, key_expr: str) -> ZenohAliveWatch:
         return ZenohAliveWatch(self.session, key_expr)
 
-    def serve(self, key: str, payload: bytes) -> None:
-        def answer(query: zenoh.Query) -> None:
-            query.reply(key, payload)
-
-        self._queryables.append(self.session.declare_queryable(key, answer))
-
     def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
         for reply in self.session.get(key, timeout=timeout, payload=payload):
             if reply.ok is not None:
