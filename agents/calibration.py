@@ -18,6 +18,7 @@ import numpy as np
 from zenfdi.agents import thresholds as th
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import laplacian
+from zenfdi.placement import placement_diameter
 from zenfdi.scenario import Scenario
 
 FORMAT = "zenfdi-calibration"
@@ -72,7 +73,7 @@ def threshold_table(scenario: Scenario, observers: Sequence[int], steady: np.nda
     observers = tuple(observers)
     lap = laplacian(scenario.adjacency())
     k_o, nu, eta = scenario.agents.k_o, scenario.plant.measurement_noise, scenario.plant.model_uncertainty
-    y0 = scenario.initial_error_bound()
+    y0 = initial_error_bound(scenario)
     ticks = scenario.ticks + 1
     mode = scenario.thresholds.mode
     if mode == "paper":
@@ -87,6 +88,15 @@ def threshold_table(scenario: Scenario, observers: Sequence[int], steady: np.nda
                 raise CalibrationError("thresholds.calibration: calibrated mode needs a calibration but none was given")
             values = th.calibrated_threshold(terms, observers, steady, y0)
     return th.ThresholdTable(mode=mode, values=values, observers=observers)
+
+
+def initial_error_bound(scenario: Scenario) -> float:
+    """``thresholds.initial_error_bound`` if given, else the bound from the placement's diameter."""
+    if scenario.thresholds.initial_error_bound is not None:
+        return scenario.thresholds.initial_error_bound
+    return th.initial_error_bound(
+        scenario.robots.count, placement_diameter(scenario.robots), scenario.plant.measurement_noise
+    )
 
 
 def thresholds_for(scenario: Scenario, observers: Sequence[int]) -> th.ThresholdTable:

@@ -11,14 +11,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from zenfdi.agents.alarms import AlarmState, decide_alarms, initial_alarm_state
-from zenfdi.agents.observer import ObserverState, estimate, initial_observer_state, observer_step, residual, residual_norms
+from zenfdi.agents.observer import (
+    ObserverState,
+    estimate,
+    initial_observer_state,
+    observer_step,
+    residual,
+    residual_norms,
+)
 from zenfdi.agents.tasks import TaskReference, control_law
 from zenfdi.scenario import Scenario
 
 
 @dataclass(frozen=True)
 class AgentParams:
-    robot: int  # 0-based
+    index: int  # 0-based robot of this observer
     count: int
     k_o: float
     k_c: float
@@ -27,9 +34,9 @@ class AgentParams:
     thresholds: np.ndarray  # (T, N) m: mu_ik on the tick grid of this observer
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, robot: int, thresholds: np.ndarray) -> "AgentParams":
+    def from_scenario(cls, scenario: Scenario, index: int, thresholds: np.ndarray) -> AgentParams:
         return cls(
-            robot=robot,
+            index=index,
             count=scenario.robots.count,
             k_o=scenario.agents.k_o,
             k_c=scenario.agents.k_c,
@@ -59,7 +66,9 @@ class AgentOutputs:
 
 
 def initial_agent_state(params: AgentParams, own_measurement: np.ndarray) -> AgentState:
-    return AgentState(observer=initial_observer_state(own_measurement, params.count), alarms=initial_alarm_state(params.count))
+    return AgentState(
+        observer=initial_observer_state(own_measurement, params.count), alarms=initial_alarm_state(params.count)
+    )
 
 
 def agent_step(
@@ -79,13 +88,20 @@ def agent_step(
     x_hat = estimate(state.observer)
     sigma_d, sigma_d_dot = params.reference.at(t)
     u_hat = control_law(x_hat, sigma_d, sigma_d_dot, params.k_c)
-    r = residual(state.observer, params.robot, own_measurement, neighbour_y)
+    r = residual(state.observer, params.index, own_measurement, neighbour_y)
     norms = residual_norms(r)
     mu = params.thresholds[min(tick, len(params.thresholds) - 1)]
     alarms, raised, cleared = decide_alarms(state.alarms, norms, mu, dt, params.clear_hold)
     observer = observer_step(state.observer, r, u_hat, params.k_o, dt)
     outputs = AgentOutputs(
-        y=observer.y, command=u_hat[params.robot].copy(), x_hat=x_hat, u_hat=u_hat, residual=r, residuals=norms, thresholds=mu,
-        raised=raised, cleared=cleared,
+        y=observer.y,
+        command=u_hat[params.index].copy(),
+        x_hat=x_hat,
+        u_hat=u_hat,
+        residual=r,
+        residuals=norms,
+        thresholds=mu,
+        raised=raised,
+        cleared=cleared,
     )
     return AgentState(observer=observer, alarms=alarms), outputs

@@ -1,4 +1,4 @@
-"""The local observer of robot i (paper eqs. 7-10 and residual 20).
+"""The local observer of robot i (paper eqs. 7-10 and residual 20; docs/math.md).
 
 Robot i holds two (N, 2) arrays: ``Y`` its estimate of ``y = x - int u`` and ``U`` the integral of
 its estimated collective input ``u_hat``; ``x_hat = Y + U``. Only ``Y`` is ever exchanged.
@@ -28,8 +28,11 @@ def estimate(state: ObserverState) -> np.ndarray:
     return state.y + state.u_integral
 
 
-def residual(state: ObserverState, robot: int, own_measurement: np.ndarray, neighbour_y: Iterable[np.ndarray]) -> np.ndarray:
-    """Residual vector (20): ``r_i = sum_j (Y_j - Y_i) + Pi_i (y_m - Y_i)``, (N, 2) m.
+def residual(
+    state: ObserverState, index: int, own_measurement: np.ndarray, neighbour_y: Iterable[np.ndarray]
+) -> np.ndarray:
+    """Residual vector (20): ``r_i = sum_j (Y_j - Y_i) + Pi_i (y_m - Y_i)``, (N, 2) m, of the observer
+    of robot ``index`` (0-based).
 
     The own block of ``y_m`` is local: ``x_{i,m} - Gamma_i U_i``. A neighbour not heard from yet is
     left out of the sum.
@@ -40,7 +43,7 @@ def residual(state: ObserverState, robot: int, own_measurement: np.ndarray, neig
         r += y_j
         heard += 1
     r -= heard * state.y
-    r[robot] += own_measurement - state.u_integral[robot] - state.y[robot]
+    r[index] += own_measurement - state.u_integral[index] - state.y[index]
     return r
 
 

@@ -1,4 +1,4 @@
-"""Adaptive thresholds mu_ik(t) on ||Gamma_k r_i|| (paper eqs. 32-35 and MATH.md).
+"""Adaptive thresholds mu_ik(t) on ||Gamma_k r_i|| (paper eqs. 32-35; derivations in docs/math.md).
 
 Everything reduces to N x N matrices: ``L_bar_k = (L + e_k e_k^T) (x) I_2`` and the norm of a row
 ``a (x) I_2`` is ``||a||``. Functions of t are computed once, on the agent tick grid t = m dt, by
@@ -18,6 +18,12 @@ import numpy as np
 from scipy.linalg import expm, solve_continuous_lyapunov
 
 PLANAR = 2
+
+
+def initial_error_bound(count: int, diameter: float, measurement_noise: float) -> float:
+    """``y_bar_0 >= ||y~^k(0)||`` (m) when every robot starts within ``diameter`` m of every other:
+    ``sqrt((N-1)(D + nu)^2 + nu^2)`` (docs/math.md, "initial error")."""
+    return math.sqrt((count - 1) * (diameter + measurement_noise) ** 2 + measurement_noise**2)
 
 
 @dataclass(frozen=True)
@@ -137,7 +143,7 @@ def exact_threshold(
     terms: ExactTerms, observers: Sequence[int], k_o: float, measurement_noise: float, model_uncertainty: float,
     initial_error_bound: float,
 ) -> np.ndarray:
-    """The tightest rigorous bound (MATH.md):
+    """The tightest rigorous bound under instant communication (docs/math.md):
     ``delta_ik nu + ||Gamma_i L_bar_k e^{-k_o L_bar_k t}|| y0 + eta int |..(1_N (x) I)| + k_o nu int |..Gamma_k^T|``.
     """
     count = terms.initial.shape[2]

@@ -19,22 +19,27 @@ from typing import Any
 import numpy as np
 
 from zenfdi.agents.calibration import FORMAT, fingerprint
-from zenfdi.orchestrator.lockstep import simulate
 from zenfdi.errors import CalibrationError
+from zenfdi.orchestrator.lockstep import simulate
 from zenfdi.scenario import Scenario
 
 CALIBRATION_SEED_BASE = 1_000_000
 
 
-def calibrate(scenario: Scenario, runs: int = 5, margin: float = 1.5, transient: float = 10.0, command: str = "") -> dict[str, Any]:
+def calibrate(
+    scenario: Scenario, runs: int = 5, margin: float = 1.5, transient: float = 10.0, command: str = ""
+) -> dict[str, Any]:
     if runs < 1:
         raise CalibrationError(f"--runs: expected at least 1 but found {runs}")
     if margin < 1.0:
         raise CalibrationError(f"--margin: expected at least 1.0 but found {margin}")
     if not 0 <= transient < scenario.duration:
-        raise CalibrationError(f"--transient: expected 0 <= transient < duration={scenario.duration} but found {transient}")
+        raise CalibrationError(
+            f"--transient: expected 0 <= transient < duration={scenario.duration} but found {transient}"
+        )
     count = scenario.robots.count
-    healthy = scenario.model_copy(update={"faults": [], "thresholds": scenario.thresholds.model_copy(update={"mode": "exact"})})
+    exact = scenario.thresholds.model_copy(update={"mode": "exact"})
+    healthy = scenario.model_copy(update={"faults": [], "thresholds": exact})
     largest = np.zeros((count, count))
     seeds = [CALIBRATION_SEED_BASE + j for j in range(runs)]
     with tempfile.TemporaryDirectory(prefix="zenfdi-calibrate-") as tmp:

@@ -1,4 +1,6 @@
-"""Child processes of an emulator run, docker-compose style: prefixed output, tidy teardown.
+"""Who starts the plant and the agents of an emulator run: the :class:`Launcher` interface, child
+processes docker-compose style (:class:`ProcessLauncher`: prefixed output, tidy teardown), and
+:class:`NoLauncher` for processes started elsewhere (``--launch none``).
 
 Children are started with ``subprocess`` (never fork after a Zenoh session is open) and, on Linux,
 with a parent-death signal so that they get SIGTERM if the orchestrator dies; they also watch the
@@ -16,8 +18,43 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Protocol
 
 PR_SET_PDEATHSIG = 1
+
+
+@dataclass(frozen=True)
+class Exited:
+    """A launched process that has ended: its name, exit code and last line of output."""
+
+    name: str
+    code: int | None
+    last_line: str
+
+
+class Launcher(Protocol):
+    def launch(self, run_id: str, robots: int) -> dict[str, int]:
+        """Start the plant and one agent per robot for run ``run_id``; their names and PIDs."""
+        ...
+
+    def exited(self) -> list[Exited]: ...
+
+    def stop_all(self, grace: float) -> dict[str, str]:
+        """End every launched process (after ``grace`` s to end by itself); how each ended."""
+        ...
+
+
+class NoLauncher:
+    """``--launch none``: the processes are started elsewhere (by hand, compose, other hosts)."""
+
+    def launch(self, run_id: str, robots: int) -> dict[str, int]:
+        return {}
+
+    def exited(self) -> list[Exited]:
+        return []
+
+    def stop_all(self, grace: float) -> dict[str, str]:
+        return {}
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec: no Python-level state used
@@ -30,9 +67,9 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec: no P
 @dataclass
 class Child:
     name: str
-    process: subprocess.Popen
-    tail: deque = field(default_factory=lambda: deque(maxlen=20))  # last output lines, for error messages
-    _reader: threading.Thread | None = None
+    process: subprocess.Popen[str]
+    tail: deque[str] = field(default_factory=lambda: deque(maxlen=20))  # last output lines, for error messages
+    reader: threading.Thread | None = None
 
     @property
     def pid(self) -> int:
@@ -42,12 +79,23 @@ class Child:
         return self.process.poll() is None
 
 
-class Children:
-    def __init__(self, echo: bool = True) -> None:
+class ProcessLauncher:
+    """The plant and agents as ``python -m zenfdi plant|agent`` children connecting to ``endpoints``."""
+
+    def __init__(self, endpoints: list[str], wait: float, echo: bool = True, extra_args: tuple[str, ...] = ()) -> None:
+        self.endpoints, self.wait, self.echo, self.extra_args = endpoints, wait, echo, extra_args
         self.children: list[Child] = []
-        self.echo = echo
         self._print_lock = threading.Lock()
         self.width = 0
+
+    def launch(self, run_id: str, robots: int) -> dict[str, int]:
+        base = [sys.executable, "-m", "zenfdi"]
+        connect = [arg for endpoint in self.endpoints for arg in ("--connect", endpoint)]
+        common = ["--run", run_id, *connect, "--wait", str(self.wait), *self.extra_args]
+        children = [self.spawn("plant", [*base, "plant", *common])]
+        for robot in range(1, robots + 1):
+            children.append(self.spawn(f"agent-{robot}", [*base, "agent", "--robot", str(robot), *common]))
+        return {child.name: child.pid for child in children}
 
     def spawn(self, name: str, argv: list[str]) -> Child:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -57,19 +105,20 @@ class Children:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             env=env,
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
             text=True,
             errors="replace",
         )
         child = Child(name=name, process=process)
         self.width = max(self.width, len(name))
-        child._reader = threading.Thread(target=self._pump, args=(child,), daemon=True, name=f"out-{name}")
-        child._reader.start()
+        child.reader = threading.Thread(target=self._pump, args=(child,), daemon=True, name=f"out-{name}")
+        child.reader.start()
         self.children.append(child)
         return child
 
     def _pump(self, child: Child) -> None:
-        assert child.process.stdout is not None
+        if child.process.stdout is None:
+            return
         for line in child.process.stdout:
             line = line.rstrip("\n")
             child.tail.append(line)
@@ -77,8 +126,12 @@ class Children:
                 with self._print_lock:
                     print(f"{child.name:<{self.width}} | {line}", flush=True)
 
-    def exited(self) -> list[Child]:
-        return [c for c in self.children if not c.alive()]
+    def exited(self) -> list[Exited]:
+        return [
+            Exited(c.name, c.process.returncode, c.tail[-1] if c.tail else "(no output)")
+            for c in self.children
+            if not c.alive()
+        ]
 
     def stop_all(self, grace: float = 2.0, step: float = 1.2) -> dict[str, str]:
         """Wait ``grace`` s for children to exit by themselves, then SIGINT, SIGTERM, SIGKILL, ``step`` s apart.
@@ -87,7 +140,8 @@ class Children:
         """
         how: dict[str, str] = {}
         deadline = time.monotonic() + grace
-        for sig, label in ((None, "exited"), (signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL")):
+        signals = ((None, "exited"), (signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL"))
+        for sig, label in signals:
             for child in self.children:
                 if child.alive() and sig is not None:
                     try:
@@ -107,6 +161,6 @@ class Children:
                 child.process.wait(timeout=1.0)
             except subprocess.TimeoutExpired:
                 how[child.name] = "did not exit"
-            if child._reader is not None:
-                child._reader.join(timeout=1.0)
+            if child.reader is not None:
+                child.reader.join(timeout=1.0)
         return how

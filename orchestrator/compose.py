@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import shlex
 from pathlib import PurePosixPath
+from typing import Any
 
 import yaml
 
-from zenfdi.bus.zenoh_bus import DEFAULT_PORT
+from zenfdi.endpoints import DEFAULT_PORT
 from zenfdi.scenario import Scenario
 
 ROUTER = f"tcp/router:{DEFAULT_PORT}"
@@ -30,12 +31,12 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str) -> dic
     return commands
 
 
-def compose_document(scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest") -> dict:
+def compose_document(scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest") -> dict[str, Any]:
     inside = str(PurePosixPath("/app/configs") / PurePosixPath(scenario_file).name)
-    services: dict[str, dict] = {}
+    services: dict[str, dict[str, Any]] = {}
     for name, argv in service_commands(scenario, inside, run_id).items():
         # every service names the same image and can build it, so `docker compose up --build` never pulls
-        service: dict = {"image": image, "build": ".", "command": argv, "init": True, "stop_grace_period": "5s"}
+        service: dict[str, Any] = {"image": image, "build": ".", "command": argv, "init": True, "stop_grace_period": "5s"}
         if name == "router":
             service["ports"] = [f"{DEFAULT_PORT}:{DEFAULT_PORT}"]
         else:

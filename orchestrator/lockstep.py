@@ -10,15 +10,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
-from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.node import AgentNode
-from zenfdi.orchestrator.recorder import Recorder
-from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
+from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
+from zenfdi.orchestrator.results import Summary
+from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import Scenario
 
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
@@ -30,7 +30,7 @@ def simulate(
     figures: bool = True,
     progress: Callable[[float], None] | None = None,
     on_tick: Callable[[int, list[AgentOutputs | None]], None] | None = None,
-) -> dict[str, Any]:
+) -> Summary:
     """Run the scenario to its end and write the results layout in ``out``; returns the summary.
 
     ``progress`` gets the fraction done now and then; ``on_tick`` every agent's outputs at every tick.
@@ -62,4 +62,11 @@ def simulate(
     for agent in agents:
         agent.finish(end)
     plant.finish(end)
-    return recorder.finish("lockstep", figures=figures)
+    recorder.close()
+    summary = summarize(scenario, recorder, "lockstep")
+    write_summary(Path(out), summary)
+    if figures:
+        from zenfdi.orchestrator.analysis.figures import render_figures
+
+        render_figures(Path(out))
+    return summary

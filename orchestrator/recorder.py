@@ -3,8 +3,7 @@
     <out>/scenario.yaml      resolved scenario, seed included
     <out>/alarms.jsonl       every raise/clear, appended and flushed as it arrives
     <out>/traces/observer-<i>.npz, traces/plant.npz
-    <out>/summary.json       score + run figures
-    <out>/figures/*.png
+    <out>/summary.json       score + run figures (:func:`summarize`)
 
 The same class serves the lockstep runner (memory bus) and the emulator (Zenoh bus), so the two
 runners write the same files.
@@ -12,38 +11,44 @@ runners write the same files.
 
 from __future__ import annotations
 
-import json
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from zenfdi.orchestrator.scoring import impairment, score
-from zenfdi import wire
+from zenfdi import messages as msg
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys, robot_of
-from zenfdi.network import cut_windows
-from zenfdi.scenario import Scenario, scenario_to_yaml
-from zenfdi.stats import DropCounter
+from zenfdi.orchestrator.analysis.links import link_statistics
+from zenfdi.orchestrator.analysis.scoring import LinkChangeAt, impairment, score
+from zenfdi.orchestrator.results import AlarmRecord, DropsByProcess, Summary
+from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
+from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
+
+Batch = dict[str, np.ndarray]
 
 
-def _save_npz(path: Path, **arrays: np.ndarray) -> None:
+def save_npz(path: Path, arrays: Batch) -> None:
     """Write atomically, so that a crash mid-write leaves the previous checkpoint readable."""
     temporary = path.with_suffix(".tmp.npz")
-    np.savez(temporary, **arrays)
+    np.savez(temporary, **arrays)  # type: ignore[arg-type]
     os.replace(temporary, path)
 
 
-def fault_records(scenario: Scenario) -> list[dict[str, Any]]:
-    return [fault.model_dump(mode="json") for fault in scenario.faults]
+def merge_batches(batches: Sequence[Batch]) -> Batch:
+    """Concatenate telemetry batches and sort them by time (batches may arrive out of order)."""
+    merged = {name: np.concatenate([b[name] for b in batches]) for name in batches[0]}
+    order = np.argsort(merged["t"], kind="stable")
+    return {name: array[order] for name, array in merged.items()}
 
 
 class Recorder:
     def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, out: Path) -> None:
         self.scenario, self.keys, self.out = scenario, keys, Path(out)
-        self.count = scenario.robots.count
+        self.count = count = scenario.robots.count
         (self.out / "traces").mkdir(parents=True, exist_ok=True)
         (self.out / "scenario.yaml").write_text(scenario_to_yaml(scenario))
         self._alarm_file = (self.out / "alarms.jsonl").open("w")
@@ -53,90 +58,83 @@ class Recorder:
         self._plant_events = bus.subscribe(keys.plant_events, depth=10_000)
         self._stats = bus.subscribe(keys.all_stats, depth=1_000)
         self._plant_stats = bus.subscribe(keys.plant_stats, depth=10)
-        self.alarm_events: list[dict[str, Any]] = []
-        self.plant_events: list[dict[str, Any]] = []
-        self.agent_stats: dict[int, dict[str, Any]] = {}
-        self.plant_stats: dict[str, Any] | None = None
+        self._robots = msg.Expect.any_robot(count)
+        self._process = msg.Expect.process(count)
+        self.alarm_events: list[AlarmRecord] = []
+        self.plant_events: list[PlantEventRecord] = []
+        self.agent_stats: dict[int, AgentStats] = {}
+        self.plant_stats: PlantStats | None = None
         self.drops = DropCounter()
-        self._observer_rows: dict[int, list[dict[str, np.ndarray]]] = {i: [] for i in range(1, self.count + 1)}
-        self._plant_rows: list[dict[str, np.ndarray]] = []
-        self._senders = range(1, self.count + 1)
+        self._observer_rows: dict[int, list[Batch]] = {i: [] for i in range(1, count + 1)}
+        self._plant_rows: list[Batch] = []
 
     # --- receive ---------------------------------------------------------------------------------
 
     def poll(self) -> None:
+        self._receive_alarms()
+        self._receive_telemetry()
+        self._receive_plant_telemetry()
+        self._receive_plant_events()
+        self._receive_statistics()
+
+    def _receive_alarms(self) -> None:
         for _key, payload, _ in self._alarms.drain():
             try:
-                body = wire.unpack(payload, "alarm", senders=self._senders)
-                event = {
-                    "t": float(body["t"]),
-                    "observer": body["s"],
-                    "target": wire.plain_field(body, "target", int),
-                    "raised": wire.plain_field(body, "raised", bool),
-                    "residual": float(wire.plain_field(body, "residual", (int, float))),
-                    "threshold": float(wire.plain_field(body, "threshold", (int, float))),
-                }
-                if event["target"] not in self._senders:
-                    raise WireError(f"target: expected a robot in 1..{self.count} but found {event['target']}")
+                change = msg.decode(msg.AlarmChange, payload, self._robots)
             except WireError as exc:
                 self.drops.drop("alarm", str(exc))
                 continue
-            self.alarm_events.append(event)
-            self._alarm_file.write(json.dumps(event) + "\n")
+            record = AlarmRecord(
+                t=change.header.t, observer=change.header.sender, target=change.target, raised=change.raised,
+                residual=change.residual, threshold=change.threshold,
+            )
+            self.alarm_events.append(record)
+            self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
+
+    def _receive_telemetry(self) -> None:
         for key, payload, _ in self._telemetry.drain():
             try:
-                body = wire.unpack(payload, "telemetry", senders=self._senders)
-                if body["s"] != robot_of(key):
-                    raise WireError(f"expected sender {robot_of(key)} on {key} but found {body['s']}")
-                rows = wire.plain_field(body, "rows", int)
-                if not 1 <= rows <= 100_000:
-                    raise WireError(f"rows: expected 1..100000 but found {rows}")
-                batch = {
-                    "t": wire.array_field(body, "time", (rows,)),
-                    "residual": wire.array_field(body, "residual", (rows, self.count)),
-                    "threshold": wire.array_field(body, "threshold", (rows, self.count)),
-                    "x_hat": wire.array_field(body, "x_hat", (rows, self.count, 2)),
-                }
+                batch = msg.decode(msg.AgentTelemetry, payload, self._robots)
+                if batch.header.sender != robot_of(key):
+                    raise WireError(f"expected sender {robot_of(key)} on {key} but found {batch.header.sender}")
             except WireError as exc:
                 self.drops.drop("telemetry", str(exc))
                 continue
-            self._observer_rows[body["s"]].append(batch)
+            self._observer_rows[batch.header.sender].append(
+                {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
+            )
+
+    def _receive_plant_telemetry(self) -> None:
         for _key, payload, _ in self._plant_telemetry.drain():
             try:
-                body = wire.unpack(payload, "plant_telemetry", senders=range(0, 1))
-                rows = wire.plain_field(body, "rows", int)
-                if not 1 <= rows <= 100_000:
-                    raise WireError(f"rows: expected 1..100000 but found {rows}")
-                batch = {
-                    "t": wire.array_field(body, "time", (rows,)),
-                    "points": wire.array_field(body, "points", (rows, self.count, 2)),
-                    "heading": wire.array_field(body, "heading", (rows, self.count)),
-                    "command": wire.array_field(body, "command", (rows, self.count, 2)),
-                    "faulty": wire.array_field(body, "faulty", (rows, self.count)),
-                }
+                batch = msg.decode(msg.PlantTelemetry, payload, self._process)
             except WireError as exc:
                 self.drops.drop("plant_telemetry", str(exc))
                 continue
-            self._plant_rows.append(batch)
+            self._plant_rows.append({"t": batch.time, "points": batch.points, "heading": batch.heading,
+                                     "command": batch.command, "faulty": batch.faulty})
+
+    def _receive_plant_events(self) -> None:
         for _key, payload, _ in self._plant_events.drain():
             try:
-                body = wire.unpack(payload, "event", senders=range(0, 1))
-                self.plant_events.append(
-                    {"t": float(body["t"]), "what": wire.plain_field(body, "what", str), "robot": wire.plain_field(body, "robot", int)}
-                )
+                event = msg.decode(msg.PlantEvent, payload, self._process)
             except WireError as exc:
                 self.drops.drop("plant_event", str(exc))
+                continue
+            self.plant_events.append(PlantEventRecord(t=event.header.t, what=event.what, robot=event.robot))
+
+    def _receive_statistics(self) -> None:
         for key, payload, _ in self._stats.drain():
             try:
-                body = wire.unpack(payload, "stats", senders=self._senders)
-                self.agent_stats[body["s"]] = wire.plain_field(body, "stats", dict)
+                final = msg.decode(msg.AgentFinal, payload, msg.Expect.robot(self.count, robot_of(key) or 0))
             except WireError as exc:
                 self.drops.drop("stats", str(exc))
+                continue
+            self.agent_stats[final.header.sender] = final.stats
         for _key, payload, _ in self._plant_stats.drain():
             try:
-                body = wire.unpack(payload, "stats", senders=range(0, 1))
-                self.plant_stats = wire.plain_field(body, "stats", dict)
+                self.plant_stats = msg.decode(msg.PlantFinal, payload, self._process).stats
             except WireError as exc:
                 self.drops.drop("stats", str(exc))
 
@@ -144,103 +142,63 @@ class Recorder:
 
     def write_traces(self) -> None:
         for robot, batches in self._observer_rows.items():
-            if not batches:
-                continue
-            merged = {name: np.concatenate([b[name] for b in batches]) for name in batches[0]}
-            order = np.argsort(merged["t"], kind="stable")
-            _save_npz(self.out / "traces" / f"observer-{robot}.npz", **{n: a[order] for n, a in merged.items()})
+            if batches:
+                save_npz(self.out / "traces" / f"observer-{robot}.npz", merge_batches(batches))
         if self._plant_rows:
-            merged = {name: np.concatenate([b[name] for b in self._plant_rows]) for name in self._plant_rows[0]}
-            order = np.argsort(merged["t"], kind="stable")
-            _save_npz(self.out / "traces" / "plant.npz", **{n: a[order] for n, a in merged.items()})
+            save_npz(self.out / "traces" / "plant.npz", merge_batches(self._plant_rows))
 
     def recorded_until(self) -> float:
-        ends = [b[-1]["t"][-1] for b in self._observer_rows.values() if b]
-        return float(max(ends)) if ends else 0.0
+        ends = [float(b[-1]["t"][-1]) for b in self._observer_rows.values() if b]
+        return max(ends) if ends else 0.0
 
-    def finish(
-        self,
-        runner: str,
-        extra: dict[str, Any] | None = None,
-        figures: bool = True,
-        faults: list | None = None,
-        injected: set[int] | None = None,
-        link_changes: list[dict[str, Any]] | None = None,
-    ) -> dict[str, Any]:
-        """Write traces and summary.json (and figures); returns the summary.
-
-        ``faults`` replaces the scenario's list when faults were injected or ended at run time.
-        """
+    def close(self) -> None:
+        """Drain what is left, close the alarm log and write the traces."""
         self.poll()
         self._alarm_file.close()
         self.write_traces()
-        records = [f.model_dump(mode="json") for f in faults] if faults is not None else fault_records(self.scenario)
-        for index in injected or ():
-            records[index]["injected"] = True
-        impaired = impairment(self.scenario.network, self.scenario.listened_arcs(), link_changes or [])
-        scored = score(records, self.alarm_events, self.count, self.scenario.duration, impaired)
-        summary = {
-            "scenario": self.scenario.name,
-            "runner": runner,
-            "seed": self.scenario.seed,
-            "threshold": self.scenario.thresholds.mode,
-            "duration": self.scenario.duration,
-            "recorded_until": self.recorded_until(),
-            "robots": self.count,
-            **scored,
-            "alarms": len(self.alarm_events),
-            "plant_events": self.plant_events,
-            "dropped": {
-                "recorder": self.drops.as_dict(),
-                "agents": {str(r): s.get("dropped") for r, s in sorted(self.agent_stats.items())},
-                "plant": (self.plant_stats or {}).get("dropped"),
-            },
-            "agents": {str(r): s for r, s in sorted(self.agent_stats.items())},
-            "network": network_figures(self.scenario, self.agent_stats),
-            "plant": self.plant_stats,
-            **(extra or {}),
-        }
-        (self.out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
-        if figures:
-            from zenfdi.orchestrator.figures import render_figures
-
-            render_figures(self.out)
-        return summary
 
 
-def network_figures(scenario: Scenario, agent_stats: dict[int, dict[str, Any]]) -> dict[str, Any]:
-    """Per directed link j -> i: what was configured and what was measured at the receiver i."""
-    links: dict[str, Any] = {}
-    for j, i in scenario.listened_arcs():
-        receiver = agent_stats.get(i, {}).get("links", {}).get(str(j), {})
-        offered = receiver.get("offered")
-        dropped = (receiver.get("dropped_cut") or 0) + (receiver.get("dropped_loss") or 0)
-        links[f"{j}->{i}"] = {
-            "configured": {
-                **scenario.network.settings(j, i).model_dump(mode="json"),
-                "cut_windows": [[a, None if b == float("inf") else b] for a, b in cut_windows(scenario.network, j, i)],
-            },
-            "sent": agent_stats.get(j, {}).get("published"),
-            "offered": offered,
-            "dropped": dropped,
-            "dropped_cut": receiver.get("dropped_cut"),
-            "dropped_loss": receiver.get("dropped_loss"),
-            "measured_loss": dropped / offered if offered else None,
-            "duplicated": receiver.get("duplicated"),
-            "delivered": receiver.get("received"),
-            "stale": receiver.get("stale"),
-            "latency_s": receiver.get("latency_s"),
-            "delay_s": receiver.get("delay_s"),
-            "age_s": receiver.get("age_s"),
-        }
-    return {"links": links}
+def summarize(
+    scenario: Scenario,
+    recorder: Recorder,
+    runner: str,
+    faults: Sequence[Fault] | None = None,
+    injected: frozenset[int] = frozenset(),
+    link_changes: Sequence[LinkChangeAt] = (),
+    **emulator: Any,
+) -> Summary:
+    """The run's summary. ``faults`` replaces the scenario's list when faults were injected or ended
+    at run time; ``emulator`` holds the emulator-only fields of :class:`Summary`."""
+    faults = list(scenario.faults if faults is None else faults)
+    arcs = scenario.listened_arcs()
+    impaired = impairment(scenario.network, arcs, link_changes)
+    recorded_until = recorder.recorded_until()
+    scored = score(faults, recorder.alarm_events, recorder.count, scenario.duration, impaired, injected, recorded_until)
+    agents = dict(sorted(recorder.agent_stats.items()))
+    return Summary(
+        scenario=scenario.name,
+        runner=runner,  # type: ignore[arg-type]
+        seed=scenario.seed,
+        threshold=scenario.thresholds.mode,
+        duration=scenario.duration,
+        recorded_until=recorded_until,
+        robots=recorder.count,
+        **dict(scored),
+        alarms=len(recorder.alarm_events),
+        plant_events=recorder.plant_events,
+        dropped=DropsByProcess(
+            recorder=recorder.drops.summary(),
+            agents={str(r): s.dropped for r, s in agents.items()},
+            plant=recorder.plant_stats.dropped if recorder.plant_stats else None,
+        ),
+        agents={str(r): s for r, s in agents.items()},
+        network=link_statistics(scenario, agents),
+        plant=recorder.plant_stats,
+        **emulator,
+    )
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (np.floating,)):
-        return float(value)
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+def write_summary(out: Path, summary: Summary) -> None:
+    temporary = out / "summary.json.tmp"
+    temporary.write_text(summary.model_dump_json(indent=2))
+    os.replace(temporary, out / "summary.json")

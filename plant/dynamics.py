@@ -1,4 +1,4 @@
-"""Robot models, bounded noise and actuator faults (paper eqs. 1-6 and Sec. V).
+"""Robot models and actuator faults (paper eqs. 1-6 and Sec. V), as pure functions.
 
 State of the plant: ``points`` (N, 2) m, the controlled point of each robot (the robot itself for a
 single integrator, the near-identity point ``p = c + l [cos th, sin th]`` for a unicycle), and
@@ -28,18 +28,15 @@ class PlantState:
     heading: np.ndarray  # (N,) rad
 
 
-def bounded_noise(rng: np.random.Generator, bound: float, count: int) -> np.ndarray:
-    """(count, 2): uniform in the disc of radius ``bound`` (MATH.md's choice for nu and eta)."""
-    if bound == 0.0:
-        return np.zeros((count, 2))
-    radius = bound * np.sqrt(rng.random(count))
-    angle = rng.random(count) * (2 * np.pi)
-    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+@dataclass(frozen=True)
+class PlantModel:
+    kind: str  # single_integrator | unicycle
+    offset: float  # m, a unicycle's near-identity point ahead of its axle
 
 
 def active_faults(faults: Sequence[Fault], t: float) -> list[Fault]:
-    """The faults acting at time t: ``start <= t < end``."""
-    return [f for f in faults if f.start <= t and (f.end is None or t < f.end)]
+    """The faults acting at time t."""
+    return [f for f in faults if f.active(t)]
 
 
 def faulty_input(commands: np.ndarray, faults: Sequence[Fault], t: float) -> np.ndarray:
@@ -63,7 +60,6 @@ def faulty_input(commands: np.ndarray, faults: Sequence[Fault], t: float) -> np.
         elif isinstance(fault, EffectivenessFault):
             applied[row] *= fault.factor
     return applied
-
 
 
 def single_integrator_step(state: PlantState, velocity: np.ndarray, dt: float) -> PlantState:
@@ -93,3 +89,21 @@ def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: fl
     centre = centre + np.column_stack([dx, dy])
     points = centre + offset * np.column_stack([np.cos(new_heading), np.sin(new_heading)])
     return PlantState(points=points, heading=np.mod(new_heading + np.pi, 2 * np.pi) - np.pi)
+
+
+def plant_step(
+    state: PlantState,
+    model: PlantModel,
+    commands: np.ndarray,
+    faults: Sequence[Fault],
+    uncertainty: np.ndarray,
+    t: float,
+    dt: float,
+) -> PlantState:
+    """Integrate every robot from ``t`` over ``dt`` s with the held ``commands`` (N, 2) m/s, the
+    actuator faults active at t and the model uncertainty draw ``uncertainty`` (N, 2) m/s (eta in (1))."""
+    applied = faulty_input(commands, active_faults(faults, t), t)
+    applied += uncertainty
+    if model.kind == "unicycle":
+        return unicycle_step(state, applied, model.offset, dt)
+    return single_integrator_step(state, applied, dt)

@@ -1,4 +1,5 @@
-"""The plant node: holds commands, applies faults and model uncertainty, integrates, publishes noisy poses.
+"""The plant node: holds commands, integrates every robot (with faults and model uncertainty) and
+publishes noisy poses; bus I/O around :func:`plant.dynamics.plant_step` and :func:`plant.measurement.measure`.
 
 Step m integrates [t_m, t_m+1] with the commands held at that moment and publishes the measured pose
 stamped t_m+1 (the process shell runs step m at its deadline t_m+1). A robot whose commands stop
@@ -7,54 +8,75 @@ arriving for ``plant.command_timeout`` s is stopped, and that is published as an
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
-from zenfdi.plant.dynamics import PlantState, active_faults, bounded_noise, faulty_input, single_integrator_step, unicycle_step
-from zenfdi import wire
+from zenfdi import messages as msg
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys
-from zenfdi.scenario import MEASUREMENT_FAULTS, MESSAGE_FAULTS, Fault, FrozenPoseFault, PoseBiasFault, Scenario
-from zenfdi.stats import DropCounter
+from zenfdi.placement import initial_positions
+from zenfdi.plant.dynamics import PlantModel, PlantState, plant_step
+from zenfdi.plant.measurement import measure
+from zenfdi.plant.noise import NoiseSource
+from zenfdi.scenario import (
+    ACTUATOR_FAULT_TYPES,
+    MEASUREMENT_FAULT_TYPES,
+    ActuatorFault,
+    Fault,
+    LinkSettings,
+    MeasurementFault,
+    Scenario,
+)
+from zenfdi.seeding import Stream, generator
+from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats
+from zenfdi.wire import Header
 
-PLANT_SENDER = 0
 TELEMETRY_EVERY = 20  # plant steps per telemetry batch
-NOISE_BLOCK = 512  # draws of (N, 2) noise made at once
 
 
-class NoiseSource:
-    """Bounded noise drawn in blocks from one generator: same sequence as drawing one at a time
-    per block, far fewer numpy calls per step."""
+def plant_rng(scenario: Scenario) -> np.random.Generator:
+    """The plant's noise stream, independent of the placement draw."""
+    return generator(scenario.seed, Stream.PLANT)
 
-    def __init__(self, rng: np.random.Generator, bound: float, count: int) -> None:
-        self.rng, self.bound, self.count = rng, bound, count
-        self._block = np.zeros((0, count, 2))
-        self._next = 0
 
-    def draw(self) -> np.ndarray:
-        if self._next == len(self._block):
-            self._block = bounded_noise(self.rng, self.bound, NOISE_BLOCK * self.count).reshape(NOISE_BLOCK, self.count, 2)
-            self._next = 0
-        self._next += 1
-        return self._block[self._next - 1]
+@dataclass
+class PlantRows:
+    """Plant steps recorded since the last telemetry batch (state at the start of each step)."""
+
+    time: list[float] = field(default_factory=list)
+    points: list[np.ndarray] = field(default_factory=list)
+    heading: list[np.ndarray] = field(default_factory=list)
+    command: list[np.ndarray] = field(default_factory=list)
+    faulty: list[np.ndarray] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.time)
 
 
 class PlantNode:
     def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, rng: np.random.Generator) -> None:
-        self.bus, self.scenario, self.keys, self.rng = bus, scenario, keys, rng
+        self.bus, self.scenario, self.keys = bus, scenario, keys
         count = scenario.robots.count
         self.count = count
         self.dt = scenario.plant_dt
-        self.state = PlantState(points=scenario.initial_positions(), heading=np.full(count, scenario.robots.heading))
+        self.model = PlantModel(kind=scenario.plant.model, offset=scenario.plant.offset)
+        positions = initial_positions(scenario.robots, scenario.seed)
+        self.state = PlantState(points=positions, heading=np.full(count, scenario.robots.heading))
         self.commands = np.zeros((count, 2))  # m/s, last command held per robot
         self._command_seq = np.full(count, -1)
         self._last_command_t = np.zeros(count)  # s run time of the last command received
         self.timed_out = np.zeros(count, bool)
-        self.faults: list[Fault] = [f for f in scenario.faults if f.kind not in MESSAGE_FAULTS]
-        self._frozen_pose: dict[int, np.ndarray] = {}  # fault index -> measured pose held
+        self.actuator_faults: list[ActuatorFault] = [f for f in scenario.faults if isinstance(f, ACTUATOR_FAULT_TYPES)]
+        self.measurement_faults: list[MeasurementFault] = [
+            f for f in scenario.faults if isinstance(f, MEASUREMENT_FAULT_TYPES)
+        ]
+        self._frozen_pose: dict[int, np.ndarray] = {}  # measurement fault index -> measured pose held
+        self._expect_cmd = {i: msg.Expect.robot(count, i) for i in range(1, count + 1)}
         self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16) for i in range(1, count + 1)}
         self.drops = DropCounter()
-        self.events: list[dict] = []
+        self.events: list[PlantEventRecord] = []
         self.seq = 0
         self.steps = 0
         for i in range(1, count + 1):
@@ -64,37 +86,32 @@ class PlantNode:
             bus.advertise(key, must_arrive=True)
         self._measurement_noise = NoiseSource(rng, scenario.plant.measurement_noise, count)
         self._model_uncertainty = NoiseSource(rng, scenario.plant.model_uncertainty, count)
-        self._telemetry: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._telemetry = PlantRows()
+
+    def _header(self, t: float, wall: float, seq: int | None = None) -> Header:
+        return Header(msg.PROCESS, self.seq if seq is None else seq, t, wall)
 
     def publish_poses(self, t: float, wall: float) -> None:
         """Noisy measurements ``x_{i,m} = x_i + nu_i`` (4), one message per robot."""
-        measured = self.state.points + self._measurement_noise.draw()
-        for index, fault in enumerate(self.faults):
-            if fault.kind not in MEASUREMENT_FAULTS:
-                continue
-            if not (fault.start <= t and (fault.end is None or t < fault.end)):
-                self._frozen_pose.pop(index, None)
-            elif isinstance(fault, PoseBiasFault):
-                measured[fault.robot - 1] += np.asarray(fault.vector)
-            elif isinstance(fault, FrozenPoseFault):
-                measured[fault.robot - 1] = self._frozen_pose.setdefault(index, measured[fault.robot - 1].copy())
+        noise = self._measurement_noise.draw()
+        measured, self._frozen_pose = measure(self.state.points, noise, self.measurement_faults, t, self._frozen_pose)
         self.seq += 1
+        header = self._header(t, wall)
         for i in range(self.count):
-            self.bus.publish(self.keys.pose(i + 1), wire.pack("pose", PLANT_SENDER, self.seq, t, wall, x=measured[i]))
+            self.bus.publish(self.keys.pose(i + 1), msg.encode(msg.Pose(header, measured[i])))
 
     def _receive(self, t: float, wall: float) -> None:
         for i, subscription in self._cmd_subs.items():
             for _key, payload, _received in subscription.drain():
                 try:
-                    body = wire.unpack(payload, "cmd", senders=range(i, i + 1))
-                    command = wire.array_field(body, "u", (2,))
+                    command = msg.decode(msg.Command, payload, self._expect_cmd[i])
                 except WireError as exc:
                     self.drops.drop("cmd", str(exc))
                     continue
-                if body["q"] <= self._command_seq[i - 1]:
+                if command.header.seq <= self._command_seq[i - 1]:
                     continue
-                self._command_seq[i - 1] = body["q"]
-                self.commands[i - 1] = command
+                self._command_seq[i - 1] = command.header.seq
+                self.commands[i - 1] = command.u
                 self._last_command_t[i - 1] = t
                 if self.timed_out[i - 1]:
                     self.timed_out[i - 1] = False
@@ -106,9 +123,9 @@ class PlantNode:
             self._event(t, wall, "command_timeout", int(row) + 1)
 
     def _event(self, t: float, wall: float, what: str, robot: int) -> None:
-        event = {"t": t, "what": what, "robot": robot}
-        self.events.append(event)
-        self.bus.publish(self.keys.plant_events, wire.pack("event", PLANT_SENDER, len(self.events), t, wall, what=what, robot=robot))
+        self.events.append(PlantEventRecord(t=t, what=what, robot=robot))
+        event = msg.PlantEvent(self._header(t, wall, seq=len(self.events)), what=what, robot=robot)
+        self.bus.publish(self.keys.plant_events, msg.encode(event))
 
     def step(self, step: int, wall: float, dt: float | None = None, publish: bool = True) -> None:
         """Integrate from t_step over ``dt`` (default one plant period) and publish the new poses.
@@ -119,55 +136,64 @@ class PlantNode:
         dt = self.dt if dt is None else dt
         t = step * self.dt
         self._receive(t, wall)
-        faults = active_faults(self.faults, t)
-        applied = faulty_input(self.commands, faults, t)
-        applied += self._model_uncertainty.draw()  # eta (1)
-        mask = np.zeros(self.count)
-        for fault in faults:
-            mask[fault.robot - 1] = 1.0
-        self._telemetry.append((t, self.state.points, self.state.heading, self.commands.copy(), mask))
-        if self.scenario.plant.model == "unicycle":
-            self.state = unicycle_step(self.state, applied, self.scenario.plant.offset, dt)
-        else:
-            self.state = single_integrator_step(self.state, applied, dt)
+        uncertainty = self._model_uncertainty.draw()  # eta (1)
+        rows = self._telemetry
+        rows.time.append(t)
+        rows.points.append(self.state.points)
+        rows.heading.append(self.state.heading)
+        rows.command.append(self.commands.copy())
+        rows.faulty.append(self._faulty(t))
+        self.state = plant_step(self.state, self.model, self.commands, self.actuator_faults, uncertainty, t, dt)
         self.steps += 1
         if publish:
             self.publish_poses(t + dt, wall)
-        if len(self._telemetry) >= TELEMETRY_EVERY:
+        if len(rows) >= TELEMETRY_EVERY:
             self.flush_telemetry(wall)
 
+    def _faulty(self, t: float) -> np.ndarray:
+        """(N,) 1 for every robot with an actuator or measurement fault acting at t."""
+        mask = np.zeros(self.count)
+        for fault in (*self.actuator_faults, *self.measurement_faults):
+            if fault.active(t):
+                mask[fault.robot - 1] = 1.0
+        return mask
+
+    # --- runtime changes -----------------------------------------------------------------------
+
     def add_fault(self, fault: Fault) -> None:
-        if fault.kind not in MESSAGE_FAULTS:
-            self.faults.append(fault)
+        if isinstance(fault, ACTUATOR_FAULT_TYPES):
+            self.actuator_faults.append(fault)
+        elif isinstance(fault, MEASUREMENT_FAULT_TYPES):
+            self.measurement_faults.append(fault)
 
     def end_fault(self, fault: Fault, end: float) -> None:
-        for index, held in enumerate(self.faults):
-            if held == fault:
-                self.faults[index] = held.model_copy(update={"end": end})
+        for faults in (self.actuator_faults, self.measurement_faults):
+            for index, held in enumerate(faults):
+                if held == fault:
+                    faults[index] = held.model_copy(update={"end": end})  # type: ignore[call-overload]
+
+    def change_link(self, source: int, target: int, settings: LinkSettings) -> None:
+        """Links are between agents: nothing for the plant to do."""
+
+    # --- end -------------------------------------------------------------------------------------
 
     def flush_telemetry(self, wall: float) -> None:
-        if not self._telemetry:
+        rows = self._telemetry
+        if not rows:
             return
-        rows, self._telemetry = self._telemetry, []
-        self.bus.publish(
-            self.keys.plant_telemetry,
-            wire.pack(
-                "plant_telemetry", PLANT_SENDER, self.seq, rows[-1][0], wall, rows=len(rows),
-                time=np.array([r[0] for r in rows]),
-                points=np.stack([r[1] for r in rows]),
-                heading=np.stack([r[2] for r in rows]),
-                command=np.stack([r[3] for r in rows]),
-                faulty=np.stack([r[4] for r in rows]),
-            ),
+        self._telemetry = PlantRows()
+        batch = msg.PlantTelemetry(
+            self._header(rows.time[-1], wall),
+            time=np.array(rows.time),
+            points=np.stack(rows.points),
+            heading=np.stack(rows.heading),
+            command=np.stack(rows.command),
+            faulty=np.stack(rows.faulty),
         )
+        self.bus.publish(self.keys.plant_telemetry, msg.encode(batch))
 
-    def finish(self, wall: float, extra: dict | None = None) -> dict:
+    def finish(self, wall: float, loop: LoopTiming | None = None) -> PlantStats:
         self.flush_telemetry(wall)
-        stats = {"steps": self.steps, "dropped": self.drops.as_dict(), "events": self.events, **(extra or {})}
-        self.bus.publish(self.keys.plant_stats, wire.pack("stats", PLANT_SENDER, self.seq, 0.0, wall, stats=stats))
+        stats = PlantStats(steps=self.steps, dropped=self.drops.summary(), events=list(self.events), loop=loop)
+        self.bus.publish(self.keys.plant_stats, msg.encode(msg.PlantFinal(self._header(0.0, wall), stats)))
         return stats
-
-
-def plant_rng(scenario: Scenario) -> np.random.Generator:
-    """The plant's noise stream: a child of the scenario seed, independent of the placement draw."""
-    return np.random.default_rng(np.random.SeedSequence(scenario.seed, spawn_key=(1,)))

@@ -14,7 +14,8 @@ from zenfdi.agents.observer import initial_observer_state, residual
 from zenfdi.agents.tasks import TaskReference, control_law, task_jacobian, task_jacobian_inverse
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import adjacency, laplacian, named_arcs
-from zenfdi.plant.dynamics import PlantState, bounded_noise, unicycle_commands, unicycle_step
+from zenfdi.plant.dynamics import PlantState, unicycle_commands, unicycle_step
+from zenfdi.plant.noise import bounded_noise
 
 
 def explicit_jacobian(count: int) -> np.ndarray:

@@ -18,7 +18,7 @@ import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
 from tests.processes import Zenfdi, free_port, pid_alive, wait_until
-from zenfdi import wire
+from zenfdi.wire import Header, pack, unpack
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep import simulate
 
@@ -49,9 +49,9 @@ def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, pr
     scenario = scenario_variant(duration=24.0, faults=[
         {"robot": 3, "kind": "additive", "vector": [0.3, 0.3], "start": 10.0}, {"robot": 2, "kind": "stop", "start": 12.0}])
     lockstep = simulate(scenario, tmp_path / "lockstep", figures=False)
-    for e, s in zip(emulated["faults"], lockstep["faults"]):
-        assert e["robot"] == s["robot"]
-        assert abs(e["delay"]["median"] - s["delay"]["median"]) < 1.0, (e["delay"], s["delay"])
+    for e, s in zip(emulated["faults"], lockstep.faults):
+        assert e["robot"] == s.robot
+        assert abs(e["delay"]["median"] - s.delay.median) < 1.0, (e["delay"], s.delay)
     lock_files = {p.relative_to(tmp_path / "lockstep") for p in (tmp_path / "lockstep").rglob("*") if p.is_file()}
     emu_files = {p.relative_to(tmp_path / "emulator") for p in (tmp_path / "emulator").rglob("*") if p.is_file()}
     assert lock_files <= emu_files
@@ -123,8 +123,8 @@ def _junk_for(key: str) -> list[bytes]:
     return [
         b"\xc1\xc1 not msgpack",
         msgpack.packb({"v": 1, "k": "nonsense"}),
-        wire.pack(kind, 1, 10**9, 0.0, 0.0, y=np.zeros(3), x=np.zeros(3), u=np.zeros(3)),  # wrong lengths
-        wire.pack(kind, 1, 10**9, 0.0, 0.0, y=np.full((5, 2), np.nan), x=np.full(2, np.inf), u=np.full(2, np.nan)),
+        pack(kind, Header(1, 10**9, 0.0, 0.0), {"y": np.zeros(3), "x": np.zeros(3), "u": np.zeros(3)}),  # wrong lengths
+        pack(kind, Header(1, 10**9, 0.0, 0.0), {"y": np.full((5, 2), np.nan), "x": np.full(2, np.inf), "u": np.full(2, np.nan)}),
     ]
 
 
@@ -152,7 +152,7 @@ def test_malformed_bytes_on_every_key_are_dropped_counted_and_harmless(tmp_path,
                 for _key, payload, _ in subscription.drain():
                     kind = key.rsplit("/", 1)[-1]
                     try:
-                        wire.unpack(payload, kind)  # answer each genuine message with junk right behind it
+                        unpack(payload, kind)  # answer each genuine message with junk right behind it
                     except WireError:
                         continue
                     junk = _junk_for(key)

@@ -63,9 +63,9 @@ def test_biased_y_from_one_robot_points_at_the_biased_block_not_at_the_sender(tm
     moved, per_target = moved_targets(tmp_path, fault, noise_free)
     assert moved == {4}, per_target
     summary = simulate(scenario_variant(faults=[fault], duration=30.0), tmp_path / "noisy", figures=False)
-    flagged = {a["target"] for a in summary["false_alarms"]}
+    flagged = {a.target for a in summary.false_alarms}
     assert flagged == {4}  # flagged robot 4 (no fault of its own): a false alarm on the wrong robot
-    assert not summary["faults"][0]["detected_by_any"]  # robot 1 itself is never flagged
+    assert not summary.faults[0].detected_by_any  # robot 1 itself is never flagged
 
 
 def test_frozen_and_silent_y_are_invisible_in_steady_state_but_blur_a_real_fault(tmp_path, noise_free):

@@ -9,6 +9,7 @@ from tests.conftest import CONFIGS, scenario_variant
 from zenfdi import graph
 from zenfdi.cli import main
 from zenfdi.errors import ScenarioError
+from zenfdi.placement import initial_positions
 from zenfdi.scenario import load_scenario
 
 
@@ -81,8 +82,8 @@ def test_unknown_fault_kind_and_bad_window_are_rejected():
 
 
 def test_seeded_placement_is_reproducible_and_inside_the_box():
-    a, b = scenario_variant(seed=3), scenario_variant(seed=3)
-    assert np.array_equal(a.initial_positions(), b.initial_positions())
-    assert not np.array_equal(a.initial_positions(), scenario_variant(seed=4).initial_positions())
-    positions = a.initial_positions()
+    a = scenario_variant(seed=3)
+    assert np.array_equal(initial_positions(a.robots, 3), initial_positions(a.robots, 3))
+    assert not np.array_equal(initial_positions(a.robots, 3), initial_positions(a.robots, 4))
+    positions = initial_positions(a.robots, 3)
     assert (positions >= [0.5, 1.0]).all() and (positions <= [2.5, 3.0]).all()

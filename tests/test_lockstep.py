@@ -11,6 +11,7 @@ import pytest
 from tests.conftest import scenario_variant
 from zenfdi.agents.tasks import TaskReference, task_jacobian
 from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.orchestrator.results import read_summary
 
 
 def load(path: Path) -> dict[str, np.ndarray]:
@@ -21,7 +22,7 @@ def load(path: Path) -> dict[str, np.ndarray]:
 def test_healthy_noise_free_run_converges(tmp_path, noise_free):
     scenario = scenario_variant(faults=[], duration=40.0, **noise_free)
     summary = simulate(scenario, tmp_path, figures=False)
-    assert summary["false_alarms"] == []
+    assert summary.false_alarms == []
     plant = load(tmp_path / "traces" / "plant.npz")
     reference = TaskReference.compile(scenario.task, 5)
     for i in range(1, 6):
@@ -68,7 +69,7 @@ def test_no_fault_free_noisy_run_exceeds_the_rigorous_thresholds(tmp_path, mode)
     for seed in (0, 1, 2):
         scenario = scenario_variant(faults=[], seed=seed, thresholds__mode=mode)
         summary = simulate(scenario, tmp_path / str(seed), figures=False)
-        assert summary["alarms"] == 0
+        assert summary.alarms == 0
         for i in range(1, 6):
             trace = load(tmp_path / str(seed) / "traces" / f"observer-{i}.npz")
             assert (trace["residual"] <= trace["threshold"]).all()
@@ -78,17 +79,17 @@ def test_paper_simulation_with_exact_thresholds_detects_and_isolates_both_faults
     delays = {3: [], 2: []}
     for seed in range(10):
         summary = simulate(scenario_variant(seed=seed, thresholds__mode="exact"), tmp_path / str(seed), figures=False)
-        assert summary["false_alarms"] == [], seed
-        for fault in summary["faults"]:
-            assert fault["detected_by_all"], (seed, fault["detected_by"])
-            delays[fault["robot"]].append(fault["delay"]["median"])
+        assert summary.false_alarms == [], seed
+        for fault in summary.faults:
+            assert fault.detected_by_all, (seed, fault.detected_by)
+            delays[fault.robot].append(fault.delay.median)
     assert np.median(delays[3]) < 2.0, delays[3]
     assert np.median(delays[2]) < 10.0, delays[2]
 
 
 def test_paper_threshold_detects_nothing_on_the_papers_own_case(tmp_path):
     summary = simulate(scenario_variant(thresholds__mode="paper"), tmp_path, figures=False)
-    assert summary["alarms"] == 0
+    assert summary.alarms == 0
     traces = [load(tmp_path / "traces" / f"observer-{i}.npz") for i in range(1, 6)]
     for robot in (2, 3):  # the faulty ones: their largest residual is far below the lowest threshold on them
         lowest_threshold = min(tr["threshold"][:, robot - 1].min() for tr in traces)
@@ -99,10 +100,10 @@ def test_paper_threshold_detects_nothing_on_the_papers_own_case(tmp_path):
 def test_experiment_with_calibrated_thresholds_flags_robot_4_and_clears(tmp_path):
     for seed in (0, 7):
         summary = simulate(scenario_variant("paper-experiment", seed=seed), tmp_path / str(seed), figures=False)
-        assert summary["false_alarms"] == []
-        fault = summary["faults"][0]
-        assert all(80.0 <= t < 110.0 for t in fault["detected_by"].values()), fault["detected_by"]
-        assert all(t is not None and t > 110.0 for t in fault["cleared_by"].values()), fault["cleared_by"]
+        assert summary.false_alarms == []
+        fault = summary.faults[0]
+        assert all(80.0 <= t < 110.0 for t in fault.detected_by.values()), fault.detected_by
+        assert all(t is not None and t > 110.0 for t in fault.cleared_by.values()), fault.cleared_by
 
 
 def test_lockstep_is_deterministic_for_a_seed(tmp_path):
@@ -110,7 +111,7 @@ def test_lockstep_is_deterministic_for_a_seed(tmp_path):
     a, b = simulate(scenario, tmp_path / "a", figures=False), simulate(scenario, tmp_path / "b", figures=False)
     assert (tmp_path / "a" / "alarms.jsonl").read_text() == (tmp_path / "b" / "alarms.jsonl").read_text()
     assert np.array_equal(load(tmp_path / "a" / "traces" / "observer-2.npz")["x_hat"], load(tmp_path / "b" / "traces" / "observer-2.npz")["x_hat"])
-    assert json.dumps(a["faults"]) == json.dumps(b["faults"])
+    assert a.faults == b.faults
 
 
 def test_results_layout_and_plot_command(tmp_path):
@@ -118,8 +119,8 @@ def test_results_layout_and_plot_command(tmp_path):
 
     out = tmp_path / "run"
     assert main(["simulate", str(Path(__file__).parent.parent / "configs" / "paper-simulation.yaml"), "--out", str(out), "--set", "duration=25"]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["threshold"] == "exact" and set(summary["faults"][0]["detected_by"]) == {"1", "2", "3", "4", "5"}
+    summary = read_summary(out / "summary.json")
+    assert summary.threshold == "exact" and set(summary.faults[0].detected_by) == {"1", "2", "3", "4", "5"}
     assert (out / "scenario.yaml").read_text().count("seed: 0") == 1
     lines = [json.loads(line) for line in (out / "alarms.jsonl").read_text().splitlines()]
     assert lines and {"t", "observer", "target", "raised", "residual", "threshold"} <= set(lines[0])

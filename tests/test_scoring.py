@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-from zenfdi.orchestrator.scoring import score
+from zenfdi.orchestrator.analysis.scoring import score
+from zenfdi.orchestrator.results import AlarmRecord
+from zenfdi.scenario import StopFault
 
 
-def event(t, observer, target, raised):
-    return {"t": t, "observer": observer, "target": target, "raised": raised}
+def event(t: float, observer: int, target: int, raised: bool) -> AlarmRecord:
+    return AlarmRecord(t=t, observer=observer, target=target, raised=raised, residual=0.0, threshold=0.0)
+
+
+def stop(robot: int, start: float, end: float | None) -> StopFault:
+    return StopFault(robot=robot, kind="stop", start=start, end=end)
 
 
 def test_detection_clearing_and_false_alarms():
-    faults = [{"robot": 2, "kind": "stop", "start": 10.0, "end": 20.0}]
+    faults = [stop(2, 10.0, 20.0)]
     events = [
         event(5.0, 1, 2, True),  # before the fault: false alarm, still up at onset
         event(11.0, 2, 2, True),
@@ -21,25 +27,24 @@ def test_detection_clearing_and_false_alarms():
         event(12.0, 3, 1, True),  # robot 1 is never faulty
     ]
     result = score(faults, events, count=3, duration=40.0)
-    fault = result["faults"][0]
-    assert fault["detected_by"] == {"1": 10.0, "2": 11.0, "3": None}
-    assert fault["cleared_by"] == {"1": 25.0, "2": 21.0, "3": 31.0}
-    assert fault["delay"] == {"first": 0.0, "median": 0.5, "last": None}
-    assert not fault["detected_by_all"] and fault["detected_by_any"]
-    assert [(a["observer"], a["target"], a["t"]) for a in result["false_alarms"]] == [(1, 2, 5.0), (3, 1, 12.0), (3, 2, 30.0)]
-    assert result["missed_detections"] == [{"robot": 2, "kind": "stop", "start": 10.0, "observer": 3}]
+    fault = result.faults[0]
+    assert fault.detected_by == {"1": 10.0, "2": 11.0, "3": None}
+    assert fault.cleared_by == {"1": 25.0, "2": 21.0, "3": 31.0}
+    assert (fault.delay.first, fault.delay.median, fault.delay.last) == (0.0, 0.5, None)
+    assert not fault.detected_by_all and fault.detected_by_any
+    assert [(a.observer, a.target, a.t) for a in result.false_alarms] == [(1, 2, 5.0), (3, 1, 12.0), (3, 2, 30.0)]
+    assert [(m.robot, m.kind, m.start, m.observer) for m in result.missed_detections] == [(2, "stop", 10.0, 3)]
+    assert fault.wrongly_flagged == [1] and not fault.isolation_correct
 
 
 def test_alarm_still_up_at_the_end_never_clears():
-    faults = [{"robot": 1, "kind": "stop", "start": 1.0, "end": 2.0}]
-    result = score(faults, [event(1.5, 1, 1, True)], count=1, duration=10.0)
-    assert result["faults"][0]["cleared_by"] == {"1": None}
+    result = score([stop(1, 1.0, 2.0)], [event(1.5, 1, 1, True)], count=1, duration=10.0)
+    assert result.faults[0].cleared_by == {"1": None}
 
 
 def test_alarms_are_marked_when_the_network_was_impaired():
-    faults = [{"robot": 1, "kind": "stop", "start": 10.0, "end": None}]
     events = [event(5.0, 1, 2, True), event(12.0, 2, 1, True), event(30.0, 3, 2, True)]
-    result = score(faults, events, count=3, duration=40.0, impaired=lambda t: 4.0 <= t < 20.0)
-    assert [a["network_impaired"] for a in result["false_alarms"]] == [True, False]
-    assert result["faults"][0]["network_impaired_at_detection"] is True
-    assert (result["alarms_raised"], result["alarms_raised_while_impaired"], result["false_alarms_while_impaired"]) == (3, 2, 1)
+    result = score([stop(1, 10.0, None)], events, count=3, duration=40.0, impaired=lambda t: 4.0 <= t < 20.0)
+    assert [a.network_impaired for a in result.false_alarms] == [True, False]
+    assert result.faults[0].network_impaired_at_detection is True
+    assert (result.alarms_raised, result.alarms_raised_while_impaired, result.false_alarms_while_impaired) == (3, 2, 1)

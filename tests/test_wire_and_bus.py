@@ -1,24 +1,28 @@
-"""Wire format and the in-memory bus."""
+"""Wire format, typed messages and the in-memory bus."""
 
 from __future__ import annotations
 
 import math
+import threading
 
 import msgpack
 import numpy as np
 import pytest
 
-from zenfdi import wire
+from zenfdi import messages as msg
 from zenfdi.bus import key_matches
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import WireError
+from zenfdi.wire import Header, pack
+
+FIVE = msg.Expect.any_robot(5)
 
 
-def test_vector_message_round_trip():
+def test_estimate_round_trip_keeps_header_and_vector():
     y = np.arange(10.0).reshape(5, 2)
-    body = wire.unpack(wire.pack("y", 3, 7, 1.25, 100.5, y=y), "y", senders=range(1, 6))
-    assert (body["s"], body["q"], body["t"], body["w"]) == (3, 7, 1.25, 100.5)
-    assert np.array_equal(wire.array_field(body, "y", (5, 2)), y)
+    decoded = msg.decode(msg.Estimate, msg.encode(msg.Estimate(Header(3, 7, 1.25, 100.5), y)), FIVE)
+    assert decoded.header == Header(3, 7, 1.25, 100.5)
+    assert np.array_equal(decoded.y, y)
 
 
 @pytest.mark.parametrize(
@@ -27,25 +31,34 @@ def test_vector_message_round_trip():
         (b"\xc1\xc1garbage", "undecodable"),
         (msgpack.packb([1, 2, 3]), "expected a msgpack map"),
         (msgpack.packb({"v": 99, "k": "y", "s": 1, "q": 0, "t": 0.0, "w": 0.0}), "schema 1"),
-        (wire.pack("cmd", 1, 0, 0.0, 0.0, u=np.zeros(2)), "expected a 'y' message"),
-        (wire.pack("y", 9, 0, 0.0, 0.0, y=np.zeros((5, 2))), "sender in 1..5"),
-        (wire.pack("y", 1, 0, math.nan, 0.0, y=np.zeros((5, 2))), "finite float times"),
+        (msgpack.packb({"v": True, "k": "y", "s": 1, "q": 0, "t": 0.0, "w": 0.0}), "schema 1"),  # a bool is no version
+        (pack("cmd", Header(1, 0, 0.0, 0.0), {"u": np.zeros(2)}), "expected a 'y' message"),
+        (pack("y", Header(9, 0, 0.0, 0.0), {"y": np.zeros((5, 2))}), "sender in 1..5"),
+        (pack("y", Header(1, 0, math.nan, 0.0), {"y": np.zeros((5, 2))}), "finite float times"),
     ],
 )
 def test_bad_headers_are_rejected_with_what_was_expected(payload, message):
     with pytest.raises(WireError, match=message):
-        wire.unpack(payload, "y", senders=range(1, 6))
+        msg.decode(msg.Estimate, payload, FIVE)
 
 
 def test_wrong_length_and_nan_vectors_are_rejected():
-    body = wire.unpack(wire.pack("y", 1, 0, 0.0, 0.0, y=np.zeros((5, 3))), "y")
     with pytest.raises(WireError, match=r"expected 80 bytes \(shape \(5, 2\)\) but found 120"):
-        wire.array_field(body, "y", (5, 2))
+        msg.decode(msg.Estimate, pack("y", Header(1, 0, 0.0, 0.0), {"y": np.zeros((5, 3))}), FIVE)
     bad = np.zeros((5, 2))
     bad[2, 1] = np.inf
-    body = wire.unpack(wire.pack("y", 1, 0, 0.0, 0.0, y=bad), "y")
     with pytest.raises(WireError, match="NaN or inf"):
-        wire.array_field(body, "y", (5, 2))
+        msg.decode(msg.Estimate, msg.encode(msg.Estimate(Header(1, 0, 0.0, 0.0), bad)), FIVE)
+
+
+def test_alarm_fields_are_checked_by_type_and_range():
+    header = Header(2, 1, 3.0, 0.0)
+    good = {"target": 4, "raised": True, "residual": 0.5, "threshold": 0.1}
+    assert msg.decode(msg.AlarmChange, pack("alarm", header, good), FIVE).target == 4
+    for field, value, needle in (("target", 6, "in 1..5"), ("target", True, "integer"), ("raised", 1, "true or false"),
+                                 ("residual", "x", "number"), ("threshold", math.inf, "finite")):
+        with pytest.raises(WireError, match=needle):
+            msg.decode(msg.AlarmChange, pack("alarm", header, {**good, field: value}), FIVE)
 
 
 def test_key_matching_follows_zenoh_wildcards():
@@ -69,3 +82,12 @@ def test_memory_bus_keeps_the_newest_depth_samples_and_liveliness():
     watch = bus.watch_alive("live/*")
     token.undeclare()
     assert watch.drain() == [("live/1", True), ("live/1", False)]
+
+
+def test_memory_alive_watch_wakes_a_waiting_thread():
+    bus = MemoryBus()
+    watch = bus.watch_alive("live/*")
+    threading.Timer(0.05, lambda: bus.declare_alive("live/7")).start()
+    assert watch.wait(5.0)
+    assert watch.drain() == [("live/7", True)]
+    assert not watch.wait(0.0)

@@ -11,21 +11,26 @@ from __future__ import annotations
 import heapq
 import itertools
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from zenfdi.scenario import LinkSettings, Network
+from zenfdi.seeding import Stream, generator
 
 
 def link_rng(seed: int, source: int, target: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2, source, target)))
+    """The link's own random stream: loss, jitter, duplication and reordering draws of j -> i."""
+    return generator(seed, Stream.LINK, source, target)
 
 
 def cut_windows(network: Network, source: int, target: int) -> list[tuple[float, float]]:
     """[start, end) windows in which j -> i delivers nothing: down windows, partitions, and the
     complement of a switching arc's presence."""
     inf = float("inf")
-    windows = [(d.start, d.end if d.end is not None else inf) for d in network.down if (d.source, d.target) == (source, target)]
+    windows = [
+        (d.start, d.end if d.end is not None else inf) for d in network.down if (d.source, d.target) == (source, target)
+    ]
     for partition in network.partitions:
         side = {r: g for g, group in enumerate(partition.groups) for r in group}
         if source in side and target in side and side[source] != side[target]:
@@ -33,7 +38,7 @@ def cut_windows(network: Network, source: int, target: int) -> list[tuple[float,
     for switching in network.switching:
         if tuple(switching.arc) == (source, target):
             edges = [0.0] + [x for a, b in sorted(switching.present) for x in (a, b)] + [inf]
-            windows += [(a, b) for a, b in zip(edges[::2], edges[1::2]) if b > a]
+            windows += [(a, b) for a, b in zip(edges[::2], edges[1::2], strict=True) if b > a]
     return windows
 
 
@@ -55,12 +60,13 @@ class LinkModel:
     rng: np.random.Generator
     bad: bool = False  # Gilbert-Elliott state
     counters: LinkCounters = field(default_factory=LinkCounters)
-    _pending: list = field(default_factory=list)
-    _order: itertools.count = field(default_factory=itertools.count)
+    _pending: list[tuple[float, int, Any]] = field(default_factory=list)
+    _order: itertools.count[int] = field(default_factory=itertools.count)
 
     @classmethod
-    def for_link(cls, network: Network, seed: int, source: int, target: int) -> "LinkModel":
-        return cls(source, target, network.settings(source, target), cut_windows(network, source, target), link_rng(seed, source, target))
+    def for_link(cls, network: Network, seed: int, source: int, target: int) -> LinkModel:
+        settings, cuts = network.settings(source, target), cut_windows(network, source, target)
+        return cls(source, target, settings, cuts, link_rng(seed, source, target))
 
     ideal: bool = field(init=False)  # no cuts and no impairment: offer() skips every draw
 
@@ -70,7 +76,7 @@ class LinkModel:
     def connected(self, t: float) -> bool:
         return not any(a <= t < b for a, b in self.cuts)
 
-    def offer(self, payload: object, arrival: float) -> None:
+    def offer(self, payload: Any, arrival: float) -> None:
         self.counters.offered += 1
         if self.ideal:  # the common case costs nothing more than a list append
             self._push(arrival, payload)
@@ -106,10 +112,10 @@ class LinkModel:
             return float(self.rng.exponential(j.scale))
         return float(abs(self.rng.normal(0.0, j.scale)))
 
-    def _push(self, release: float, payload: object) -> None:
+    def _push(self, release: float, payload: Any) -> None:
         heapq.heappush(self._pending, (release, next(self._order), payload))
 
-    def release(self, now: float) -> list[tuple[float, object]]:
+    def release(self, now: float) -> list[tuple[float, Any]]:
         """Messages due by ``now``: (release time, what was offered), in release order."""
         out = []
         while self._pending and self._pending[0][0] <= now + 1e-12:

@@ -1,37 +1,112 @@
-"""Small counters and percentile summaries shared by the process shells and the recorder."""
+"""Figures the processes keep and report at the end of a run: drop counters, percentiles, and the
+typed final statistics of an agent and of the plant (sent on ``stats/<i>`` and ``plant/stats``).
+
+The final statistics are pydantic models in strict mode: a receiver validates them exactly (no bool
+for an int, no NaN), so a forged or truncated statistics message is dropped, never merged.
+"""
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 
-def percentiles(values: list[float] | np.ndarray, scale: float = 1.0) -> dict[str, float | int | None]:
-    """``{"count", "p50", "p99", "max"}`` of ``values`` times ``scale`` (None when empty)."""
+class Record(BaseModel):
+    """Base of every received or written record: strict, frozen, unknown keys rejected, finite numbers."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+class Percentiles(Record):
+    count: int = Field(ge=0)
+    p50: float | None = None
+    p99: float | None = None
+    max: float | None = None
+
+
+def percentiles(values: list[float] | np.ndarray, scale: float = 1.0) -> Percentiles:
+    """Count, median, 99th percentile and maximum of ``values`` times ``scale`` (None when empty)."""
     array = np.asarray(values, dtype=float)
     if array.size == 0:
-        return {"count": 0, "p50": None, "p99": None, "max": None}
+        return Percentiles(count=0)
     p50, p99 = np.percentile(array, [50, 99]) * scale
-    return {"count": int(array.size), "p50": float(p50), "p99": float(p99), "max": float(array.max() * scale)}
+    return Percentiles(count=int(array.size), p50=float(p50), p99=float(p99), max=float(array.max() * scale))
+
+
+class Drops(Record):
+    total: int = Field(ge=0)
+    by_kind: dict[str, int] = {}
+    last_reason: dict[str, str] = {}
 
 
 @dataclass
 class DropCounter:
     """Messages dropped because they did not decode, by key kind, with the last reason seen."""
 
-    counts: Counter = field(default_factory=Counter)
+    counts: Counter[str] = field(default_factory=Counter)
     last_reason: dict[str, str] = field(default_factory=dict)
 
     def drop(self, kind: str, reason: str) -> None:
         self.counts[kind] += 1
-        self.last_reason[kind] = reason
+        self.last_reason[kind] = reason[:300]
 
     @property
     def total(self) -> int:
         return sum(self.counts.values())
 
-    def as_dict(self) -> dict[str, Any]:
-        return {"total": self.total, "by_kind": dict(self.counts), "last_reason": dict(self.last_reason)}
+    def summary(self) -> Drops:
+        return Drops(total=self.total, by_kind=dict(self.counts), last_reason=dict(self.last_reason))
+
+
+class LinkStats(Record):
+    """What agent i measured of one in-neighbour j (the link j -> i)."""
+
+    received: int = Field(ge=0)  # decoded and released by the link model
+    stale: int = Field(ge=0)  # not newer than the Y_j held (reordered or duplicated)
+    offered: int = Field(ge=0)  # valid messages handed to the link model
+    dropped_cut: int = Field(ge=0)  # down window, partition, absent switching arc
+    dropped_loss: int = Field(ge=0)  # Bernoulli or burst loss
+    duplicated: int = Field(ge=0)
+    timed_out_ticks: int = Field(ge=0)  # ticks at which Y_j was older than network.neighbour_timeout
+    latency_s: Percentiles  # publish -> receipt (transport only)
+    delay_s: Percentiles  # publish -> release by the link model
+    age_s: Percentiles  # publish -> the tick that uses it
+
+
+class LoopTiming(Record):
+    """How a process's fixed-rate loop kept its deadlines (absent in the lockstep runner)."""
+
+    scheduled: int = Field(ge=0)  # deadlines passed
+    missed: int = Field(ge=0)  # skipped because they started a whole period late
+    skips: list[list[int]] = []  # [step run, steps skipped before it], the first 50
+    lateness_s: Percentiles  # deadline -> start of the step
+    cpu_per_step_s: Percentiles
+    cpu_process_s: float = Field(ge=0.0)  # CPU time of the whole process, start-up included
+    stopped_by: str
+
+
+class AgentStats(Record):
+    robot: int = Field(ge=1)
+    ticks: int = Field(ge=0)  # ticks stepped
+    waiting_ticks: int = Field(ge=0)  # ticks spent waiting for a first pose
+    caught_up_ticks: int = Field(ge=0)  # ticks skipped and integrated over afterwards
+    published: int = Field(ge=0)  # Y messages sent
+    dropped: Drops
+    links: dict[str, LinkStats]  # by in-neighbour number
+    loop: LoopTiming | None = None
+
+
+class PlantEventRecord(Record):
+    t: float
+    what: str
+    robot: int = Field(ge=1)
+
+
+class PlantStats(Record):
+    steps: int = Field(ge=0)
+    dropped: Drops
+    events: list[PlantEventRecord]
+    loop: LoopTiming | None = None

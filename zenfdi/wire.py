@@ -1,13 +1,17 @@
-"""Wire format: msgpack maps with a schema version, sender, sequence number and sender run time.
+"""Wire format: msgpack maps with a schema version, a kind and a header (sender, sequence number,
+sender run time, sender wall time); vectors as raw little-endian float64 bytes.
 
-Vectors travel as raw little-endian float64 bytes inside a msgpack binary field. Decoding checks
-everything a key promises (kind, sender range, vector length, finiteness) and raises
-:class:`WireError` with what was expected and what was found; callers drop and count.
+This module holds the codec; :mod:`zenfdi.messages` the typed messages built on it. Decoding checks
+everything a message promises with exact types (a bool is not an int here), finite numbers, ranges
+and sizes, and raises :class:`WireError` saying what was expected and what was found; receivers drop
+and count.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
@@ -16,75 +20,136 @@ import numpy as np
 from zenfdi.errors import WireError
 
 SCHEMA_VERSION = 1
+MAX_PAYLOAD_BYTES = 8 * 1024 * 1024  # far above the largest message of a 500-robot run
 _FLOAT = np.dtype("<f8")
 
 
-def pack(kind: str, sender: int, seq: int, t: float, wall: float, **fields: Any) -> bytes:
-    """Encode one message; numpy arrays become float64 bytes (use :func:`array_field` to read them)."""
-    body = {"v": SCHEMA_VERSION, "k": kind, "s": sender, "q": seq, "t": float(t), "w": float(wall)}
+@dataclass(frozen=True, slots=True)
+class Header:
+    """Who sent a message and when: ``sender`` is a robot number 1..N, or 0 for the plant and the
+    orchestrator; ``seq`` counts the sender's messages; ``t`` is the sender's run time (s) and ``wall``
+    its wall-clock time (s since the epoch) when it published."""
+
+    sender: int
+    seq: int
+    t: float
+    wall: float
+
+
+def pack(kind: str, header: Header, fields: Mapping[str, Any]) -> bytes:
+    """Encode one message; numpy arrays become float64 bytes."""
+    body: dict[str, Any] = {
+        "v": SCHEMA_VERSION,
+        "k": kind,
+        "s": header.sender,
+        "q": header.seq,
+        "t": float(header.t),
+        "w": float(header.wall),
+    }
     for name, value in fields.items():
         body[name] = value.astype(_FLOAT, copy=False).tobytes() if isinstance(value, np.ndarray) else value
     return msgpack.packb(body, use_bin_type=True)
 
 
-def unpack(payload: bytes, kind: str, senders: range | None = None) -> dict[str, Any]:
-    """Decode and check the header of a message expected to be of ``kind``."""
+def _type_name(value: object) -> str:
+    return "bool" if isinstance(value, bool) else type(value).__name__
+
+
+class Body:
+    """A decoded message map, read field by field with exact types."""
+
+    def __init__(self, data: dict[Any, Any]) -> None:
+        self._data = data
+
+    def get(self, name: str) -> Any:
+        return self._data.get(name)
+
+    def has(self, name: str) -> bool:
+        return name in self._data
+
+    def integer(self, name: str, low: int | None = None, high: int | None = None) -> int:
+        value = self._data.get(name)
+        if type(value) is not int:
+            raise WireError(f"{name}: expected an integer but found {_type_name(value)} {value!r:.40}")
+        if (low is not None and value < low) or (high is not None and value > high):
+            bounds = f"{low if low is not None else '-inf'}..{high if high is not None else 'inf'}"
+            raise WireError(f"{name}: expected an integer in {bounds} but found {value}")
+        return value
+
+    def number(self, name: str, low: float | None = None, high: float | None = None) -> float:
+        """A finite float (an int is accepted and converted; a bool is not)."""
+        value = self._data.get(name)
+        if type(value) not in (float, int):
+            raise WireError(f"{name}: expected a number but found {_type_name(value)} {value!r:.40}")
+        number = float(value)
+        if not math.isfinite(number):
+            raise WireError(f"{name}: expected a finite number but found {number!r}")
+        if (low is not None and number < low) or (high is not None and number > high):
+            raise WireError(f"{name}: expected a number in [{low}, {high}] but found {number!r}")
+        return number
+
+    def optional_number(self, name: str) -> float | None:
+        return None if self._data.get(name) is None else self.number(name)
+
+    def flag(self, name: str) -> bool:
+        value = self._data.get(name)
+        if type(value) is not bool:
+            raise WireError(f"{name}: expected true or false but found {_type_name(value)} {value!r:.40}")
+        return value
+
+    def text(self, name: str, max_length: int = 1024, choices: tuple[str, ...] | None = None) -> str:
+        value = self._data.get(name)
+        if type(value) is not str:
+            raise WireError(f"{name}: expected a string but found {_type_name(value)} {value!r:.40}")
+        if len(value) > max_length:
+            raise WireError(f"{name}: expected at most {max_length} characters but found {len(value)}")
+        if choices is not None and value not in choices:
+            raise WireError(f"{name}: expected one of {', '.join(choices)} but found {value!r:.40}")
+        return value
+
+    def mapping(self, name: str) -> dict[str, Any]:
+        value = self._data.get(name)
+        if type(value) is not dict:
+            raise WireError(f"{name}: expected a map but found {_type_name(value)} {value!r:.40}")
+        return value
+
+    def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A float64 array field of the given shape with finite entries."""
+        raw = self._data.get(name)
+        if type(raw) is not bytes:
+            raise WireError(f"{name}: expected float64 bytes but found {_type_name(raw)}")
+        size = math.prod(shape)
+        if len(raw) != 8 * size:
+            raise WireError(f"{name}: expected {8 * size} bytes (shape {shape}) but found {len(raw)}")
+        array = np.frombuffer(raw, dtype=_FLOAT)
+        finite = all(map(math.isfinite, array.tolist())) if size <= 32 else bool(np.isfinite(array).all())
+        if not finite:
+            raise WireError(f"{name}: expected finite numbers but found NaN or inf")
+        return array.reshape(shape)
+
+
+def unpack(payload: bytes, kind: str) -> tuple[Header, Body]:
+    """Decode the map, check version and kind, read the header. Any bytes either decode or raise
+    :class:`WireError`."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise WireError(f"expected at most {MAX_PAYLOAD_BYTES} bytes but found {len(payload)}")
     try:
-        body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except Exception as exc:  # msgpack raises several unrelated types for garbage  # noqa: BLE001
-        raise WireError(f"expected a msgpack message but found {len(payload)} undecodable bytes ({type(exc).__name__})") from None
-    if type(body) is not dict:
-        raise WireError(f"expected a msgpack map but found {type(body).__name__}")
-    if body.get("v") != SCHEMA_VERSION or body.get("k") != kind:
-        raise WireError(f"expected a {kind!r} message of schema {SCHEMA_VERSION} but found {body.get('k')!r} of {body.get('v')!r}")
-    sender, seq, t, wall = body.get("s"), body.get("q"), body.get("t"), body.get("w")
-    if type(sender) is not int or (senders is not None and sender not in senders):
-        expected = f"a sender in {senders.start}..{senders.stop - 1}" if senders is not None else "an integer sender"
-        raise WireError(f"expected {expected} but found {sender!r}")
-    if type(seq) is not int or seq < 0:
-        raise WireError(f"expected a non-negative sequence number but found {seq!r}")
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as exc:  # noqa: BLE001 - msgpack raises many unrelated types for garbage
+        raise WireError(
+            f"expected a msgpack message but found {len(payload)} undecodable bytes ({type(exc).__name__})"
+        ) from None
+    if type(data) is not dict:
+        raise WireError(f"expected a msgpack map but found {_type_name(data)}")
+    body = Body(data)
+    version, found_kind = data.get("v"), data.get("k")
+    if type(version) is not int or version != SCHEMA_VERSION or found_kind != kind:
+        raise WireError(
+            f"expected a {kind!r} message of schema {SCHEMA_VERSION} but found {found_kind!r:.40} of {version!r:.20}"
+        )
+    sender = body.integer("s", low=0)
+    seq = body.integer("q", low=0)
+    t, wall = data.get("t"), data.get("w")
     if type(t) is not float or type(wall) is not float or not (math.isfinite(t) and math.isfinite(wall)):
-        raise WireError(f"expected finite float times t and w but found {t!r} and {wall!r}")
-    return body
-
-
-def array_field(body: dict[str, Any], name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """Read a float64 array field of the given shape; reject wrong sizes and NaN/inf."""
-    raw = body.get(name)
-    if type(raw) is not bytes:
-        raise WireError(f"{name}: expected float64 bytes but found {type(raw).__name__}")
-    size = math.prod(shape)
-    if len(raw) != 8 * size:
-        raise WireError(f"{name}: expected {8 * size} bytes (shape {shape}) but found {len(raw)}")
-    array = np.frombuffer(raw, dtype=_FLOAT)
-    finite = all(map(math.isfinite, array.tolist())) if size <= 32 else bool(np.isfinite(array).all())
-    if not finite:
-        raise WireError(f"{name}: expected finite numbers but found NaN or inf")
-    return array.reshape(shape)
-
-
-def plain_field(body: dict[str, Any], name: str, kind: type | tuple[type, ...]) -> Any:
-    value = body.get(name)
-    wants_bool = kind is bool or (isinstance(kind, tuple) and bool in kind)
-    if not isinstance(value, kind) or (isinstance(value, bool) and not wants_bool):  # bool is an int in Python
-        names = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
-        raise WireError(f"{name}: expected {names} but found {value!r}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise WireError(f"{name}: expected a finite number but found {value!r}")
-    return value
-
-
-def pack_control(kind: str, **fields: Any) -> bytes:
-    return msgpack.packb({"v": SCHEMA_VERSION, "k": kind, **fields}, use_bin_type=True)
-
-
-def unpack_control(payload: bytes, kind: str) -> dict[str, Any]:
-    """Control messages carry no sender/seq header: just version and kind."""
-    try:
-        body = msgpack.unpackb(payload, raw=False)
-    except Exception as exc:  # noqa: BLE001
-        raise WireError(f"expected a msgpack control message but found undecodable bytes ({type(exc).__name__})") from None
-    if not isinstance(body, dict) or body.get("v") != SCHEMA_VERSION or body.get("k") != kind:
-        found = body.get("k") if isinstance(body, dict) else type(body).__name__
-        raise WireError(f"expected a {kind!r} control message of schema {SCHEMA_VERSION} but found {found!r}")
-    return body
+        raise WireError(f"expected finite float times t and w but found {t!r:.40} and {wall!r:.40}")
+    return Header(sender=sender, seq=seq, t=t, wall=wall), body

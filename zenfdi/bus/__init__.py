@@ -1,9 +1,10 @@
 """One small transport interface, two implementations (httpx-style transports).
 
-- :class:`zenfdi.bus.memory.MemoryBus`: in one process, synchronous and deterministic; used by the
-  lockstep runner and unit tests.
+- :class:`zenfdi.bus.memory.MemoryBus`: in one process, synchronous delivery, deterministic order,
+  safe to share between threads; used by the lockstep runner and by tests.
 - :class:`zenfdi.bus.zenoh_bus.ZenohBus`: a Zenoh session; the only module that imports ``zenoh``.
 
+Every process shell and the orchestrator take a :class:`Bus`; only the CLI decides which one.
 Receiving is pull-based so that a fixed-rate loop decides when to look: a subscription keeps up to
 ``depth`` samples (oldest dropped first) and :meth:`Subscription.drain` returns and forgets them.
 """
@@ -23,6 +24,10 @@ class Subscription(Protocol):
 class AliveWatch(Protocol):
     def drain(self) -> list[tuple[str, bool]]:
         """Liveliness changes since the last drain: (token key, alive). Tokens alive at declaration come first."""
+        ...
+
+    def wait(self, timeout: float) -> bool:
+        """Block until a change arrives or ``timeout`` s pass; True if one arrived."""
         ...
 
 
@@ -49,7 +54,7 @@ class Bus(Protocol):
         """Query ``key`` once (with ``payload``); the first answer, or None if nobody answered within ``timeout`` s."""
         ...
 
-    def answer(self, key: str, handler: "Callable[[bytes], bytes]") -> None:
+    def answer(self, key: str, handler: Callable[[bytes], bytes]) -> None:
         """Answer every query on ``key`` with ``handler(query payload)`` (called on a bus thread)."""
         ...
 
@@ -66,7 +71,11 @@ def _match(pattern: list[str], chunks: list[str]) -> bool:
         return not chunks
     head, rest = pattern[0], pattern[1:]
     if head == "**":
-        return any(_match(rest, chunks[i:]) for i in range(len(chunks) + 1) if not any(c.startswith("@") for c in chunks[:i]))
+        return any(
+            _match(rest, chunks[i:])
+            for i in range(len(chunks) + 1)
+            if not any(c.startswith("@") for c in chunks[:i])
+        )
     if not chunks:
         return False
     if head == "*":

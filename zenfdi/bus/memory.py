@@ -1,7 +1,12 @@
-"""In-memory bus: same interface as Zenoh, synchronous delivery, deterministic order."""
+"""In-memory bus: the same interface as Zenoh, synchronous delivery, deterministic order.
+
+One lock guards the routing tables, so shells running in threads (tests of the orchestrator's logic)
+can share one bus; the lockstep runner uses it from one thread.
+"""
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from collections.abc import Callable
 
@@ -17,31 +22,41 @@ class MemorySubscription:
         self._samples.append((key, payload, received))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
-        samples = list(self._samples)
-        self._samples.clear()
-        return samples
+        out = []
+        popleft = self._samples.popleft
+        while self._samples:
+            out.append(popleft())
+        return out
 
 
 class MemoryAliveWatch:
     def __init__(self, key_expr: str) -> None:
         self.key_expr = key_expr
         self._events: deque[tuple[str, bool]] = deque()
+        self._changed = threading.Event()
 
     def deliver(self, key: str, alive: bool) -> None:
         self._events.append((key, alive))
+        self._changed.set()
 
     def drain(self) -> list[tuple[str, bool]]:
-        events = list(self._events)
-        self._events.clear()
-        return events
+        out = []
+        while self._events:
+            out.append(self._events.popleft())
+        return out
+
+    def wait(self, timeout: float) -> bool:
+        changed = self._changed.wait(max(0.0, timeout))
+        self._changed.clear()
+        return changed
 
 
 class MemoryToken:
-    def __init__(self, bus: "MemoryBus", key: str) -> None:
+    def __init__(self, bus: MemoryBus, key: str) -> None:
         self._bus, self.key = bus, key
 
     def undeclare(self) -> None:
-        self._bus._set_alive(self.key, False)
+        self._bus.set_alive(self.key, False)
 
 
 class MemoryBus:
@@ -49,6 +64,7 @@ class MemoryBus:
 
     def __init__(self, clock: Callable[[], float] = lambda: 0.0) -> None:
         self._clock = clock
+        self._lock = threading.Lock()
         self._subscriptions: list[MemorySubscription] = []
         self._watches: list[MemoryAliveWatch] = []
         self._alive: set[str] = set()
@@ -60,38 +76,42 @@ class MemoryBus:
         return None  # delivery is synchronous and never dropped
 
     def publish(self, key: str, payload: bytes) -> None:
-        self.published += 1
         route = self._routes.get(key)
         if route is None:
-            route = self._routes[key] = [s for s in self._subscriptions if key_matches(s.key_expr, key)]
+            with self._lock:
+                route = self._routes[key] = [s for s in self._subscriptions if key_matches(s.key_expr, key)]
+        self.published += 1
         now = self._clock()
         for subscription in route:
             subscription.deliver(key, payload, now)
 
     def subscribe(self, key_expr: str, depth: int = 64) -> MemorySubscription:
         subscription = MemorySubscription(key_expr, depth)
-        self._subscriptions.append(subscription)
-        self._routes.clear()
+        with self._lock:
+            self._subscriptions.append(subscription)
+            self._routes = {}
         return subscription
 
     def declare_alive(self, key: str) -> MemoryToken:
-        self._set_alive(key, True)
+        self.set_alive(key, True)
         return MemoryToken(self, key)
 
-    def _set_alive(self, key: str, alive: bool) -> None:
-        if (key in self._alive) == alive:
-            return
-        (self._alive.add if alive else self._alive.discard)(key)
-        for watch in self._watches:
-            if key_matches(watch.key_expr, key):
-                watch.deliver(key, alive)
+    def set_alive(self, key: str, alive: bool) -> None:
+        with self._lock:
+            if (key in self._alive) == alive:
+                return
+            (self._alive.add if alive else self._alive.discard)(key)
+            watches = [w for w in self._watches if key_matches(w.key_expr, key)]
+        for watch in watches:
+            watch.deliver(key, alive)
 
     def watch_alive(self, key_expr: str) -> MemoryAliveWatch:
         watch = MemoryAliveWatch(key_expr)
-        for key in sorted(self._alive):
-            if key_matches(key_expr, key):
-                watch.deliver(key, True)
-        self._watches.append(watch)
+        with self._lock:
+            for key in sorted(self._alive):
+                if key_matches(key_expr, key):
+                    watch.deliver(key, True)
+            self._watches.append(watch)
         return watch
 
     def fetch(self, key: str, timeout: float, payload: bytes | None = None) -> bytes | None:
@@ -99,9 +119,11 @@ class MemoryBus:
         return handler(payload or b"") if handler is not None else None
 
     def answer(self, key: str, handler: Callable[[bytes], bytes]) -> None:
-        self._handlers[key] = handler
+        with self._lock:
+            self._handlers[key] = handler
 
     def close(self) -> None:
-        self._subscriptions.clear()
-        self._routes.clear()
-        self._watches.clear()
+        with self._lock:
+            self._subscriptions.clear()
+            self._routes = {}
+            self._watches.clear()

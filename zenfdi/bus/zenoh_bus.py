@@ -11,13 +11,11 @@ import json
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 import zenoh
 
 from zenfdi.errors import RunError
-
-DEFAULT_PORT = 7447
-
 
 def zenoh_config(
     mode: str = "client",
@@ -28,10 +26,11 @@ def zenoh_config(
 ) -> zenoh.Config:
     """The one place that builds Zenoh configs: multicast scouting off, explicit endpoints.
 
-    ``lease_ms`` set on a process makes a frozen process visible to others after about that long
-    (ZENOH.md: the lease must be set on the process that may freeze). A killed process is seen at
+    ``lease_ms`` set on a process makes a frozen process visible to others after about that long (the
+    lease must be set on the process that may freeze, see docs/zenoh.md). A killed process is seen at
     once whatever the lease (its socket closes); 1 s leases expired spuriously with 51 processes on
-    2 cores, hence 3 s.
+    2 cores, hence 3 s. Shared memory is off: first used by a message over 3 KB, it stalled every
+    process of a 50-robot run for about 0.9 s.
     """
     if mode not in ("client", "peer", "router"):
         raise RunError(f"zenoh mode: expected client, peer or router but found {mode!r}")
@@ -77,11 +76,9 @@ class ZenohSubscription:
     def drain(self) -> list[tuple[str, bytes, float]]:
         out = []
         popleft = self._samples.popleft
-        while True:
-            try:
-                out.append(popleft())
-            except IndexError:
-                return out
+        while self._samples:
+            out.append(popleft())
+        return out
 
 
 class ZenohAliveWatch:
@@ -96,17 +93,15 @@ class ZenohAliveWatch:
 
     def wait(self, timeout: float) -> bool:
         """Block until a change arrives (or ``timeout`` s); True if one did."""
-        changed = self._changed.wait(timeout)
+        changed = self._changed.wait(max(0.0, timeout))
         self._changed.clear()
         return changed
 
     def drain(self) -> list[tuple[str, bool]]:
         out = []
-        while True:
-            try:
-                out.append(self._events.popleft())
-            except IndexError:
-                return out
+        while self._events:
+            out.append(self._events.popleft())
+        return out
 
 
 class ZenohBus:
@@ -146,7 +141,7 @@ class ZenohBus:
                 return reply.ok.payload.to_bytes()
         return None
 
-    def answer(self, key: str, handler) -> None:
+    def answer(self, key: str, handler: Callable[[bytes], bytes]) -> None:
         def on_query(query: zenoh.Query) -> None:
             request = query.payload.to_bytes() if query.payload is not None else b""
             query.reply(key, handler(request))

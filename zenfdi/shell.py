@@ -1,4 +1,5 @@
-"""What every process shell shares: stop signals, the fixed-rate deadline loop, the start handshake.
+"""What every process shell shares: the stop flag, the fixed-rate deadline loop, the start handshake,
+the control subscription and the watch on the orchestrator.
 
 The loop of a process is: receive -> core step -> publish -> wait for the next deadline. Deadlines
 are ``start_wall + k * period`` on the wall clock shared by every process of a run (one host, or
@@ -8,19 +9,24 @@ missed and skipped, never silently absorbed.
 
 from __future__ import annotations
 
+import logging
 import math
 import signal
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from types import FrameType
 
-from zenfdi import wire
 from zenfdi.bus import Bus
-from zenfdi.control import apply_control
 from zenfdi.errors import RunError, WireError
+from zenfdi.injection import Injectable, apply_change
 from zenfdi.keys import Keys
+from zenfdi.messages import Expect, FaultChange, LinkChange, ScenarioAnswer, Start, Stop, decode
 from zenfdi.scenario import Scenario, scenario_from_yaml
+from zenfdi.stats import DropCounter, LoopTiming, percentiles
+
+log = logging.getLogger(__name__)
 
 
 class StopFlag:
@@ -43,7 +49,9 @@ class StopFlag:
 
 
 def install_stop_signals(flag: StopFlag) -> None:
-    def handler(signum: int, _frame: object) -> None:
+    """SIGINT and SIGTERM set ``flag`` (main thread only)."""
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
         flag.set(signal.Signals(signum).name)
 
     signal.signal(signal.SIGINT, handler)
@@ -57,6 +65,7 @@ class FixedRate:
     start: float  # wall s of tick 0
     period: float  # s
     stop: StopFlag
+    clock: Callable[[], float] = time.time
     tick: int = -1
     missed: int = 0  # ticks skipped because they started a whole period late
     lateness: list[float] = field(default_factory=list)  # s between a deadline and its tick's start
@@ -66,9 +75,9 @@ class FixedRate:
         """Index of the tick to run now, or None when stopped while waiting."""
         target = self.tick + 1
         deadline = self.start + target * self.period
-        if self.stop.wait(deadline - time.time()):
+        if self.stop.wait(deadline - self.clock()):
             return None
-        now = time.time()
+        now = self.clock()
         behind = int(math.floor((now - deadline) / self.period))
         if behind > 0:
             self.missed += behind
@@ -79,6 +88,36 @@ class FixedRate:
         return target
 
 
+def fixed_rate_loop(
+    rate: FixedRate, last: int, step: Callable[[int], None], between: Callable[[], None]
+) -> list[float]:
+    """The shell loop: wait for the next deadline, ``step(tick)``, then ``between()`` (control
+    messages, stop checks), until tick ``last`` or the stop flag. Returns each step's CPU time in s."""
+    cpu: list[float] = []
+    while not rate.stop:
+        tick = rate.next_tick()
+        if tick is None or tick >= last:
+            break
+        begin = time.thread_time()
+        step(tick)
+        cpu.append(time.thread_time() - begin)
+        between()
+    return cpu
+
+
+def loop_timing(rate: FixedRate, cpu: list[float], stop: StopFlag) -> LoopTiming:
+    """The figures of a finished fixed-rate loop, for the final statistics."""
+    return LoopTiming(
+        scheduled=rate.tick + 1,
+        missed=rate.missed,
+        skips=[list(skip) for skip in rate.skips[:50]],
+        lateness_s=percentiles(rate.lateness),
+        cpu_per_step_s=percentiles(cpu),
+        cpu_process_s=time.process_time(),
+        stopped_by=stop.reason or "end of run",
+    )
+
+
 def fetch_scenario(bus: Bus, keys: Keys, wait: float, stop: StopFlag) -> Scenario:
     """Ask the orchestrator for the resolved scenario of the run (it may start after us)."""
     deadline = time.monotonic() + wait
@@ -86,9 +125,9 @@ def fetch_scenario(bus: Bus, keys: Keys, wait: float, stop: StopFlag) -> Scenari
         payload = bus.fetch(keys.scenario, timeout=1.0)
         if payload is not None:
             try:
-                body = wire.unpack_control(payload, "scenario")
-                return scenario_from_yaml(body["yaml"])
-            except (WireError, KeyError) as exc:
+                answer = decode(ScenarioAnswer, payload, Expect.process(0))
+                return scenario_from_yaml(answer.yaml)
+            except WireError as exc:
                 raise RunError(f"scenario from the orchestrator: {exc}") from None
         if time.monotonic() >= deadline:
             raise RunError(f"no orchestrator answered on {keys.scenario} within {wait:.0f} s (is the run id right?)")
@@ -112,27 +151,16 @@ class OrchestratorWatch:
                 self._stop.set("orchestrator gone")
 
 
-def fixed_rate_loop(rate: FixedRate, last: int, step: Callable[[int], None], between: Callable[[], None]) -> list[float]:
-    """The shell loop: wait for the next deadline, ``step(tick)``, then ``between()`` (control
-    messages, stop checks), until tick ``last`` or the stop flag. Returns each step's CPU time in s."""
-    cpu: list[float] = []
-    while not rate.stop:
-        tick = rate.next_tick()
-        if tick is None or tick >= last:
-            break
-        begin = time.thread_time()
-        step(tick)
-        cpu.append(time.thread_time() - begin)
-        between()
-    return cpu
-
-
 class Controls:
     """One subscription to every control key of the run (start, stop, fault, link): fewer callback
     threads per process, which matters with 51 processes on 2 cores. Junk is counted, never fatal."""
 
-    def __init__(self, bus: Bus, keys: Keys, watch: OrchestratorWatch, flag: StopFlag, node) -> None:
-        self.keys, self.watch, self.flag, self.node = keys, watch, flag, node
+    def __init__(
+        self, bus: Bus, keys: Keys, count: int, watch: OrchestratorWatch, flag: StopFlag, node: Injectable,
+        drops: DropCounter,
+    ) -> None:
+        self.keys, self.watch, self.flag, self.node, self.drops = keys, watch, flag, node, drops
+        self._expect = Expect.process(count)
         self._subscription = bus.subscribe(keys.controls, depth=512)
         self._early: list[tuple[str, bytes]] = []  # fault/link messages that came before the start
 
@@ -145,12 +173,9 @@ class Controls:
                     self._early.append((key, payload))
                     continue
                 try:
-                    start = float(wire.unpack_control(payload, "start")["start_wall"])
-                except (WireError, KeyError, TypeError, ValueError) as exc:
-                    self.node.drops.drop("control", str(exc))  # the orchestrator repeats the start
-                    continue
-                if math.isfinite(start):
-                    return start
+                    return decode(Start, payload, self._expect).start_wall
+                except WireError as exc:
+                    self.drops.drop("control", str(exc))  # the orchestrator repeats the start
             self.watch.check()
             if time.monotonic() >= deadline:
                 raise RunError(f"no start message within {wait:.0f} s")
@@ -159,20 +184,22 @@ class Controls:
 
     def drain(self) -> None:
         """Between steps: stop on a stop message or when the orchestrator is gone; apply faults and
-        link changes to the node; count malformed control messages in ``node.drops``."""
-        node = self.node
+        link changes to the node; count malformed control messages."""
         samples = self._early + [(k, p) for k, p, _ in self._subscription.drain()]
         self._early = []
         for key, payload in samples:
             kind = key.rsplit("/", 1)[-1]
             try:
                 if kind == "stop":
-                    wire.unpack_control(payload, "stop")
+                    decode(Stop, payload, self._expect)
                     self.flag.set("stop message")
                 elif kind == "start":
-                    wire.unpack_control(payload, "start")  # a repeat: only checked
-                elif kind in ("fault", "link"):
-                    apply_control(kind, payload, node)
+                    decode(Start, payload, self._expect)  # a repeat: only checked
+                elif kind == "fault":
+                    apply_change(decode(FaultChange, payload, self._expect), self.node)
+                elif kind == "link":
+                    apply_change(decode(LinkChange, payload, self._expect), self.node)
             except WireError as exc:
-                node.drops.drop("control", str(exc))
+                self.drops.drop("control", str(exc))
+                log.debug("control message on %s dropped: %s", key, exc)
         self.watch.check()

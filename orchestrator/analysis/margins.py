@@ -1,0 +1,90 @@
+"""The margin sweep: every run's traces replayed with the thresholds scaled by a margin, through the
+same alarm decision (30) and scoring as a live run."""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from zenfdi.agents.alarms import decide_alarms, initial_alarm_state
+from zenfdi.orchestrator.analysis.scoring import score
+from zenfdi.orchestrator.results import AlarmRecord
+from zenfdi.scenario import Scenario
+
+
+@dataclass
+class MarginTotals:
+    false_alarms: int = 0
+    robot_hours: float = 0.0
+    faults: int = 0
+    detected_by_all: int = 0
+    delays: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class MarginPoint:
+    margin: float
+    false_alarm_rate_per_robot_hour: float
+    false_alarms: int
+    detection_rate: float  # faults detected by every observer
+    median_delay_s: float
+
+
+def replay(scenario: Scenario, traces: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], margin: float) -> list[AlarmRecord]:
+    """The alarm events the observers would have raised with ``margin x`` their thresholds."""
+    events = []
+    dt, hold = scenario.agent_dt, scenario.thresholds.clear_hold
+    for i, (times, residual, threshold) in traces.items():
+        state = initial_alarm_state(scenario.robots.count)
+        for t, r, mu in zip(times, residual, margin * threshold, strict=True):
+            state, raised, cleared = decide_alarms(state, r, mu, dt, hold)
+            for targets, up in ((raised, True), (cleared, False)):
+                events += [
+                    AlarmRecord(t=float(t), observer=i, target=int(k) + 1, raised=up, residual=float(r[k]),
+                                threshold=float(mu[k]))
+                    for k in targets
+                ]
+    return events
+
+
+def load_traces(folder: Path, count: int) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    traces = {}
+    for i in range(1, count + 1):
+        path = folder / "traces" / f"observer-{i}.npz"
+        if path.exists():
+            with np.load(path) as trace:
+                traces[i] = (trace["t"], trace["residual"], trace["threshold"])
+    return traces
+
+
+def margin_sweep(scenarios: Sequence[Scenario], folders: Sequence[Path], margins: Sequence[float]) -> list[MarginPoint]:
+    """False-alarm rate and detection rate per margin, over every finished run."""
+    totals = {m: MarginTotals() for m in margins}
+    for scenario, folder in zip(scenarios, folders, strict=True):
+        if not (folder / "summary.json").exists():
+            continue
+        traces = load_traces(folder, scenario.robots.count)
+        for margin in margins:
+            scored = score(scenario.faults, replay(scenario, traces, margin), scenario.robots.count, scenario.duration)
+            total = totals[margin]
+            total.false_alarms += len(scored.false_alarms)
+            total.robot_hours += scenario.robots.count * scenario.duration / 3600
+            for fault in scored.faults:
+                total.faults += 1
+                total.detected_by_all += fault.detected_by_all
+                if fault.delay.median is not None:
+                    total.delays.append(fault.delay.median)
+    return [
+        MarginPoint(
+            margin=m,
+            false_alarm_rate_per_robot_hour=t.false_alarms / t.robot_hours if t.robot_hours else 0.0,
+            false_alarms=t.false_alarms,
+            detection_rate=t.detected_by_all / t.faults if t.faults else float("nan"),
+            median_delay_s=statistics.median(t.delays) if t.delays else float("nan"),
+        )
+        for m, t in totals.items()
+    ]

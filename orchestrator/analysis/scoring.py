@@ -1,0 +1,186 @@
+"""Scoring a run from its alarm events (pure: no I/O).
+
+- detection: observer i detects fault f on robot k at the first time in [start, end) at which its alarm
+  on k is active (a raise at or after start, or start itself if the alarm was already up);
+- clearing (temporary faults): the time after ``end`` from which the alarm on k stays clear to the end
+  of the run (None while it is still up at the end);
+- false alarm: an alarm *raised* on a robot while that robot has no active fault (raised before a
+  fault's start, or after its end, counts; one raised during a fault and lasting past its end does not).
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Callable, Iterable, Sequence
+from typing import NamedTuple
+
+from zenfdi.network import cut_windows
+from zenfdi.orchestrator.results import (
+    AlarmRecord,
+    Delay,
+    FalseAlarm,
+    FaultScore,
+    MissedDetection,
+    Score,
+    TimeToClear,
+)
+from zenfdi.scenario import Fault, LinkSettings, Network
+
+INF = float("inf")
+Spans = dict[tuple[int, int], list[list[float]]]
+
+
+def alarm_intervals(events: Iterable[AlarmRecord]) -> Spans:
+    """(observer, target) -> [[raised_t, cleared_t], ...] with cleared_t = inf while still up."""
+    intervals: Spans = {}
+    for event in sorted(events, key=lambda e: e.t):
+        spans = intervals.setdefault((event.observer, event.target), [])
+        if event.raised:
+            if not spans or spans[-1][1] != INF:
+                spans.append([event.t, INF])
+        elif spans and spans[-1][1] == INF:
+            spans[-1][1] = event.t
+    return intervals
+
+
+def _active_on(faults: Sequence[Fault], robot: int, t: float) -> bool:
+    return any(f.robot == robot and f.active(t) for f in faults)
+
+
+def _first_detection(spans: list[list[float]], start: float, stop: float) -> float | None:
+    for raised, cleared in spans:
+        if cleared > start and raised < stop:
+            return max(raised, start)
+    return None
+
+
+def _cleared_at(spans: list[list[float]], end: float) -> float | None:
+    if spans and spans[-1][1] == INF:
+        return None
+    return max(end, max((c for _, c in spans), default=end))
+
+
+def score_fault(
+    index: int, fault: Fault, faults: Sequence[Fault], events: Sequence[AlarmRecord], intervals: Spans, count: int,
+    recorded_until: float, impaired: Callable[[float], bool], injected: bool = False,
+) -> FaultScore:
+    """Detections, clearings, delays and isolation of one fault."""
+    k, start, end, stop = fault.robot, fault.start, fault.end, fault.stop_time
+    detected_by = {str(i): _first_detection(intervals.get((i, k), []), start, stop) for i in range(1, count + 1)}
+    cleared_by = (
+        {str(i): _cleared_at(intervals.get((i, k), []), end) for i in range(1, count + 1)} if end is not None else None
+    )
+    delays = sorted(t - start for t in detected_by.values() if t is not None)
+    wrongly_flagged = sorted({
+        e.target for e in events if e.raised and start <= e.t < stop and not _active_on(faults, e.target, e.t)
+    })
+    clears = sorted(c - end for c in (cleared_by or {}).values() if c is not None) if end is not None else []
+    return FaultScore(
+        index=index,
+        robot=k,
+        kind=fault.kind,
+        start=start,
+        end=end,
+        injected=injected,
+        spec=fault.model_dump(mode="json"),
+        observed=recorded_until > start,
+        detected_by=detected_by,
+        cleared_by=cleared_by,
+        detected_by_any=bool(delays),
+        detected_by_all=len(delays) == count,
+        delay=Delay(
+            first=delays[0] if delays else None,
+            median=statistics.median(delays) if delays else None,
+            last=delays[-1] if len(delays) == count else None,
+        ),
+        isolation_correct=bool(delays) and not wrongly_flagged,
+        wrongly_flagged=wrongly_flagged,
+        time_to_clear=None if end is None else TimeToClear(
+            median=statistics.median(clears) if clears else None,
+            last=clears[-1] if len(clears) == count else None,
+        ),
+        network_impaired_at_detection=impaired(start + delays[0]) if delays else None,
+    )
+
+
+def false_alarms(faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool]) -> list[FalseAlarm]:
+    """Every alarm raised on a robot with no fault active at that moment."""
+    return [
+        FalseAlarm(observer=e.observer, target=e.target, t=e.t, network_impaired=impaired(e.t))
+        for e in sorted(events, key=lambda e: e.t)
+        if e.raised and not _active_on(faults, e.target, e.t)
+    ]
+
+
+def score(
+    faults: Sequence[Fault],
+    events: Sequence[AlarmRecord],
+    count: int,
+    duration: float,
+    impaired: Callable[[float], bool] | None = None,
+    injected: frozenset[int] = frozenset(),
+    recorded_until: float | None = None,
+) -> Score:
+    """Score ``events`` against ``faults`` for a team of ``count`` robots over ``duration`` s;
+    ``impaired(t)`` says whether the network was impaired at t; ``injected`` lists the indices of
+    faults added at run time.
+
+    Isolation is correct for a fault when some observer flags its robot during the fault and no
+    observer raises an alarm on a robot without an active fault during that time.
+    """
+    impaired = impaired or (lambda t: False)
+    recorded = duration if recorded_until is None else recorded_until
+    intervals = alarm_intervals(events)
+    scored = [
+        score_fault(index, f, faults, events, intervals, count, recorded, impaired, index in injected)
+        for index, f in enumerate(faults)
+    ]
+    wrong = false_alarms(faults, events, impaired)
+    missed = [
+        MissedDetection(robot=f.robot, kind=f.kind, start=f.start, observer=int(i))
+        for f in scored
+        if f.observed
+        for i, t in f.detected_by.items()
+        if t is None
+    ]
+    robot_hours = count * duration / 3600.0
+    return Score(
+        faults=scored,
+        false_alarms=wrong,
+        false_alarm_rate_per_robot_hour=len(wrong) / robot_hours if robot_hours else 0.0,
+        false_alarms_while_impaired=sum(a.network_impaired for a in wrong),
+        alarms_raised=sum(1 for e in events if e.raised),
+        alarms_raised_while_impaired=sum(1 for e in events if e.raised and impaired(e.t)),
+        missed_detections=missed,
+    )
+
+
+class LinkChangeAt(NamedTuple):
+    """A runtime link change (``zenfdi inject link``): from run time t on, source -> target has settings."""
+
+    t: float
+    source: int
+    target: int
+    settings: LinkSettings
+
+
+def impairment(
+    network: Network, arcs: Sequence[tuple[int, int]], link_changes: Sequence[LinkChangeAt] = ()
+) -> Callable[[float], bool]:
+    """``t -> whether any link of the run was impaired at t`` (settings, cuts, runtime changes)."""
+    cuts = [w for j, i in arcs for w in cut_windows(network, j, i)]
+    static = any(network.settings(j, i).impaired() for j, i in arcs)
+    changes = sorted(link_changes, key=lambda c: c.t)
+
+    def impaired(t: float) -> bool:
+        if any(a <= t < b for a, b in cuts):
+            return True
+        if not changes:
+            return static
+        state = {(j, i): network.settings(j, i).impaired() for j, i in arcs}
+        for change in changes:
+            if change.t <= t:
+                state[(change.source, change.target)] = change.settings.impaired()
+        return any(state.values())
+
+    return impaired

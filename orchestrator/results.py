@@ -1,0 +1,178 @@
+"""Typed results of a run: what ``summary.json`` and ``alarms.jsonl`` hold, written from and read
+into these models (the campaign table and the benchmarks read them back the same way).
+
+Times are run times in s, robots 1-based. JSON written from these models is always valid JSON: a
+number that is not finite is written as null.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import ConfigDict, Field
+
+from zenfdi.errors import ZenfdiError
+from zenfdi.stats import AgentStats, Drops, Percentiles, PlantEventRecord, PlantStats, Record
+
+
+class AlarmRecord(Record):
+    """One line of ``alarms.jsonl``: observer raised or cleared its alarm on target at t."""
+
+    t: float
+    observer: int = Field(ge=1)
+    target: int = Field(ge=1)
+    raised: bool
+    residual: float  # m
+    threshold: float  # m
+
+
+class Delay(Record):
+    first: float | None = None  # s after the onset, first observer
+    median: float | None = None
+    last: float | None = None  # None unless every observer detected it
+
+
+class TimeToClear(Record):
+    median: float | None = None  # s after the fault's end
+    last: float | None = None
+
+
+class FaultScore(Record):
+    """How the observers did on one fault (``spec`` is the fault entry as in the scenario)."""
+
+    index: int = Field(ge=0)
+    robot: int = Field(ge=1)
+    kind: str
+    start: float
+    end: float | None
+    injected: bool = False
+    spec: dict[str, Any]
+    observed: bool  # the run was recorded past the fault's start
+    detected_by: dict[str, float | None]  # observer -> first alarm time during the fault
+    cleared_by: dict[str, float | None] | None  # observer -> time after the end from which it stays clear
+    detected_by_any: bool
+    detected_by_all: bool
+    delay: Delay
+    isolation_correct: bool
+    wrongly_flagged: list[int]
+    time_to_clear: TimeToClear | None
+    network_impaired_at_detection: bool | None
+
+
+class FalseAlarm(Record):
+    observer: int = Field(ge=1)
+    target: int = Field(ge=1)
+    t: float
+    network_impaired: bool
+
+
+class MissedDetection(Record):
+    robot: int = Field(ge=1)
+    kind: str
+    start: float
+    observer: int = Field(ge=1)
+
+
+class Score(Record):
+    faults: list[FaultScore]
+    false_alarms: list[FalseAlarm]
+    false_alarm_rate_per_robot_hour: float
+    false_alarms_while_impaired: int
+    alarms_raised: int
+    alarms_raised_while_impaired: int
+    missed_detections: list[MissedDetection]
+
+
+class LinkFigures(Record):
+    """One directed link j -> i: what was configured and what the receiver i measured."""
+
+    configured: dict[str, Any]  # link settings and cut windows [[start, end or null], ...]
+    sent: int | None
+    offered: int | None
+    dropped: int
+    dropped_cut: int | None
+    dropped_loss: int | None
+    measured_loss: float | None
+    duplicated: int | None
+    delivered: int | None
+    stale: int | None
+    latency_s: Percentiles | None
+    delay_s: Percentiles | None
+    age_s: Percentiles | None
+
+
+class NetworkFigures(Record):
+    links: dict[str, LinkFigures]  # "j->i"
+
+
+class DropsByProcess(Record):
+    recorder: Drops
+    agents: dict[str, Drops]
+    plant: Drops | None
+
+
+class CpuSeconds(Record):
+    children: float
+    orchestrator: float
+
+
+class Timing(Record):
+    """How the emulator kept time (absent in the lockstep runner)."""
+
+    wall_s: float
+    missed_ticks: dict[str, int]
+    missed_tick_fraction: float | None
+    agent_cpu_per_tick_s: dict[str, Percentiles]
+    cpu_s: CpuSeconds
+
+
+class LostAgent(Record):
+    robot: int = Field(ge=1)
+    t: float
+
+
+class Summary(Record):
+    """``summary.json``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    scenario: str
+    runner: Literal["lockstep", "emulator"]
+    seed: int
+    threshold: str
+    duration: float
+    recorded_until: float
+    robots: int
+    faults: list[FaultScore]
+    false_alarms: list[FalseAlarm]
+    false_alarm_rate_per_robot_hour: float
+    false_alarms_while_impaired: int
+    alarms_raised: int
+    alarms_raised_while_impaired: int
+    missed_detections: list[MissedDetection]
+    alarms: int
+    plant_events: list[PlantEventRecord]
+    dropped: DropsByProcess
+    agents: dict[str, AgentStats]
+    network: NetworkFigures
+    plant: PlantStats | None
+    # emulator only
+    run_id: str | None = None
+    interrupted: str | None = None
+    timeline: list[dict[str, Any]] = []
+    lost_agents: list[LostAgent] = []
+    rejoined_agents: list[LostAgent] = []
+    process_exit: dict[str, str] = {}
+    timing: Timing | None = None
+
+
+def read_summary(path: Path) -> Summary:
+    """A results folder's ``summary.json``; raises :class:`ZenfdiError` when it is not one."""
+    try:
+        return Summary.model_validate_json(path.read_text())
+    except OSError as exc:
+        raise ZenfdiError(f"{path}: cannot read the summary ({exc.strerror})") from None
+    except ValueError as exc:
+        first = str(exc).splitlines()
+        raise ZenfdiError(f"{path}: expected a zenfdi summary but {first[1] if len(first) > 1 else exc}") from None

@@ -1,0 +1,35 @@
+"""Bounded noise: uniform in the disc of radius nu_bar (measurements) or eta_bar (model uncertainty)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+NOISE_BLOCK = 512  # draws of (N, 2) noise made at once
+
+
+def bounded_noise(rng: np.random.Generator, bound: float, count: int) -> np.ndarray:
+    """(count, 2): uniform in the disc of radius ``bound`` (docs/math.md, "noise")."""
+    if bound == 0.0:
+        return np.zeros((count, 2))
+    radius = bound * np.sqrt(rng.random(count))
+    angle = rng.random(count) * (2 * np.pi)
+    return np.column_stack([radius * np.cos(angle), radius * np.sin(angle)])
+
+
+class NoiseSource:
+    """Bounded noise drawn in blocks from one generator: the same sequence as drawing one (N, 2) at a
+    time per block, with far fewer numpy calls per step."""
+
+    def __init__(self, rng: np.random.Generator, bound: float, count: int) -> None:
+        self.rng, self.bound, self.count = rng, bound, count
+        self._block = np.zeros((0, count, 2))
+        self._next = 0
+
+    def draw(self) -> np.ndarray:
+        """(N, 2): the next draw."""
+        if self._next == len(self._block):
+            draws = bounded_noise(self.rng, self.bound, NOISE_BLOCK * self.count)
+            self._block = draws.reshape(NOISE_BLOCK, self.count, 2)
+            self._next = 0
+        self._next += 1
+        return self._block[self._next - 1]

@@ -1,0 +1,41 @@
+"""The ``zenfdi`` command: the one layer above every role (agents, plant, orchestrator).
+
+Every error a user can cause ends in one line on stderr and a non-zero exit (2).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from zenfdi.cli import processes, runs, studies
+from zenfdi.cli.common import OneLineParser, common_parent
+from zenfdi.errors import ZenfdiError
+from zenfdi.logs import configure_logging
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="zenfdi", description="Decentralized observer-based FDI for multi-robot teams over Zenoh.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    parent = common_parent()
+    runs.add_commands(sub, parent)
+    processes.add_commands(sub, parent)
+    studies.add_commands(sub, parent)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    configure_logging(args.log_level, args.prefix)
+    try:
+        return int(args.func(args) or 0)
+    except ZenfdiError as exc:
+        print(f"zenfdi {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"zenfdi {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""What the commands share: one-line argument errors, scenario arguments and overrides, endpoints,
+the detection table."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, NoReturn
+
+import yaml
+
+from zenfdi.endpoints import check_endpoint
+from zenfdi.errors import RunError, ZenfdiError
+from zenfdi.logs import LEVELS
+from zenfdi.scenario import Scenario, load_scenario, parse_yaml
+
+THRESHOLD_MODES = ("paper", "exact", "calibrated")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a bad argument is one line: what was expected and what was found."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def common_parent() -> argparse.ArgumentParser:
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument("--log-level", choices=LEVELS, default="info", help="diagnostics shown on stderr")
+    return parent
+
+
+def add_scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--seed", type=int, help="override the scenario seed")
+    p.add_argument("--threshold", choices=THRESHOLD_MODES, help="override thresholds.mode")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override any scenario field (dotted)")
+
+
+def overrides(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if getattr(args, "seed", None) is not None:
+        out["seed"] = args.seed
+    if getattr(args, "threshold", None) is not None:
+        out["thresholds.mode"] = args.threshold
+    for item in getattr(args, "set", None) or []:
+        if "=" not in item:
+            raise ZenfdiError(f"--set: expected FIELD=VALUE (e.g. agents.rate=25) but found {item!r}")
+        dotted, raw = item.split("=", 1)
+        try:
+            out[dotted] = parse_yaml(raw)
+        except yaml.YAMLError as exc:
+            first = str(exc).splitlines()[0]
+            raise ZenfdiError(f"--set {dotted}: expected a YAML value but the parser said: {first}") from None
+    return out
+
+
+def scenario_of(args: argparse.Namespace) -> Scenario:
+    return load_scenario(args.scenario, overrides(args))
+
+
+def add_endpoint_args(p: argparse.ArgumentParser, wait: float = 30.0) -> None:
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
+    p.add_argument("--wait", type=float, default=wait, help="s to wait for the router, the orchestrator or the start")
+    p.add_argument("--check", action="store_true", help="validate the arguments, print what would run, and exit")
+
+
+def check_endpoint_args(args: argparse.Namespace) -> None:
+    for endpoint in [*args.connect, *args.listen]:
+        check_endpoint(endpoint)
+    if args.wait <= 0:
+        raise RunError(f"--wait: expected a positive number of seconds but found {args.wait}")
+
+
+def format_number(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"

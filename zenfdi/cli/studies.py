@@ -1,0 +1,98 @@
+"""Commands that study scenarios and results: ``calibrate``, ``thresholds``, ``plot``, ``campaign``."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import signal
+import sys
+from pathlib import Path
+
+from zenfdi.cli.common import add_scenario_args, scenario_of
+from zenfdi.errors import RunError
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.calibrate import calibrate, write_calibration
+
+    scenario = scenario_of(args)
+    default = scenario.calibration_path() or Path(args.scenario).with_suffix(".calibration.json")
+    path = Path(args.output) if args.output else default
+    command = "zenfdi calibrate " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    data = calibrate(scenario, runs=args.runs, margin=args.margin, transient=args.transient, command=command)
+    write_calibration(data, path)
+    print(f"calibration of {scenario.name} over seeds {data['seeds'][0]}..{data['seeds'][-1]} written to {path}")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.analysis.figures import render_figures
+
+    for path in render_figures(Path(args.results)):
+        print(path)
+    return 0
+
+
+def cmd_thresholds(args: argparse.Namespace) -> int:
+    """Print the steady thresholds of the scenario's mode (what the README's finding quotes)."""
+    import numpy as np
+
+    from zenfdi.agents.calibration import thresholds_for
+
+    scenario = scenario_of(args)
+    count = scenario.robots.count
+    table = thresholds_for(scenario, range(count))
+    print(f"{scenario.name}: {table.mode} threshold at t={scenario.duration} s (row: observer i, column: target k), m")
+    for i in range(count):
+        print(f"  {i + 1}: " + " ".join(f"{v:8.3f}" for v in table.values[-1, i]))
+    print(f"  min {np.min(table.values[-1]):.3f}  max {np.max(table.values[-1]):.3f}")
+    return 0
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.campaign import CampaignInterrupted, load_campaign, run_campaign
+
+    if args.jobs < 1:
+        raise RunError(f"--jobs: expected at least 1 but found {args.jobs}")
+    if args.check:
+        spec, runs = load_campaign(Path(args.campaign))
+        print(f"campaign {spec.name}: {len(runs)} runs valid")
+        return 0
+    if not args.out:
+        raise RunError("--out: expected the campaign folder but found none")
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops a campaign like Ctrl-C
+    try:
+        result = run_campaign(Path(args.campaign), Path(args.out), runner=args.runner, jobs=args.jobs)
+    except CampaignInterrupted as exc:
+        print(f"zenfdi campaign: {exc}", file=sys.stderr)
+        return 130
+    out = Path(args.out)
+    print(f"{result.runs} runs ({result.ran} run now), {len(result.failures)} failed; "
+          f"report in {out / 'report.md'}, table in {out / 'campaign.csv'}")
+    return 1 if result.failures else 0
+
+
+def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], parent: argparse.ArgumentParser) -> None:
+    p = sub.add_parser("calibrate", help="make the calibration file of the 'calibrated' threshold mode", parents=[parent])
+    add_scenario_args(p)
+    p.add_argument("--runs", type=int, default=5)
+    p.add_argument("--margin", type=float, default=1.5)
+    p.add_argument("--transient", type=float, default=10.0, help="s of initial transient left out")
+    p.add_argument("--output", help="calibration file (default: the scenario's thresholds.calibration)")
+    p.set_defaults(func=cmd_calibrate, prefix="")
+
+    p = sub.add_parser("plot", help="(re)render the figures of a results folder", parents=[parent])
+    p.add_argument("results")
+    p.set_defaults(func=cmd_plot, prefix="")
+
+    p = sub.add_parser("thresholds", help="print the steady thresholds of a scenario", parents=[parent])
+    add_scenario_args(p)
+    p.set_defaults(func=cmd_thresholds, prefix="")
+
+    p = sub.add_parser("campaign", help="run a grid of scenario sweeps x seeds and report", parents=[parent])
+    p.add_argument("campaign", help="campaign YAML file")
+    p.add_argument("--out", help="campaign folder (rerun to resume); required unless --check")
+    p.add_argument("--runner", choices=("emulator", "lockstep"), help="override the campaign's runner")
+    p.add_argument("--jobs", type=int, default=1, help="runs at once")
+    p.add_argument("--check", action="store_true", help="validate every run and exit")
+    p.set_defaults(func=cmd_campaign, prefix="")

@@ -1,0 +1,419 @@
+"""Every message of a run, typed: what each key carries, encoded and decoded in one place.
+
+``decode(Type, payload, ...)`` is the one way a process reads a message: it either returns a valid
+message or raises :class:`WireError` (callers drop and count it). Robot numbers are 1-based;
+``PROCESS`` (0) is the sender number of the plant and the orchestrator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol, TypeVar
+
+import numpy as np
+from pydantic import TypeAdapter, ValidationError
+
+from zenfdi.errors import WireError
+from zenfdi.scenario import Fault, LinkSettings
+from zenfdi.stats import AgentStats, PlantStats
+from zenfdi.validation import describe_validation_error
+from zenfdi.wire import Body, Header, pack, unpack
+
+PROCESS = 0  # sender number of the plant and the orchestrator
+MAX_BATCH_ROWS = 100_000
+
+
+@dataclass(frozen=True)
+class Expect:
+    """What a receiver knows before decoding: the team size and which senders may use the key."""
+
+    count: int  # N robots
+    senders: range  # allowed sender numbers
+
+    @classmethod
+    def robot(cls, count: int, robot: int) -> Expect:
+        return cls(count, range(robot, robot + 1))
+
+    @classmethod
+    def any_robot(cls, count: int) -> Expect:
+        return cls(count, range(1, count + 1))
+
+    @classmethod
+    def process(cls, count: int) -> Expect:
+        return cls(count, range(PROCESS, PROCESS + 1))
+
+
+class Message(Protocol):
+    KIND: ClassVar[str]
+    header: Header
+
+    def fields(self) -> dict[str, Any]: ...
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Message: ...
+
+
+M = TypeVar("M", bound="Message")
+
+
+def encode(message: Message) -> bytes:
+    return pack(message.KIND, message.header, message.fields())
+
+
+def decode(kind: type[M], payload: bytes, expect: Expect) -> M:
+    header, body = unpack(payload, kind.KIND)
+    if header.sender not in expect.senders:
+        first, last = expect.senders.start, expect.senders.stop - 1
+        allowed = f"sender {first}" if first == last else f"a sender in {first}..{last}"
+        raise WireError(f"expected {allowed} but found {header.sender}")
+    return kind.read(header, body, expect)  # type: ignore[return-value]
+
+
+def _validated(adapter: TypeAdapter[Any], data: Any, what: str) -> Any:
+    try:
+        return adapter.validate_python(data)
+    except ValidationError as exc:
+        raise WireError(f"{what}: {describe_validation_error(exc)}") from None
+
+
+# --- per tick ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """``robot/<i>/y``: Y_i, robot i's estimate of y for the whole team, (N, 2) m."""
+
+    KIND: ClassVar[str] = "y"
+    header: Header
+    y: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        return {"y": self.y}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Estimate:
+        return cls(header, body.array("y", (expect.count, 2)))
+
+
+@dataclass(frozen=True)
+class Pose:
+    """``robot/<i>/pose``: the measured position x_{i,m} (2,) m, from the plant."""
+
+    KIND: ClassVar[str] = "pose"
+    header: Header
+    x: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        return {"x": self.x}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Pose:
+        return cls(header, body.array("x", (2,)))
+
+
+@dataclass(frozen=True)
+class Command:
+    """``robot/<i>/cmd``: u_i (2,) m/s, robot i's own command."""
+
+    KIND: ClassVar[str] = "cmd"
+    header: Header
+    u: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        return {"u": self.u}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Command:
+        return cls(header, body.array("u", (2,)))
+
+
+@dataclass(frozen=True)
+class AlarmChange:
+    """``alarm/<i>``: observer i raised or cleared its alarm on ``target`` (1-based)."""
+
+    KIND: ClassVar[str] = "alarm"
+    header: Header
+    target: int
+    raised: bool
+    residual: float  # m, ||Gamma_k r_i|| at that tick
+    threshold: float  # m, mu_ik at that tick
+
+    def fields(self) -> dict[str, Any]:
+        return {"target": self.target, "raised": self.raised, "residual": self.residual, "threshold": self.threshold}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> AlarmChange:
+        return cls(
+            header,
+            target=body.integer("target", 1, expect.count),
+            raised=body.flag("raised"),
+            residual=body.number("residual", low=0.0),
+            threshold=body.number("threshold", low=0.0),
+        )
+
+
+@dataclass(frozen=True)
+class AgentTelemetry:
+    """``telemetry/<i>``: a batch of observer i's ticks: t (R,) s, residual and threshold (R, N) m,
+    x_hat (R, N, 2) m."""
+
+    KIND: ClassVar[str] = "telemetry"
+    header: Header
+    time: np.ndarray
+    residual: np.ndarray
+    threshold: np.ndarray
+    x_hat: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        return {"rows": len(self.time), "time": self.time, "residual": self.residual, "threshold": self.threshold,
+                "x_hat": self.x_hat}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> AgentTelemetry:
+        rows, count = body.integer("rows", 1, MAX_BATCH_ROWS), expect.count
+        return cls(
+            header,
+            time=body.array("time", (rows,)),
+            residual=body.array("residual", (rows, count)),
+            threshold=body.array("threshold", (rows, count)),
+            x_hat=body.array("x_hat", (rows, count, 2)),
+        )
+
+
+@dataclass(frozen=True)
+class PlantTelemetry:
+    """``plant/telemetry``: a batch of plant steps: t (R,) s, points (R, N, 2) m, heading (R, N) rad,
+    command (R, N, 2) m/s held, faulty (R, N) 1 while a fault acts."""
+
+    KIND: ClassVar[str] = "plant_telemetry"
+    header: Header
+    time: np.ndarray
+    points: np.ndarray
+    heading: np.ndarray
+    command: np.ndarray
+    faulty: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        return {"rows": len(self.time), "time": self.time, "points": self.points, "heading": self.heading,
+                "command": self.command, "faulty": self.faulty}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> PlantTelemetry:
+        rows, count = body.integer("rows", 1, MAX_BATCH_ROWS), expect.count
+        return cls(
+            header,
+            time=body.array("time", (rows,)),
+            points=body.array("points", (rows, count, 2)),
+            heading=body.array("heading", (rows, count)),
+            command=body.array("command", (rows, count, 2)),
+            faulty=body.array("faulty", (rows, count)),
+        )
+
+
+PLANT_EVENTS = ("command_timeout", "command_resumed")
+
+
+@dataclass(frozen=True)
+class PlantEvent:
+    """``plant/event``: something the plant noticed about one robot (its commands stopped or resumed)."""
+
+    KIND: ClassVar[str] = "event"
+    header: Header
+    what: str
+    robot: int
+
+    def fields(self) -> dict[str, Any]:
+        return {"what": self.what, "robot": self.robot}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> PlantEvent:
+        return cls(header, what=body.text("what", choices=PLANT_EVENTS), robot=body.integer("robot", 1, expect.count))
+
+
+# --- once per run ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AgentFinal:
+    """``stats/<i>``: agent i's figures at the end of the run, validated exactly on receipt."""
+
+    KIND: ClassVar[str] = "agent_stats"
+    header: Header
+    stats: AgentStats
+
+    def fields(self) -> dict[str, Any]:
+        return {"stats": self.stats.model_dump(mode="json")}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> AgentFinal:
+        stats = _validated(AGENT_STATS, body.mapping("stats"), "stats")
+        if stats.robot != header.sender:
+            raise WireError(f"stats.robot: expected the sender {header.sender} but found {stats.robot}")
+        return cls(header, stats)
+
+
+@dataclass(frozen=True)
+class PlantFinal:
+    """``plant/stats``: the plant's figures at the end of the run, validated exactly on receipt."""
+
+    KIND: ClassVar[str] = "plant_stats"
+    header: Header
+    stats: PlantStats
+
+    def fields(self) -> dict[str, Any]:
+        return {"stats": self.stats.model_dump(mode="json")}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> PlantFinal:
+        return cls(header, _validated(PLANT_STATS, body.mapping("stats"), "stats"))
+
+
+AGENT_STATS = TypeAdapter(AgentStats)
+PLANT_STATS = TypeAdapter(PlantStats)
+
+
+# --- control --------------------------------------------------------------------------------------
+
+
+def _header() -> Header:
+    return Header(PROCESS, 0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Start:
+    """``@ctl/start``: t = 0 of the run is at wall time ``start_wall``."""
+
+    KIND: ClassVar[str] = "start"
+    start_wall: float
+    run: str
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {"start_wall": self.start_wall, "run": self.run}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Start:
+        return cls(start_wall=body.number("start_wall", low=0.0), run=body.text("run", 64), header=header)
+
+
+@dataclass(frozen=True)
+class Stop:
+    """``@ctl/stop``: end the run now."""
+
+    KIND: ClassVar[str] = "stop"
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Stop:
+        return cls(header)
+
+
+FAULT = TypeAdapter(Fault)
+
+
+@dataclass(frozen=True)
+class FaultChange:
+    """``@ctl/fault``: add a fault, or end one at ``end`` s."""
+
+    KIND: ClassVar[str] = "fault"
+    action: str  # add | end
+    fault: Fault
+    end: float | None = None
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {"action": self.action, "fault": self.fault.model_dump(mode="json"), "end": self.end}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> FaultChange:
+        action = body.text("action", choices=("add", "end"))
+        fault = _validated(FAULT, body.mapping("fault"), "fault")
+        if not 1 <= fault.robot <= expect.count:
+            raise WireError(f"fault.robot: expected a robot in 1..{expect.count} but found {fault.robot}")
+        end = body.number("end", low=0.0) if action == "end" else None
+        return cls(action=action, fault=fault, end=end, header=header)
+
+
+@dataclass(frozen=True)
+class LinkChange:
+    """``@ctl/link``: new settings of the link ``source -> target`` from now on."""
+
+    KIND: ClassVar[str] = "link"
+    source: int
+    target: int
+    settings: LinkSettings
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {"source": self.source, "target": self.target, "settings": self.settings.model_dump(mode="json")}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> LinkChange:
+        settings = _validated(TypeAdapter(LinkSettings), body.mapping("settings"), "link")
+        return cls(
+            source=body.integer("source", 1, expect.count),
+            target=body.integer("target", 1, expect.count),
+            settings=settings,
+            header=header,
+        )
+
+
+@dataclass(frozen=True)
+class ScenarioAnswer:
+    """The answer to a query on ``@ctl/scenario``: the resolved scenario as YAML."""
+
+    KIND: ClassVar[str] = "scenario"
+    yaml: str
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {"yaml": self.yaml}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> ScenarioAnswer:
+        return cls(yaml=body.text("yaml", max_length=4_000_000), header=header)
+
+
+INJECT_ACTIONS = ("fault", "end_fault", "link")
+
+
+@dataclass(frozen=True)
+class InjectRequest:
+    """A query on ``@ctl/inject`` (``zenfdi inject``): ``fault`` or ``link`` carries a map as in a
+    scenario; ``end_fault`` the index of the fault to end."""
+
+    KIND: ClassVar[str] = "inject"
+    action: str
+    entry: dict[str, Any] | None = None  # fault or link map
+    index: int | None = None  # end_fault
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {"action": self.action, "entry": self.entry, "index": self.index}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> InjectRequest:
+        action = body.text("action", choices=INJECT_ACTIONS)
+        if action == "end_fault":
+            return cls(action=action, index=body.integer("index", low=0), header=header)
+        return cls(action=action, entry=body.mapping("entry"), header=header)
+
+
+@dataclass(frozen=True)
+class InjectAnswer:
+    """The orchestrator's answer to an :class:`InjectRequest`: done or refused, in one line."""
+
+    KIND: ClassVar[str] = "injected"
+    ok: bool
+    message: str
+    header: Header = field(default_factory=_header)
+
+    def fields(self) -> dict[str, Any]:
+        return {"ok": self.ok, "message": self.message}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> InjectAnswer:
+        return cls(ok=body.flag("ok"), message=body.text("message", 4096), header=header)

@@ -1,0 +1,85 @@
+"""Network impairments of a scenario: settings of each directed link j -> i, applied at the receiver i."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import ConfigDict, Field, NonNegativeFloat, PositiveFloat
+
+from zenfdi.scenario.base import Strict
+
+
+class Jitter(Strict):
+    """Random extra delay per message: ``uniform`` on [0, scale], ``exponential`` with mean scale,
+    ``normal`` |N(0, scale)| (half-normal)."""
+
+    kind: Literal["none", "uniform", "exponential", "normal"] = "none"
+    scale: NonNegativeFloat = 0.0  # s
+
+
+class BurstLoss(Strict):
+    """Gilbert-Elliott: a two-state Markov chain per link, stepped once per message."""
+
+    p_good_to_bad: float = Field(ge=0.0, le=1.0)
+    p_bad_to_good: float = Field(gt=0.0, le=1.0)
+    loss_good: float = Field(default=0.0, ge=0.0, le=1.0)
+    loss_bad: float = Field(default=1.0, ge=0.0, le=1.0)
+
+
+class LinkSettings(Strict):
+    """Impairment of one directed link j -> i, applied at the receiver i."""
+
+    delay: NonNegativeFloat = 0.0  # s, fixed
+    jitter: Jitter = Jitter()
+    loss: float = Field(default=0.0, ge=0.0, le=1.0)  # Bernoulli, per message
+    burst: BurstLoss | None = None  # Gilbert-Elliott, on top of loss
+    duplicate: float = Field(default=0.0, ge=0.0, le=1.0)  # probability a message is delivered twice
+    reorder: float = Field(default=0.0, ge=0.0, le=1.0)  # probability a message is held back...
+    reorder_delay: NonNegativeFloat = 0.05  # s ...by this much more, so that later ones overtake it
+
+    def impaired(self) -> bool:
+        return bool(self.delay or self.jitter.scale or self.loss or self.burst or self.duplicate or self.reorder)
+
+
+class LinkOverride(LinkSettings):
+    source: int = Field(alias="from")
+    target: int = Field(alias="to")
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class LinkDown(Strict):
+    source: int = Field(alias="from")
+    target: int = Field(alias="to")
+    start: NonNegativeFloat
+    end: PositiveFloat | None = None
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class Partition(Strict):
+    """Robots in different groups cannot hear each other between start and end (both ways)."""
+
+    groups: list[list[int]]
+    start: NonNegativeFloat
+    end: PositiveFloat | None = None
+
+
+class SwitchingArc(Strict):
+    """An arc [j, i] present only during the listed [start, end] windows (absent otherwise)."""
+
+    arc: tuple[int, int]
+    present: list[tuple[float, float]]
+
+
+class Network(Strict):
+    default: LinkSettings = LinkSettings()
+    links: list[LinkOverride] = []
+    down: list[LinkDown] = []
+    partitions: list[Partition] = []
+    switching: list[SwitchingArc] = []
+    neighbour_timeout: PositiveFloat | None = None  # s: leave out of r_i a Y_j older than this
+
+    def settings(self, source: int, target: int) -> LinkSettings:
+        for override in self.links:
+            if override.source == source and override.target == target:
+                return LinkSettings(**override.model_dump(exclude={"source", "target"}))
+        return self.default

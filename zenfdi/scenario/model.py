@@ -1,0 +1,320 @@
+"""The scenario: team, graph, plant, agents, task, faults, thresholds, network and emulator settings.
+
+Units: positions in m, velocities in m/s, times in s, rates in Hz, angles in rad. Robots are
+numbered 1..N in every field of a scenario.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import numpy as np
+from pydantic import Field, NonNegativeFloat, PositiveFloat, model_validator
+
+from zenfdi import graph as graphs
+from zenfdi.scenario.base import Strict, Vector
+from zenfdi.scenario.faults import BiasedYFault, Fault
+from zenfdi.scenario.impairments import Network
+
+# --- robots and placement -------------------------------------------------------------------------
+
+
+class UniformBox(Strict):
+    """Initial positions uniform in an axis-aligned box, drawn from the scenario seed."""
+
+    kind: Literal["uniform_box"]
+    center: Vector
+    size: Vector
+
+    @model_validator(mode="after")
+    def _positive(self) -> UniformBox:
+        if min(self.size) <= 0:
+            raise ValueError(f"size: expected positive sides but found {list(self.size)}")
+        return self
+
+
+class ExplicitPositions(Strict):
+    kind: Literal["explicit"]
+    positions: list[Vector]
+
+
+Placement = Annotated[Union[UniformBox, ExplicitPositions], Field(discriminator="kind")]
+
+
+class Robots(Strict):
+    count: int = Field(ge=2, le=500)
+    placement: Placement
+    heading: float = 0.0  # rad, initial heading of every unicycle
+
+
+# --- graph ----------------------------------------------------------------------------------------
+
+
+class Graph(Strict):
+    """``kind: arcs`` takes ``arcs: [[j, i], ...]``: robot i receives from robot j."""
+
+    kind: Literal["arcs", "directed_ring", "ring", "complete", "line", "star"]
+    arcs: list[tuple[int, int]] | None = None
+    undirected: bool = False  # with kind arcs: every arc also the other way
+
+    @model_validator(mode="after")
+    def _arcs_only_with_kind_arcs(self) -> Graph:
+        if self.kind == "arcs" and not self.arcs:
+            raise ValueError("arcs: expected a list of [j, i] arcs for kind 'arcs' but found none")
+        if self.kind != "arcs" and self.arcs is not None:
+            raise ValueError(f"arcs: expected no arcs with kind {self.kind!r} but found {len(self.arcs)}")
+        return self
+
+
+# --- plant and agents -----------------------------------------------------------------------------
+
+
+class Plant(Strict):
+    model: Literal["single_integrator", "unicycle"] = "single_integrator"
+    offset: PositiveFloat = 0.05  # m, near-identity point ahead of a unicycle's axle
+    rate: PositiveFloat = 200.0  # Hz, integration and pose publication
+    measurement_noise: NonNegativeFloat = 0.05  # m, bound nu_bar on ||nu_i||
+    model_uncertainty: NonNegativeFloat = 0.05  # m/s, bound eta_bar on ||eta_i||
+    command_timeout: PositiveFloat = 0.5  # s without a command before the plant stops a robot
+
+
+class Agents(Strict):
+    rate: PositiveFloat = 50.0  # Hz
+    k_o: PositiveFloat = 2.0  # observer gain (7)
+    k_c: PositiveFloat = 1.3  # control gain (14)
+
+
+# --- task -----------------------------------------------------------------------------------------
+
+
+class ConstantCentroid(Strict):
+    kind: Literal["constant"]
+    position: Vector
+
+
+class SinusoidCentroid(Strict):
+    """``center + velocity t + amplitude * sin(omega t + phase)`` (element-wise)."""
+
+    kind: Literal["sinusoid"]
+    center: Vector
+    velocity: Vector = (0.0, 0.0)
+    amplitude: Vector
+    omega: float  # rad/s
+    phase: float = 0.0
+
+
+class TrapezoidCentroid(Strict):
+    """Straight line from ``start`` to ``end`` with a trapezoidal speed profile."""
+
+    kind: Literal["trapezoid"]
+    start: Vector
+    end: Vector
+    t_start: NonNegativeFloat = 0.0
+    duration: PositiveFloat
+    ramp: PositiveFloat  # s of constant acceleration at each end
+
+    @model_validator(mode="after")
+    def _ramps_fit(self) -> TrapezoidCentroid:
+        if 2 * self.ramp > self.duration:
+            raise ValueError(f"ramp: expected at most duration/2 = {self.duration / 2} but found {self.ramp}")
+        return self
+
+
+class WaypointCentroid(Strict):
+    """Piecewise-linear centroid through ``[t, x, y]`` points (times strictly increasing)."""
+
+    kind: Literal["waypoints"]
+    points: list[tuple[float, float, float]]
+
+    @model_validator(mode="after")
+    def _increasing(self) -> WaypointCentroid:
+        times = [p[0] for p in self.points]
+        if len(times) < 2 or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+            raise ValueError(f"points: expected at least 2 points with increasing times but found times {times}")
+        return self
+
+
+Centroid = Annotated[
+    Union[ConstantCentroid, SinusoidCentroid, TrapezoidCentroid, WaypointCentroid],
+    Field(discriminator="kind"),
+]
+
+
+class LineFormation(Strict):
+    kind: Literal["line"]
+    t: NonNegativeFloat = 0.0  # s, time from which this formation is commanded
+    spacing: PositiveFloat  # m between consecutive robots
+    direction: Vector = (1.0, 0.0)
+
+
+class CircleFormation(Strict):
+    kind: Literal["circle"]
+    t: NonNegativeFloat = 0.0
+    radius: PositiveFloat  # m
+
+
+class OffsetFormation(Strict):
+    """Explicit positions relative to the centroid, one per robot."""
+
+    kind: Literal["offsets"]
+    t: NonNegativeFloat = 0.0
+    offsets: list[Vector]
+
+
+Formation = Annotated[Union[LineFormation, CircleFormation, OffsetFormation], Field(discriminator="kind")]
+
+
+class Task(Strict):
+    centroid: Centroid
+    formation: list[Formation]
+
+    @model_validator(mode="after")
+    def _stages_ordered(self) -> Task:
+        times = [stage.t for stage in self.formation]
+        if not times or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+            raise ValueError(f"formation: expected stages starting at t=0 with increasing t but found {times}")
+        return self
+
+
+# --- thresholds and emulator ----------------------------------------------------------------------
+
+
+class Thresholds(Strict):
+    mode: Literal["paper", "exact", "calibrated"] = "exact"
+    initial_error_bound: PositiveFloat | None = None  # m, y_bar_0; None: from the placement
+    calibration: str | None = None  # path of the calibration file (relative to the scenario file)
+    clear_hold: NonNegativeFloat = 1.0  # s below the threshold before an alarm clears
+
+
+class Emulator(Strict):
+    on_agent_loss: Literal["continue", "stop"] = "continue"
+    telemetry_every: int = Field(default=5, ge=1)  # ticks per telemetry batch
+    start_delay: PositiveFloat = 0.5  # s between the start message and t = 0
+    # aligned: every agent ticks at t = n dt; staggered: robot i at n dt + (i-1) dt / N, so that N
+    # processes on few cores do not all wake at once (robots' clocks are never aligned anyway)
+    tick_phase: Literal["aligned", "staggered"] = "aligned"
+
+
+# --- the scenario ---------------------------------------------------------------------------------
+
+
+class Scenario(Strict):
+    name: str
+    seed: int = Field(default=0, ge=0)
+    duration: PositiveFloat
+    robots: Robots
+    graph: Graph
+    plant: Plant = Plant()
+    agents: Agents = Agents()
+    task: Task
+    faults: list[Fault] = []
+    thresholds: Thresholds = Thresholds()
+    network: Network = Network()
+    emulator: Emulator = Emulator()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        _check_team_sizes(self)
+        _check_robot_references(self)
+        ratio = self.plant.rate / self.agents.rate
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"plant.rate: expected a whole multiple of agents.rate={self.agents.rate} but found {self.plant.rate}"
+            )
+        if self.thresholds.mode == "calibrated" and not self.thresholds.calibration:
+            raise ValueError("thresholds.calibration: expected a calibration file for mode 'calibrated' but found none")
+        graphs.check_strongly_connected(self.adjacency())
+        return self
+
+    # derived quantities, computed from the frozen fields
+
+    def arcs(self) -> list[tuple[int, int]]:
+        if self.graph.kind == "arcs":
+            arcs = [(j, i) for j, i in self.graph.arcs or []]
+            return graphs.both_ways(arcs) if self.graph.undirected else arcs
+        return graphs.named_arcs(self.graph.kind, self.robots.count)
+
+    def adjacency(self) -> np.ndarray:
+        """The base graph, which the observer's convergence (and the thresholds) are about."""
+        return graphs.adjacency(self.arcs(), self.robots.count)
+
+    def listened_arcs(self) -> list[tuple[int, int]]:
+        """Base arcs plus switching ones: the y keys an agent subscribes to."""
+        arcs = list(self.arcs())
+        for switching in self.network.switching:
+            arc = (switching.arc[0], switching.arc[1])
+            if arc not in arcs:
+                arcs.append(arc)
+        return arcs
+
+    def in_neighbours(self, robot: int) -> list[int]:
+        """Robots (1-based) that ``robot`` listens to, base and switching arcs, sorted."""
+        return sorted({j for j, i in self.listened_arcs() if i == robot})
+
+    @property
+    def agent_dt(self) -> float:
+        return 1.0 / self.agents.rate
+
+    @property
+    def plant_dt(self) -> float:
+        return 1.0 / self.plant.rate
+
+    @property
+    def plant_steps_per_tick(self) -> int:
+        return int(round(self.plant.rate / self.agents.rate))
+
+    @property
+    def ticks(self) -> int:
+        """Number of agent ticks in the run: t = 0, dt, ..., < duration."""
+        return int(math.floor(self.duration * self.agents.rate + 1e-9))
+
+    def calibration_path(self) -> Path | None:
+        return Path(self.thresholds.calibration) if self.thresholds.calibration else None
+
+
+def _check_team_sizes(scenario: Scenario) -> None:
+    count = scenario.robots.count
+    placement = scenario.robots.placement
+    if isinstance(placement, ExplicitPositions) and len(placement.positions) != count:
+        raise ValueError(f"robots.placement.positions: expected {count} positions but found {len(placement.positions)}")
+    for index, stage in enumerate(scenario.task.formation):
+        if isinstance(stage, OffsetFormation) and len(stage.offsets) != count:
+            raise ValueError(f"task.formation.{index}.offsets: expected {count} offsets but found {len(stage.offsets)}")
+
+
+def _check_robot_references(scenario: Scenario) -> None:
+    """Every robot a fault, a link or an arc names exists."""
+    count = scenario.robots.count
+    robots = range(1, count + 1)
+    for index, fault in enumerate(scenario.faults):
+        if fault.robot not in robots:
+            raise ValueError(f"faults.{index}.robot: expected a robot in 1..{count} but found {fault.robot}")
+    for index, fault in enumerate(scenario.faults):
+        if isinstance(fault, BiasedYFault) and fault.block not in robots:
+            raise ValueError(f"faults.{index}.block: expected a robot in 1..{count} but found {fault.block}")
+    network = scenario.network
+    for name, entries in (("links", network.links), ("down", network.down)):
+        for index, entry in enumerate(entries):
+            if entry.source not in robots or entry.target not in robots or entry.source == entry.target:
+                raise ValueError(
+                    f"network.{name}.{index}: expected two different robots in 1..{count} but found "
+                    f"from {entry.source} to {entry.target}"
+                )
+    for index, partition in enumerate(network.partitions):
+        members = [r for group in partition.groups for r in group]
+        if len(partition.groups) < 2 or any(r not in robots for r in members) or len(set(members)) != len(members):
+            raise ValueError(
+                f"network.partitions.{index}.groups: expected two or more disjoint groups of robots in "
+                f"1..{count} but found {partition.groups}"
+            )
+    for index, switching in enumerate(network.switching):
+        j, i = switching.arc
+        if j not in robots or i not in robots or i == j:
+            raise ValueError(
+                f"network.switching.{index}.arc: expected two different robots in 1..{count} but found [{j}, {i}]"
+            )
+    for index, (j, i) in enumerate(scenario.graph.arcs or []):
+        if j not in robots or i not in robots or i == j:
+            raise ValueError(f"graph.arcs.{index}: expected two different robots in 1..{count} but found [{j}, {i}]")
