@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 _NONE = np.zeros(0, dtype=np.intp)
 
 

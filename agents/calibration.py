@@ -48,7 +48,9 @@ def load_calibration(path: Path, scenario: Scenario) -> np.ndarray:
             f"thresholds.calibration: cannot read {path} ({exc.strerror}); make it with `zenfdi calibrate SCENARIO`"
         ) from None
     except json.JSONDecodeError as exc:
-        raise CalibrationError(f"thresholds.calibration: expected JSON in {path} but found invalid text ({exc.msg})") from None
+        raise CalibrationError(
+            f"thresholds.calibration: expected JSON in {path} but found invalid text ({exc.msg})"
+        ) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CalibrationError(f"thresholds.calibration: expected a {FORMAT} file but {path} is not one")
     expected = fingerprint(scenario)
@@ -61,11 +63,15 @@ def load_calibration(path: Path, scenario: Scenario) -> np.ndarray:
     steady = np.asarray(data.get("steady"), dtype=float)
     count = scenario.robots.count
     if steady.shape != (count, count) or not np.isfinite(steady).all():
-        raise CalibrationError(f"thresholds.calibration: expected steady of shape ({count}, {count}) but found {steady.shape}")
+        raise CalibrationError(
+            f"thresholds.calibration: expected steady of shape ({count}, {count}) but found {steady.shape}"
+        )
     return steady
 
 
-def threshold_table(scenario: Scenario, observers: Sequence[int], steady: np.ndarray | None = None) -> th.ThresholdTable:
+def threshold_table(
+    scenario: Scenario, observers: Sequence[int], steady: np.ndarray | None = None
+) -> th.ThresholdTable:
     """Thresholds of the scenario's mode for the 0-based ``observers``, on the agent tick grid.
 
     ``steady`` is the calibration (N, N) m, needed only in ``calibrated`` mode.
@@ -105,6 +111,8 @@ def thresholds_for(scenario: Scenario, observers: Sequence[int]) -> th.Threshold
     if scenario.thresholds.mode == "calibrated":
         path = scenario.calibration_path()
         if path is None:
-            raise CalibrationError("thresholds.calibration: expected a calibration file for mode 'calibrated' but found none")
+            raise CalibrationError(
+                "thresholds.calibration: expected a calibration file for mode 'calibrated' but found none"
+            )
         steady = load_calibration(path, scenario)
     return threshold_table(scenario, observers, steady)

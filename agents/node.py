@@ -184,7 +184,10 @@ class AgentNode:
         for targets, raised in ((out.raised, True), (out.cleared, False)):
             for k in targets:
                 change = msg.AlarmChange(
-                    header, target=int(k) + 1, raised=raised, residual=float(out.residuals[k]),
+                    header,
+                    target=int(k) + 1,
+                    raised=raised,
+                    residual=float(out.residuals[k]),
                     threshold=float(out.thresholds[k]),
                 )
                 self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))

@@ -45,7 +45,11 @@ def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30
         phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if staggered else 0.0
         rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)
         log.debug("agent %d starts at %.3f", robot, start)
-        cpu = fixed_rate_loop(rate, scenario.ticks, lambda tick: node.tick(tick, time.time()), controls.drain)
+
+        def step(tick: int) -> None:
+            node.tick(tick, time.time())
+
+        cpu = fixed_rate_loop(rate, scenario.ticks, step, controls.drain)
         loop = loop_timing(rate, cpu, stop)
         return node.finish(time.time(), loop)
     finally:

@@ -129,14 +129,16 @@ class TaskReference:
     centroid: Callable[[float], tuple[np.ndarray, np.ndarray]] = field(compare=False)
 
     @classmethod
-    def compile(cls, task: Task, count: int) -> "TaskReference":
+    def compile(cls, task: Task, count: int) -> TaskReference:
         stages = []
         for stage in task.formation:
             sigma = task_jacobian(formation_offsets(task, count, stage.t))
             sigma[0] = 0.0
             stages.append(sigma)
         return cls(
-            task=task, stage_times=tuple(s.t for s in task.formation), stage_sigma=np.stack(stages),
+            task=task,
+            stage_times=tuple(s.t for s in task.formation),
+            stage_sigma=np.stack(stages),
             centroid=compile_centroid(task.centroid),
         )
 

@@ -64,7 +64,8 @@ def paper_threshold(
     times: np.ndarray,
     observers: Sequence[int],
 ) -> np.ndarray:
-    """Eq. (35): ``(sqrt(n) d_i + delta_ik)[kappa y0 e^{-lt} + kappa (k_o nu + sqrt(N) eta)(1 - e^{-lt})/l] + delta_ik nu``.
+    """Eq. (35): ``(sqrt(n) d_i + delta_ik) [kappa y0 e^{-lt} + kappa (k_o nu + sqrt(N) eta)(1 - e^{-lt}) / l]
+    + delta_ik nu``.
 
     Returns (T, O, N) m for ``times`` (T,) s.
     """
@@ -140,7 +141,11 @@ def exact_terms(
 
 
 def exact_threshold(
-    terms: ExactTerms, observers: Sequence[int], k_o: float, measurement_noise: float, model_uncertainty: float,
+    terms: ExactTerms,
+    observers: Sequence[int],
+    k_o: float,
+    measurement_noise: float,
+    model_uncertainty: float,
     initial_error_bound: float,
 ) -> np.ndarray:
     """The tightest rigorous bound under instant communication (docs/math.md):
@@ -156,7 +161,9 @@ def exact_threshold(
     )
 
 
-def calibrated_threshold(terms: ExactTerms, observers: Sequence[int], steady: np.ndarray, initial_error_bound: float) -> np.ndarray:
+def calibrated_threshold(
+    terms: ExactTerms, observers: Sequence[int], steady: np.ndarray, initial_error_bound: float
+) -> np.ndarray:
     """Empirical bound: ``steady[i, k]`` (largest fault-free residual x margin, (N, N) m) plus the rigorous
     initial-condition term."""
     return steady[list(observers)][None] + initial_error_bound * terms.initial

@@ -10,22 +10,27 @@ detection delay in each runner, and the false alarms of each.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+from zenfdi.orchestrator.results import FaultScore, Summary, read_summary
 
-def run(command: str, scenario: str, seed: int, out: Path, threshold: str) -> dict:
-    subprocess.run([sys.executable, "-m", "zenfdi", command, scenario, "--out", str(out), "--seed", str(seed),
-                    "--threshold", threshold, *(["--no-figures"] if command == "simulate" else [])],
-                   check=True, capture_output=True, text=True, timeout=900)
-    return json.loads((out / "summary.json").read_text())
+
+def run(command: str, scenario: str, seed: int, out: Path, threshold: str) -> Summary:
+    extra = ["--no-figures"] if command == "simulate" else []
+    argv = [sys.executable, "-m", "zenfdi", command, scenario, "--out", str(out), "--seed", str(seed)]
+    subprocess.run([*argv, "--threshold", threshold, *extra], check=True, capture_output=True, text=True, timeout=900)
+    return read_summary(out / "summary.json")
 
 
 def fmt(value: float | None) -> str:
     return "-" if value is None else f"{value:.2f}"
+
+
+def detected(fault: FaultScore) -> str:
+    return f"{sum(t is not None for t in fault.detected_by.values())}/{len(fault.detected_by)}"
 
 
 def main() -> None:
@@ -34,17 +39,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--threshold", default="exact")
     args = parser.parse_args()
-    print("| seed | robot | fault | detected by (lockstep / emulator) | median delay s (lockstep / emulator) | last delay s | false alarms |")
+    print(
+        "| seed | robot | fault | detected by (lockstep / emulator) | median delay s (lockstep / emulator) "
+        "| last delay s | false alarms |"
+    )
     print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             lock = run("simulate", args.scenario, seed, Path(tmp) / f"l{seed}", args.threshold)
             emu = run("run", args.scenario, seed, Path(tmp) / f"e{seed}", args.threshold)
-            for fl, fe in zip(lock["faults"], emu["faults"]):
-                count = lambda f: sum(t is not None for t in f["detected_by"].values())  # noqa: E731
-                print(f"| {seed} | {fl['robot']} | {fl['kind']} | {count(fl)}/{len(fl['detected_by'])} / {count(fe)}/{len(fe['detected_by'])} "
-                      f"| {fmt(fl['delay']['median'])} / {fmt(fe['delay']['median'])} | {fmt(fl['delay']['last'])} / {fmt(fe['delay']['last'])} "
-                      f"| {len(lock['false_alarms'])} / {len(emu['false_alarms'])} |", flush=True)
+            for fl, fe in zip(lock.faults, emu.faults, strict=True):
+                print(
+                    f"| {seed} | {fl.robot} | {fl.kind} | {detected(fl)} / {detected(fe)} "
+                    f"| {fmt(fl.delay.median)} / {fmt(fe.delay.median)} | {fmt(fl.delay.last)} / {fmt(fe.delay.last)} "
+                    f"| {len(lock.false_alarms)} / {len(emu.false_alarms)} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ in cores (all children + orchestrator, over the run's wall time).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import subprocess
 import sys
@@ -21,6 +20,8 @@ import tempfile
 from pathlib import Path
 
 import yaml
+
+from zenfdi.orchestrator.results import read_summary
 
 
 def scenario(robots: int, rate: float, duration: float) -> dict:
@@ -33,7 +34,13 @@ def scenario(robots: int, rate: float, duration: float) -> dict:
         "plant": {"rate": plant_rate},
         "agents": {"rate": rate},
         "task": {
-            "centroid": {"kind": "sinusoid", "center": [0.0, 0.0], "velocity": [0.05, 0.0], "amplitude": [0.0, 0.5], "omega": 0.157},
+            "centroid": {
+                "kind": "sinusoid",
+                "center": [0.0, 0.0],
+                "velocity": [0.05, 0.0],
+                "amplitude": [0.0, 0.5],
+                "omega": 0.157,
+            },
             "formation": [{"kind": "line", "spacing": 0.4, "direction": [0.0, 1.0]}],
         },
         "thresholds": {"mode": "exact"},
@@ -43,34 +50,49 @@ def scenario(robots: int, rate: float, duration: float) -> dict:
 def run_case(robots: int, rate: float, duration: float) -> None:
     with tempfile.TemporaryDirectory(prefix="zenfdi-bench-") as tmp:
         path = Path(tmp) / "scenario.yaml"
-        path.write_text(yaml.safe_dump(scenario(robots, rate, duration)))
+        spec = scenario(robots, rate, duration)
+        path.write_text(yaml.safe_dump(spec))
         out = Path(tmp) / "out"
-        done = subprocess.run([sys.executable, "-m", "zenfdi", "run", str(path), "--out", str(out), "--wait", "120"],
-                              capture_output=True, text=True, timeout=duration + 300)
+        argv = [sys.executable, "-m", "zenfdi", "run", str(path), "--out", str(out), "--wait", "120"]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=duration + 300, check=False)
         if done.returncode != 0:
-            print(f"N={robots} at {rate:g} Hz: run failed ({done.returncode}): {done.stdout[-800:]}{done.stderr[-800:]}")
+            print(
+                f"N={robots} at {rate:g} Hz: run failed ({done.returncode}): {done.stdout[-800:]}{done.stderr[-800:]}"
+            )
             return
-        summary = json.loads((out / "summary.json").read_text())
-    agents = summary["agents"].values()
-    missed = [a["missed_ticks"] / max(1, a["scheduled_ticks"]) for a in agents]
-    links = summary["network"]["links"].values()
-    lat50 = statistics.median(l["latency_s"]["p50"] for l in links) * 1e3
-    lat99 = max(l["latency_s"]["p99"] for l in links) * 1e3
-    age50 = statistics.median(l["age_s"]["p50"] for l in links) * 1e3
-    age99 = max(l["age_s"]["p99"] for l in links) * 1e3
-    cpu50 = statistics.median(a["cpu_per_tick_s"]["p50"] for a in agents) * 1e3
-    cpu99 = statistics.median(a["cpu_per_tick_s"]["p99"] for a in agents) * 1e3
-    timing = summary["timing"]
-    cores = (timing["cpu_s"]["children"] + timing["cpu_s"]["orchestrator"]) / timing["wall_s"]
-    delivered = sum(l["delivered"] or 0 for l in links) / max(1, sum(l["sent"] or 0 for l in links))
-    print(f"N={robots:>3} agents at {rate:g} Hz (plant {summary['plant'] and scenario(robots, rate, duration)['plant']['rate']:g} Hz), "
-          f"{duration:g} s run, {timing['wall_s']:.1f} s wall:")
+        summary = read_summary(out / "summary.json")
+    loops = [a.loop for a in summary.agents.values() if a.loop is not None]
+    missed = [loop.missed / max(1, loop.scheduled) for loop in loops]
+    links = [link for link in summary.network.links.values() if link.latency_s and link.age_s]
+    lat50 = statistics.median(link.latency_s.p50 or 0.0 for link in links if link.latency_s) * 1e3
+    lat99 = max(link.latency_s.p99 or 0.0 for link in links if link.latency_s) * 1e3
+    age50 = statistics.median(link.age_s.p50 or 0.0 for link in links if link.age_s) * 1e3
+    age99 = max(link.age_s.p99 or 0.0 for link in links if link.age_s) * 1e3
+    cpu50 = statistics.median(loop.cpu_per_step_s.p50 or 0.0 for loop in loops) * 1e3
+    cpu99 = statistics.median(loop.cpu_per_step_s.p99 or 0.0 for loop in loops) * 1e3
+    timing = summary.timing
+    if timing is None:
+        print(f"N={robots} at {rate:g} Hz: the summary has no timing")
+        return
+    cores = (timing.cpu_s.children + timing.cpu_s.orchestrator) / timing.wall_s
+    links_all = summary.network.links.values()
+    delivered = sum(link.delivered or 0 for link in links_all) / max(1, sum(link.sent or 0 for link in links_all))
+    plant_rate = spec["plant"]["rate"]
+    print(
+        f"N={robots:>3} agents at {rate:g} Hz (plant {plant_rate:g} Hz), {duration:g} s run, "
+        f"{timing.wall_s:.1f} s wall:"
+    )
     print(f"  missed ticks: mean {100 * statistics.mean(missed):.3f} %, worst agent {100 * max(missed):.3f} %")
-    print(f"  y latency publish->receipt: p50 {lat50:.2f} ms, worst link p99 {lat99:.2f} ms; delivered {100 * delivered:.2f} %")
+    print(
+        f"  y latency publish->receipt: p50 {lat50:.2f} ms, worst link p99 {lat99:.2f} ms; "
+        f"delivered {100 * delivered:.2f} %"
+    )
     print(f"  y age at use: p50 {age50:.2f} ms, worst link p99 {age99:.2f} ms (agent period {1e3 / rate:.0f} ms)")
-    print(f"  agent CPU per tick: p50 {cpu50:.3f} ms, p99 {cpu99:.3f} ms; total CPU {cores:.2f} cores "
-          f"(children + orchestrator, start-up included)")
-    print(f"  false alarms: {len(summary['false_alarms'])}")
+    print(
+        f"  agent CPU per tick: p50 {cpu50:.3f} ms, p99 {cpu99:.3f} ms; total CPU {cores:.2f} cores "
+        f"(children + orchestrator, start-up included)"
+    )
+    print(f"  false alarms: {len(summary.false_alarms)}")
 
 
 def main() -> None:

@@ -36,12 +36,14 @@ def main() -> None:
             simulate(scenario, Path(tmp) / str(r), figures=False)
             walls.append(time.perf_counter() - start)
     wall = statistics.median(walls)
-    print(f"lockstep paper-simulation: {scenario.duration:.0f} s simulated in {wall:.2f} s (median of {args.repeats}) "
-          f"-> real-time factor {scenario.duration / wall:.1f}x")
+    print(
+        f"lockstep paper-simulation: {scenario.duration:.0f} s simulated in {wall:.2f} s (median of {args.repeats}) "
+        f"-> real-time factor {scenario.duration / wall:.1f}x"
+    )
 
     for count in (5, 20, 50):
         lap = laplacian(adjacency(named_arcs("directed_ring", count), count))
-        ticks = int(60 * 50) + 1
+        ticks = (60 * 50) + 1
         for label, observers in (("one agent", [0]), ("all observers", list(range(count)))):
             start = time.perf_counter()
             terms = th.exact_terms(lap, 2.0, 0.02, ticks, observers)

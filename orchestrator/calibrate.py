@@ -63,7 +63,7 @@ def calibrate(
         "max_residual": largest.tolist(),
         "steady": (margin * largest).tolist(),
         "command": command,
-        "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import os
 import shutil
 import signal
 import subprocess
@@ -32,7 +31,7 @@ from zenfdi.validation import describe_validation_error
 log = logging.getLogger(__name__)
 
 
-class CampaignInterrupted(ZenfdiError):
+class CampaignInterrupted(ZenfdiError):  # noqa: N818 - an interruption the user asked for, not an error
     """Ctrl-C during a campaign: finished runs are kept."""
 
 
@@ -84,8 +83,8 @@ def load_campaign(path: Path) -> tuple[CampaignSpec, list[Run]]:
             raise ScenarioError(f"sweep.{dotted}: expected a non-empty list of values but found []")
     fields = list(spec.sweep)
     runs: list[Run] = []
-    for point, values in enumerate(itertools.product(*(spec.sweep[f] for f in fields))):
-        params = dict(zip(fields, values, strict=True))
+    for point, combination in enumerate(itertools.product(*(spec.sweep[f] for f in fields))):
+        params = dict(zip(fields, combination, strict=True))
         data_point = base
         for dotted, value in params.items():
             data_point = set_dotted(data_point, dotted, value)
@@ -125,7 +124,10 @@ class RunPool:
         command = "run" if self.runner == "emulator" else "simulate"
         process = subprocess.Popen(
             [sys.executable, "-m", "zenfdi", command, str(source), "--out", str(temporary), "--no-figures"],
-            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         with self._lock:
             self._running.add(process)
@@ -140,7 +142,7 @@ class RunPool:
             lines = (stderr or stdout).strip().splitlines()
             return f"{run.name} seed {run.seed}: exit {process.returncode}: {lines[-1] if lines else 'no output'}"
         source.unlink()
-        os.replace(temporary, final)
+        temporary.replace(final)
         return None
 
     def interrupt(self) -> None:
@@ -168,7 +170,9 @@ def run_campaign(
     return CampaignResult(runs=len(runs), ran=len(todo), failures=failures, rows=len(rows))
 
 
-def _run_all(spec: CampaignSpec, runs: list[Run], todo: list[Run], pool: RunPool, jobs: int, progress: bool) -> list[str]:
+def _run_all(
+    spec: CampaignSpec, runs: list[Run], todo: list[Run], pool: RunPool, jobs: int, progress: bool
+) -> list[str]:
     from tqdm import tqdm
 
     failures: list[str] = []

@@ -9,6 +9,7 @@ orchestrator's liveliness token, which covers processes on other hosts.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -58,10 +59,8 @@ class NoLauncher:
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec: no Python-level state used
-    try:
+    with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
 
 
 @dataclass
@@ -119,8 +118,8 @@ class ProcessLauncher:
     def _pump(self, child: Child) -> None:
         if child.process.stdout is None:
             return
-        for line in child.process.stdout:
-            line = line.rstrip("\n")
+        for raw in child.process.stdout:
+            line = raw.rstrip("\n")
             child.tail.append(line)
             if self.echo:
                 with self._print_lock:
@@ -140,14 +139,17 @@ class ProcessLauncher:
         """
         how: dict[str, str] = {}
         deadline = time.monotonic() + grace
-        signals = ((None, "exited"), (signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM"), (signal.SIGKILL, "SIGKILL"))
+        signals = (
+            (None, "exited"),
+            (signal.SIGINT, "SIGINT"),
+            (signal.SIGTERM, "SIGTERM"),
+            (signal.SIGKILL, "SIGKILL"),
+        )
         for sig, label in signals:
             for child in self.children:
                 if child.alive() and sig is not None:
-                    try:
+                    with contextlib.suppress(ProcessLookupError):
                         child.process.send_signal(sig)
-                    except ProcessLookupError:
-                        pass
             while time.monotonic() < deadline and any(c.alive() for c in self.children):
                 time.sleep(0.02)
             for child in self.children:

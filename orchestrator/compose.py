@@ -22,8 +22,20 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str) -> dic
     common = ["--run", run_id, "--connect", ROUTER, "--wait", "120"]
     commands = {
         "router": ["router", "--listen", f"tcp/0.0.0.0:{DEFAULT_PORT}"],
-        "orchestrator": ["run", scenario_path, "--out", f"/results/{run_id}", "--launch", "none", "--run-id", run_id,
-                         "--connect", ROUTER, "--wait", "120"],
+        "orchestrator": [
+            "run",
+            scenario_path,
+            "--out",
+            f"/results/{run_id}",
+            "--launch",
+            "none",
+            "--run-id",
+            run_id,
+            "--connect",
+            ROUTER,
+            "--wait",
+            "120",
+        ],
         "plant": ["plant", *common],
     }
     for robot in range(1, scenario.robots.count + 1):
@@ -31,12 +43,20 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str) -> dic
     return commands
 
 
-def compose_document(scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest") -> dict[str, Any]:
+def compose_document(
+    scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest"
+) -> dict[str, Any]:
     inside = str(PurePosixPath("/app/configs") / PurePosixPath(scenario_file).name)
     services: dict[str, dict[str, Any]] = {}
     for name, argv in service_commands(scenario, inside, run_id).items():
         # every service names the same image and can build it, so `docker compose up --build` never pulls
-        service: dict[str, Any] = {"image": image, "build": ".", "command": argv, "init": True, "stop_grace_period": "5s"}
+        service: dict[str, Any] = {
+            "image": image,
+            "build": ".",
+            "command": argv,
+            "init": True,
+            "stop_grace_period": "5s",
+        }
         if name == "router":
             service["ports"] = [f"{DEFAULT_PORT}:{DEFAULT_PORT}"]
         else:

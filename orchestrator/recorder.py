@@ -11,7 +11,6 @@ runners write the same files.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -35,7 +34,7 @@ def save_npz(path: Path, arrays: Batch) -> None:
     """Write atomically, so that a crash mid-write leaves the previous checkpoint readable."""
     temporary = path.with_suffix(".tmp.npz")
     np.savez(temporary, **arrays)  # type: ignore[arg-type]
-    os.replace(temporary, path)
+    temporary.replace(path)
 
 
 def merge_batches(batches: Sequence[Batch]) -> Batch:
@@ -85,8 +84,12 @@ class Recorder:
                 self.drops.drop("alarm", str(exc))
                 continue
             record = AlarmRecord(
-                t=change.header.t, observer=change.header.sender, target=change.target, raised=change.raised,
-                residual=change.residual, threshold=change.threshold,
+                t=change.header.t,
+                observer=change.header.sender,
+                target=change.target,
+                raised=change.raised,
+                residual=change.residual,
+                threshold=change.threshold,
             )
             self.alarm_events.append(record)
             self._alarm_file.write(record.model_dump_json() + "\n")
@@ -112,8 +115,15 @@ class Recorder:
             except WireError as exc:
                 self.drops.drop("plant_telemetry", str(exc))
                 continue
-            self._plant_rows.append({"t": batch.time, "points": batch.points, "heading": batch.heading,
-                                     "command": batch.command, "faulty": batch.faulty})
+            self._plant_rows.append(
+                {
+                    "t": batch.time,
+                    "points": batch.points,
+                    "heading": batch.heading,
+                    "command": batch.command,
+                    "faulty": batch.faulty,
+                }
+            )
 
     def _receive_plant_events(self) -> None:
         for _key, payload, _ in self._plant_events.drain():
@@ -201,4 +211,4 @@ def summarize(
 def write_summary(out: Path, summary: Summary) -> None:
     temporary = out / "summary.json.tmp"
     temporary.write_text(summary.model_dump_json(indent=2))
-    os.replace(temporary, out / "summary.json")
+    temporary.replace(out / "summary.json")

@@ -79,8 +79,12 @@ class Orchestrator:
         recorder = Recorder(bus, scenario, keys, self.out)
         watch = bus.watch_alive(f"{keys.root}/@alive/**")
         log.info(
-            "run %s: %s, %d agents at %g Hz, plant at %g Hz", self.run_id, self.where, scenario.robots.count,
-            scenario.agents.rate, scenario.plant.rate,
+            "run %s: %s, %d agents at %g Hz, plant at %g Hz",
+            self.run_id,
+            self.where,
+            scenario.robots.count,
+            scenario.agents.rate,
+            scenario.plant.rate,
         )
         spawned = self.launcher.launch(self.run_id, scenario.robots.count)
         if spawned:

@@ -167,10 +167,12 @@ class PlantNode:
             self.measurement_faults.append(fault)
 
     def end_fault(self, fault: Fault, end: float) -> None:
-        for faults in (self.actuator_faults, self.measurement_faults):
-            for index, held in enumerate(faults):
-                if held == fault:
-                    faults[index] = held.model_copy(update={"end": end})  # type: ignore[call-overload]
+        for index, actuator in enumerate(self.actuator_faults):
+            if actuator == fault:
+                self.actuator_faults[index] = actuator.model_copy(update={"end": end})
+        for index, measurement in enumerate(self.measurement_faults):
+            if measurement == fault:
+                self.measurement_faults[index] = measurement.model_copy(update={"end": end})
 
     def change_link(self, source: int, target: int, settings: LinkSettings) -> None:
         """Links are between agents: nothing for the plant to do."""

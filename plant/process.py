@@ -37,7 +37,7 @@ def run_plant(bus: Bus, keys: Keys, stop: StopFlag, wait: float = 30.0) -> Plant
             node.step(done[0] + 1, time.time(), dt=(m - done[0]) * scenario.plant_dt)
             done[0] = m
 
-        cpu = fixed_rate_loop(rate, int(round(scenario.duration / scenario.plant_dt)), step, controls.drain)
+        cpu = fixed_rate_loop(rate, round(scenario.duration / scenario.plant_dt), step, controls.drain)
         loop = loop_timing(rate, cpu, stop)
         return node.finish(time.time(), loop)
     finally:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import re
@@ -83,7 +84,9 @@ class Zenfdi:
             self.lines.append(line)
             if match := regex.search(line):
                 return match
-        raise AssertionError(f"no line matching {pattern!r} within {timeout} s; output:\n" + "\n".join(self.lines[-40:]))
+        raise AssertionError(
+            f"no line matching {pattern!r} within {timeout} s; output:\n" + "\n".join(self.lines[-40:])
+        )
 
     def child_pids(self) -> dict[str, int]:
         match = self.expect(r"orchestrator \| spawned (.*)", 30)
@@ -114,8 +117,6 @@ def reap(pids: list[int]) -> list[int]:
     """Kill what is still alive (by PID) and return those PIDs: a tidy test returns []."""
     left = [pid for pid in pids if pid_alive(pid)]
     for pid in left:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
     return left

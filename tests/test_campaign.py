@@ -32,8 +32,13 @@ def test_campaign_runs_resumes_and_reports(tmp_path, capsys):
     assert main(["campaign", campaign, "--out", str(out), "--jobs", "2"]) == 0
     assert "2 runs (2 run now), 0 failed" in capsys.readouterr().out
     rows = list(csv.DictReader((out / "campaign.csv").open()))
-    assert {(r["network.default.delay"], r["fault_robot"]) for r in rows} == {("0.0", "3"), ("0.0", "2"), ("0.1", "3"), ("0.1", "2")}
-    delayed = [r for r in rows if r["network.default.delay"] == "0.1" and r["fault_robot"] == "3"][0]
+    assert {(r["network.default.delay"], r["fault_robot"]) for r in rows} == {
+        ("0.0", "3"),
+        ("0.0", "2"),
+        ("0.1", "3"),
+        ("0.1", "2"),
+    }
+    delayed = next(r for r in rows if r["network.default.delay"] == "0.1" and r["fault_robot"] == "3")
     assert abs(float(delayed["measured_delay_p50_s"]) - 0.1) < 1e-6
     report = (out / "report.md").read_text()
     assert "Threshold margin against false alarms" in report and (out / "figures" / "margin-sweep.png").exists()
@@ -56,7 +61,17 @@ def test_a_sweep_of_a_field_that_does_not_exist_fails_before_any_run(tmp_path, c
 
 
 def test_a_bad_value_or_campaign_key_names_the_field(tmp_path, capsys):
-    assert main(["campaign", write_campaign(tmp_path, sweep={"network.default.loss": [0.1, 1.5]}), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "campaign",
+                write_campaign(tmp_path, sweep={"network.default.loss": [0.1, 1.5]}),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
     assert "network.default.loss" in err and "loss=1.5" in err, err
     assert main(["campaign", write_campaign(tmp_path, seeds=[]), "--out", str(tmp_path / "o")]) == 2

@@ -62,7 +62,7 @@ def test_residual_is_eq_20():
 
 def test_lyapunov_constants_bound_the_matrix_exponential():
     lap = laplacian(adjacency(named_arcs("directed_ring", 6), 6))
-    for k, grounded in enumerate(th.grounded_laplacians(lap)):
+    for _k, grounded in enumerate(th.grounded_laplacians(lap)):
         kappa, lam = th.lyapunov_decay(grounded, 2.0)
         for t in np.linspace(0, 20, 41):
             assert np.linalg.norm(expm(-2.0 * grounded * t), 2) <= kappa * np.exp(-lam * t) + 1e-12

@@ -18,9 +18,9 @@ import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
 from tests.processes import Zenfdi, free_port, pid_alive, wait_until
-from zenfdi.wire import Header, pack, unpack
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.wire import Header, pack, unpack
 
 pytestmark = pytest.mark.integration
 
@@ -46,10 +46,15 @@ def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, pr
     assert emulated["false_alarms"] == []
     assert all(f["detected_by_all"] for f in emulated["faults"]), [f["detected_by"] for f in emulated["faults"]]
 
-    scenario = scenario_variant(duration=24.0, faults=[
-        {"robot": 3, "kind": "additive", "vector": [0.3, 0.3], "start": 10.0}, {"robot": 2, "kind": "stop", "start": 12.0}])
+    scenario = scenario_variant(
+        duration=24.0,
+        faults=[
+            {"robot": 3, "kind": "additive", "vector": [0.3, 0.3], "start": 10.0},
+            {"robot": 2, "kind": "stop", "start": 12.0},
+        ],
+    )
     lockstep = simulate(scenario, tmp_path / "lockstep", figures=False)
-    for e, s in zip(emulated["faults"], lockstep.faults):
+    for e, s in zip(emulated["faults"], lockstep.faults, strict=False):
         assert e["robot"] == s.robot
         assert abs(e["delay"]["median"] - s.delay.median) < 1.0, (e["delay"], s.delay)
     lock_files = {p.relative_to(tmp_path / "lockstep") for p in (tmp_path / "lockstep").rglob("*") if p.is_file()}
@@ -61,7 +66,9 @@ def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, pr
 
 
 def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path, processes):
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--set", "duration=8", "--set", "faults=[]", registry=processes)
+    run = Zenfdi(
+        "run", SCENARIO, "--out", str(tmp_path), "--set", "duration=8", "--set", "faults=[]", registry=processes
+    )
     pids = run.child_pids()
     start = started_at(run)
     assert wait_until(lambda: time.time() > start + 1.0, 30)
@@ -73,12 +80,25 @@ def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path
     assert [entry["robot"] for entry in summary["lost_agents"]] == [3]
     assert start + summary["lost_agents"][0]["t"] - killed_at < 1.0
     assert summary["recorded_until"] > 7.0  # the others went on to the end
-    assert {"what": "command_timeout", "robot": 3} in [{k: e[k] for k in ("what", "robot")} for e in summary["plant_events"]]
+    assert {"what": "command_timeout", "robot": 3} in [
+        {k: e[k] for k in ("what", "robot")} for e in summary["plant_events"]
+    ]
 
 
 def test_losing_an_agent_ends_the_run_when_the_scenario_says_so(tmp_path, processes):
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--set", "duration=60", "--set", "faults=[]",
-                 "--set", "emulator.on_agent_loss=stop", registry=processes)
+    run = Zenfdi(
+        "run",
+        SCENARIO,
+        "--out",
+        str(tmp_path),
+        "--set",
+        "duration=60",
+        "--set",
+        "faults=[]",
+        "--set",
+        "emulator.on_agent_loss=stop",
+        registry=processes,
+    )
     pids = run.child_pids()
     start = started_at(run)
     assert wait_until(lambda: time.time() > start + 1.0, 30)
@@ -124,7 +144,11 @@ def _junk_for(key: str) -> list[bytes]:
         b"\xc1\xc1 not msgpack",
         msgpack.packb({"v": 1, "k": "nonsense"}),
         pack(kind, Header(1, 10**9, 0.0, 0.0), {"y": np.zeros(3), "x": np.zeros(3), "u": np.zeros(3)}),  # wrong lengths
-        pack(kind, Header(1, 10**9, 0.0, 0.0), {"y": np.full((5, 2), np.nan), "x": np.full(2, np.inf), "u": np.full(2, np.nan)}),
+        pack(
+            kind,
+            Header(1, 10**9, 0.0, 0.0),
+            {"y": np.full((5, 2), np.nan), "x": np.full(2, np.inf), "u": np.full(2, np.nan)},
+        ),
     ]
 
 
@@ -133,9 +157,21 @@ def test_malformed_bytes_on_every_key_are_dropped_counted_and_harmless(tmp_path,
     from zenfdi.keys import Keys
 
     port = free_port()
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--run-id", "malformed", "--listen", f"tcp/127.0.0.1:{port}",
-                 "--set", "duration=12", "--set", "faults=[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 6.0}]",
-                 registry=processes)
+    run = Zenfdi(
+        "run",
+        SCENARIO,
+        "--out",
+        str(tmp_path),
+        "--run-id",
+        "malformed",
+        "--listen",
+        f"tcp/127.0.0.1:{port}",
+        "--set",
+        "duration=12",
+        "--set",
+        "faults=[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 6.0}]",
+        registry=processes,
+    )
     run.child_pids()
     started_at(run)
     keys = Keys("malformed")
@@ -177,8 +213,23 @@ def _topology(tmp_path, processes, duration: str):
     endpoint = f"tcp/127.0.0.1:{port}"
     router = Zenfdi("router", "--listen", endpoint, registry=processes)
     router.expect("router | listening", 30)
-    orchestrator = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--launch", "none", "--run-id", "topology",
-                          "--connect", endpoint, "--set", f"duration={duration}", "--set", "faults=[]", registry=processes)
+    orchestrator = Zenfdi(
+        "run",
+        SCENARIO,
+        "--out",
+        str(tmp_path),
+        "--launch",
+        "none",
+        "--run-id",
+        "topology",
+        "--connect",
+        endpoint,
+        "--set",
+        f"duration={duration}",
+        "--set",
+        "faults=[]",
+        registry=processes,
+    )
     orchestrator.expect("orchestrator \\| run topology: client", 30)
     common = ["--run", "topology", "--connect", endpoint]
     others = [Zenfdi("plant", *common, registry=processes)]

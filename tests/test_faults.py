@@ -20,7 +20,9 @@ def residual_traces(path) -> np.ndarray:
     return np.stack(out)
 
 
-def moved_targets(tmp_path, fault: dict, noise_free: dict, extra_faults: tuple = (), duration: float = 30.0) -> tuple[set[int], np.ndarray]:
+def moved_targets(
+    tmp_path, fault: dict, noise_free: dict, extra_faults: tuple = (), duration: float = 30.0
+) -> tuple[set[int], np.ndarray]:
     """Robots whose residuals (at any observer) differ from the same run without ``fault``."""
     base = list(extra_faults)
     with_fault = scenario_variant(faults=[*base, fault], duration=duration, **noise_free)
@@ -32,14 +34,18 @@ def moved_targets(tmp_path, fault: dict, noise_free: dict, extra_faults: tuple =
     return {k + 1 for k in np.flatnonzero(per_target > 1e-9)}, per_target
 
 
-@pytest.mark.parametrize("fault", [
-    {"robot": 4, "kind": "ramp", "rate": [0.01, -0.01], "start": 10.0},
-    {"robot": 4, "kind": "intermittent", "vector": [0.3, 0.0], "period": 4.0, "on": 1.0, "start": 10.0},
-    {"robot": 4, "kind": "effectiveness", "factor": 0.3, "start": 10.0, "end": 20.0},
-    {"robot": 4, "kind": "pose_bias", "vector": [0.2, -0.1], "start": 10.0},
-    {"robot": 4, "kind": "frozen_pose", "start": 10.0},
-    {"robot": 4, "kind": "stop", "start": 10.0, "end": 15.0},
-], ids=lambda f: f["kind"])
+@pytest.mark.parametrize(
+    "fault",
+    [
+        {"robot": 4, "kind": "ramp", "rate": [0.01, -0.01], "start": 10.0},
+        {"robot": 4, "kind": "intermittent", "vector": [0.3, 0.0], "period": 4.0, "on": 1.0, "start": 10.0},
+        {"robot": 4, "kind": "effectiveness", "factor": 0.3, "start": 10.0, "end": 20.0},
+        {"robot": 4, "kind": "pose_bias", "vector": [0.2, -0.1], "start": 10.0},
+        {"robot": 4, "kind": "frozen_pose", "start": 10.0},
+        {"robot": 4, "kind": "stop", "start": 10.0, "end": 15.0},
+    ],
+    ids=lambda f: f["kind"],
+)
 def test_a_robot_or_measurement_fault_moves_only_that_robots_residuals(tmp_path, noise_free, fault):
     moved, _ = moved_targets(tmp_path, fault, noise_free)
     assert moved == {4}
@@ -50,7 +56,9 @@ def test_actuator_fault_shapes():
     ramp = RampFault(robot=1, kind="ramp", rate=(0.1, 0.0), start=10.0)
     assert np.allclose(faulty_input(u, [ramp], 15.0)[0], [1.5, 2.0])
     blink = IntermittentFault(robot=2, kind="intermittent", vector=(1.0, 0.0), period=2.0, on=0.5, start=0.0)
-    assert np.allclose(faulty_input(u, [blink], 4.25)[1], [1.5, -0.5]) and np.allclose(faulty_input(u, [blink], 4.75)[1], u[1])
+    assert np.allclose(faulty_input(u, [blink], 4.25)[1], [1.5, -0.5]) and np.allclose(
+        faulty_input(u, [blink], 4.75)[1], u[1]
+    )
     weak = EffectivenessFault(robot=1, kind="effectiveness", factor=0.25, start=0.0)
     assert np.allclose(faulty_input(u, [weak], 1.0), [[0.25, 0.5], [0.5, -0.5]])
 
@@ -75,7 +83,11 @@ def test_frozen_and_silent_y_are_invisible_in_steady_state_but_blur_a_real_fault
     # stale estimate of robot 3, and the residuals on robot 3 change far more than on anyone else.
     real = {"robot": 3, "kind": "additive", "vector": [0.3, 0.3], "start": 20.0}
     for kind in ("frozen_y", "silent"):
-        moved, per_target = moved_targets(tmp_path / kind, {"robot": 5, "kind": kind, "start": 12.0}, noise_free, duration=19.0)
+        _, per_target = moved_targets(
+            tmp_path / kind, {"robot": 5, "kind": kind, "start": 12.0}, noise_free, duration=19.0
+        )
         assert per_target.max() < 0.01, (kind, per_target)
-        moved, per_target = moved_targets(tmp_path / f"{kind}-fault", {"robot": 5, "kind": kind, "start": 12.0}, noise_free, (real,))
+        _moved, per_target = moved_targets(
+            tmp_path / f"{kind}-fault", {"robot": 5, "kind": kind, "start": 12.0}, noise_free, (real,)
+        )
         assert per_target[2] > 0.05 and per_target[2] > 5 * np.delete(per_target, 2).max(), (kind, per_target)

@@ -75,7 +75,7 @@ def test_wrong_vector_length_says_expected_and_found():
 
 
 def test_unknown_fault_kind_and_bad_window_are_rejected():
-    with pytest.raises(ScenarioError, match="faults.0"):
+    with pytest.raises(ScenarioError, match=r"faults\.0"):
         scenario_variant(faults=[{"robot": 3, "kind": "explode", "start": 20.0}])
     with pytest.raises(ScenarioError, match=r"end: expected a time after start=20.0 but found 10.0"):
         scenario_variant(faults=[{"robot": 3, "kind": "stop", "start": 20.0, "end": 10.0}])

@@ -15,13 +15,27 @@ pytestmark = pytest.mark.integration
 SCENARIO = str(CONFIGS / "paper-simulation.yaml")
 # arcs: 1->2, 2->3, 3->4, 4->5, 5->1, 4->2. The partition {1,2,3} | {4,5} cuts 3->4 one way and
 # 5->1, 4->2 the other; 1->2 (loss) and 2->3 (delay) are inside a group; 4->5 is left alone.
-NETWORK = ("network={links: [{from: 1, to: 2, loss: 0.3}, {from: 2, to: 3, delay: 0.1}], "
-           "partitions: [{groups: [[1, 2, 3], [4, 5]], start: 3.0, end: 6.0}]}")
+NETWORK = (
+    "network={links: [{from: 1, to: 2, loss: 0.3}, {from: 2, to: 3, delay: 0.1}], "
+    "partitions: [{groups: [[1, 2, 3], [4, 5]], start: 3.0, end: 6.0}]}"
+)
 
 
 def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path, processes):
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--no-figures", "--set", "duration=10", "--set", "faults=[]",
-                 "--set", NETWORK, registry=processes)
+    run = Zenfdi(
+        "run",
+        SCENARIO,
+        "--out",
+        str(tmp_path),
+        "--no-figures",
+        "--set",
+        "duration=10",
+        "--set",
+        "faults=[]",
+        "--set",
+        NETWORK,
+        registry=processes,
+    )
     assert run.wait(timeout=120) == 0, "\n".join(run.lines[-20:])
     links = json.loads((tmp_path / "summary.json").read_text())["network"]["links"]
     lossy = links["1->2"]
@@ -31,7 +45,9 @@ def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path,
     delayed = links["2->3"]
     assert 0.099 <= delayed["delay_s"]["p50"] <= 0.11, delayed["delay_s"]
     assert 0.1 <= delayed["age_s"]["p50"] <= 0.1 + 0.02 + 0.01, delayed["age_s"]  # + up to one period
-    assert links["3->4"]["configured"]["cut_windows"] == [[3.0, 6.0]] and links["1->2"]["configured"]["cut_windows"] == []
+    assert (
+        links["3->4"]["configured"]["cut_windows"] == [[3.0, 6.0]] and links["1->2"]["configured"]["cut_windows"] == []
+    )
     for name in ("3->4", "5->1", "4->2"):  # cut both ways for 3 s = 150 messages, then healed
         assert 140 <= links[name]["dropped_cut"] <= 160, (name, links[name])
         assert links[name]["delivered"] >= links[name]["offered"] - 160 - 2, (name, links[name])
@@ -42,8 +58,22 @@ def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path,
 def test_inject_adds_and_ends_a_fault_and_changes_a_link_in_a_live_run(tmp_path, processes):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--no-figures", "--run-id", "live", "--listen", endpoint,
-                 "--set", "duration=20", "--set", "faults=[]", registry=processes)
+    run = Zenfdi(
+        "run",
+        SCENARIO,
+        "--out",
+        str(tmp_path),
+        "--no-figures",
+        "--run-id",
+        "live",
+        "--listen",
+        endpoint,
+        "--set",
+        "duration=20",
+        "--set",
+        "faults=[]",
+        registry=processes,
+    )
     start = float(run.expect(r"t = 0 at ([0-9.]+)", 60).group(1))
     assert wait_until(lambda: time.time() > start + 2.0, 30)
     common = ["--run", "live", "--connect", endpoint]

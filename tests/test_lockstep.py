@@ -37,10 +37,17 @@ def test_healthy_noise_free_run_converges(tmp_path, noise_free):
 
 def test_additive_fault_moves_only_its_robots_residual_to_phi_over_k_o(tmp_path, noise_free):
     phi = np.array([0.3, 0.3])
-    faulty = scenario_variant(faults=[{"robot": 3, "kind": "additive", "vector": phi.tolist(), "start": 5.0}], duration=35.0, **noise_free)
+    faulty = scenario_variant(
+        faults=[{"robot": 3, "kind": "additive", "vector": phi.tolist(), "start": 5.0}], duration=35.0, **noise_free
+    )
     healthy = faulty.model_copy(update={"faults": []})
     residuals: list[np.ndarray] = []
-    simulate(faulty, tmp_path / "faulty", figures=False, on_tick=lambda n, outs: residuals.append(np.stack([o.residual for o in outs])))
+    simulate(
+        faulty,
+        tmp_path / "faulty",
+        figures=False,
+        on_tick=lambda n, outs: residuals.append(np.stack([o.residual for o in outs])),
+    )
     simulate(healthy, tmp_path / "healthy", figures=False)
     final = residuals[-1]  # (observer, target, 2)
     assert np.abs(final[:, 2] - phi / 2.0).max() < 1e-4  # Gamma_k r_i -> phi / k_o for every observer i
@@ -110,7 +117,10 @@ def test_lockstep_is_deterministic_for_a_seed(tmp_path):
     scenario = scenario_variant(seed=5, duration=25.0)
     a, b = simulate(scenario, tmp_path / "a", figures=False), simulate(scenario, tmp_path / "b", figures=False)
     assert (tmp_path / "a" / "alarms.jsonl").read_text() == (tmp_path / "b" / "alarms.jsonl").read_text()
-    assert np.array_equal(load(tmp_path / "a" / "traces" / "observer-2.npz")["x_hat"], load(tmp_path / "b" / "traces" / "observer-2.npz")["x_hat"])
+    assert np.array_equal(
+        load(tmp_path / "a" / "traces" / "observer-2.npz")["x_hat"],
+        load(tmp_path / "b" / "traces" / "observer-2.npz")["x_hat"],
+    )
     assert a.faults == b.faults
 
 
@@ -118,7 +128,19 @@ def test_results_layout_and_plot_command(tmp_path):
     from zenfdi.cli import main
 
     out = tmp_path / "run"
-    assert main(["simulate", str(Path(__file__).parent.parent / "configs" / "paper-simulation.yaml"), "--out", str(out), "--set", "duration=25"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                str(Path(__file__).parent.parent / "configs" / "paper-simulation.yaml"),
+                "--out",
+                str(out),
+                "--set",
+                "duration=25",
+            ]
+        )
+        == 0
+    )
     summary = read_summary(out / "summary.json")
     assert summary.threshold == "exact" and set(summary.faults[0].detected_by) == {"1", "2", "3", "4", "5"}
     assert (out / "scenario.yaml").read_text().count("seed: 0") == 1

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -57,16 +59,18 @@ def test_duplication_and_reordering():
     assert abs(len(released) / 10000 - 1.2) < 0.02 and link.counters.duplicated == len(released) - 10000
     released = drive(model(LinkSettings(reorder=0.2, reorder_delay=0.05)), 10000)
     order = [n for _, n in released]
-    overtaken = sum(1 for a, b in zip(order, order[1:]) if b < a)
+    overtaken = sum(1 for a, b in itertools.pairwise(order) if b < a)
     assert overtaken > 1000 and sorted(order) == list(range(10000))
 
 
 def test_down_windows_partitions_and_switching_arcs_cut_exactly_their_windows():
-    network = Network.model_validate({
-        "down": [{"from": 1, "to": 2, "start": 1.0, "end": 2.0}],
-        "partitions": [{"groups": [[1], [2, 3]], "start": 4.0, "end": 5.0}],
-        "switching": [{"arc": [3, 1], "present": [[0.0, 1.0], [3.0, 4.0]]}],
-    })
+    network = Network.model_validate(
+        {
+            "down": [{"from": 1, "to": 2, "start": 1.0, "end": 2.0}],
+            "partitions": [{"groups": [[1], [2, 3]], "start": 4.0, "end": 5.0}],
+            "switching": [{"arc": [3, 1], "present": [[0.0, 1.0], [3.0, 4.0]]}],
+        }
+    )
     assert cut_windows(network, 1, 2) == [(1.0, 2.0), (4.0, 5.0)]
     assert cut_windows(network, 2, 1) == [(4.0, 5.0)]  # a partition cuts both ways
     assert cut_windows(network, 3, 1) == [(4.0, 5.0), (1.0, 3.0), (4.0, float("inf"))]
@@ -82,12 +86,15 @@ def test_settings_for_a_link_fall_back_to_the_default():
     assert network.settings(2, 3).delay == 0.05
 
 
-@pytest.mark.parametrize("network, field", [
-    ({"links": [{"from": 1, "to": 9, "loss": 0.1}]}, "network.links.0"),
-    ({"default": {"loss": 1.5}}, "network.default.loss"),
-    ({"partitions": [{"groups": [[1, 2], [2, 3]], "start": 1.0}]}, "network.partitions.0.groups"),
-    ({"default": {"jitter": {"kind": "pareto", "scale": 0.1}}}, "network.default.jitter.kind"),
-])
+@pytest.mark.parametrize(
+    "network, field",
+    [
+        ({"links": [{"from": 1, "to": 9, "loss": 0.1}]}, "network.links.0"),
+        ({"default": {"loss": 1.5}}, "network.default.loss"),
+        ({"partitions": [{"groups": [[1, 2], [2, 3]], "start": 1.0}]}, "network.partitions.0.groups"),
+        ({"default": {"jitter": {"kind": "pareto", "scale": 0.1}}}, "network.default.jitter.kind"),
+    ],
+)
 def test_bad_network_settings_name_the_field(network, field):
     with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
         scenario_variant(network=network)

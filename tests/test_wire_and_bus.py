@@ -55,8 +55,13 @@ def test_alarm_fields_are_checked_by_type_and_range():
     header = Header(2, 1, 3.0, 0.0)
     good = {"target": 4, "raised": True, "residual": 0.5, "threshold": 0.1}
     assert msg.decode(msg.AlarmChange, pack("alarm", header, good), FIVE).target == 4
-    for field, value, needle in (("target", 6, "in 1..5"), ("target", True, "integer"), ("raised", 1, "true or false"),
-                                 ("residual", "x", "number"), ("threshold", math.inf, "finite")):
+    for field, value, needle in (
+        ("target", 6, "in 1..5"),
+        ("target", True, "integer"),
+        ("raised", 1, "true or false"),
+        ("residual", "x", "number"),
+        ("threshold", math.inf, "finite"),
+    ):
         with pytest.raises(WireError, match=needle):
             msg.decode(msg.AlarmChange, pack("alarm", header, {**good, field: value}), FIVE)
 

@@ -30,4 +30,4 @@ def loopback_endpoint() -> str:
 
 def reachable_from_here(endpoints: list[str]) -> list[str]:
     """Endpoints a local child can connect to: a wildcard listen address becomes loopback."""
-    return [e.replace("0.0.0.0", "127.0.0.1") for e in endpoints]
+    return [e.replace("0.0.0.0", "127.0.0.1") for e in endpoints]  # noqa: S104 - replacing it, not binding

@@ -8,7 +8,7 @@ message or raises :class:`WireError` (callers drop and count it). Robot numbers 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, TypeVar
+from typing import Any, ClassVar, Protocol, Self, TypeVar
 
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
@@ -45,12 +45,14 @@ class Expect:
 
 class Message(Protocol):
     KIND: ClassVar[str]
-    header: Header
+
+    @property
+    def header(self) -> Header: ...
 
     def fields(self) -> dict[str, Any]: ...
 
     @classmethod
-    def read(cls, header: Header, body: Body, expect: Expect) -> Message: ...
+    def read(cls, header: Header, body: Body, expect: Expect) -> Self: ...
 
 
 M = TypeVar("M", bound="Message")
@@ -66,7 +68,7 @@ def decode(kind: type[M], payload: bytes, expect: Expect) -> M:
         first, last = expect.senders.start, expect.senders.stop - 1
         allowed = f"sender {first}" if first == last else f"a sender in {first}..{last}"
         raise WireError(f"expected {allowed} but found {header.sender}")
-    return kind.read(header, body, expect)  # type: ignore[return-value]
+    return kind.read(header, body, expect)
 
 
 def _validated(adapter: TypeAdapter[Any], data: Any, what: str) -> Any:
@@ -165,8 +167,13 @@ class AgentTelemetry:
     x_hat: np.ndarray
 
     def fields(self) -> dict[str, Any]:
-        return {"rows": len(self.time), "time": self.time, "residual": self.residual, "threshold": self.threshold,
-                "x_hat": self.x_hat}
+        return {
+            "rows": len(self.time),
+            "time": self.time,
+            "residual": self.residual,
+            "threshold": self.threshold,
+            "x_hat": self.x_hat,
+        }
 
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> AgentTelemetry:
@@ -194,8 +201,14 @@ class PlantTelemetry:
     faulty: np.ndarray
 
     def fields(self) -> dict[str, Any]:
-        return {"rows": len(self.time), "time": self.time, "points": self.points, "heading": self.heading,
-                "command": self.command, "faulty": self.faulty}
+        return {
+            "rows": len(self.time),
+            "time": self.time,
+            "points": self.points,
+            "heading": self.heading,
+            "command": self.command,
+            "faulty": self.faulty,
+        }
 
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> PlantTelemetry:
@@ -311,7 +324,7 @@ class Stop:
         return cls(header)
 
 
-FAULT = TypeAdapter(Fault)
+FAULT: TypeAdapter[Fault] = TypeAdapter(Fault)
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,7 @@ class FixedRate:
         if self.stop.wait(deadline - self.clock()):
             return None
         now = self.clock()
-        behind = int(math.floor((now - deadline) / self.period))
+        behind = math.floor((now - deadline) / self.period)
         if behind > 0:
             self.missed += behind
             target += behind
@@ -156,7 +156,13 @@ class Controls:
     threads per process, which matters with 51 processes on 2 cores. Junk is counted, never fatal."""
 
     def __init__(
-        self, bus: Bus, keys: Keys, count: int, watch: OrchestratorWatch, flag: StopFlag, node: Injectable,
+        self,
+        bus: Bus,
+        keys: Keys,
+        count: int,
+        watch: OrchestratorWatch,
+        flag: StopFlag,
+        node: Injectable,
         drops: DropCounter,
     ) -> None:
         self.keys, self.watch, self.flag, self.node, self.drops = keys, watch, flag, node, drops

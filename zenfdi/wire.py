@@ -79,7 +79,7 @@ class Body:
     def number(self, name: str, low: float | None = None, high: float | None = None) -> float:
         """A finite float (an int is accepted and converted; a bool is not)."""
         value = self._data.get(name)
-        if type(value) not in (float, int):
+        if not isinstance(value, float | int) or isinstance(value, bool):
             raise WireError(f"{name}: expected a number but found {_type_name(value)} {value!r:.40}")
         number = float(value)
         if not math.isfinite(number):

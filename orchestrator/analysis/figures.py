@@ -15,13 +15,13 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from zenfdi.agents.tasks import TaskReference, task_jacobian  # noqa: E402
-from zenfdi.errors import ZenfdiError  # noqa: E402
-from zenfdi.orchestrator.results import read_summary  # noqa: E402
-from zenfdi.scenario import Scenario, load_scenario  # noqa: E402
+from zenfdi.agents.tasks import TaskReference, task_jacobian
+from zenfdi.errors import ZenfdiError
+from zenfdi.orchestrator.results import read_summary
+from zenfdi.scenario import Scenario, load_scenario
 
 Trace = dict[str, np.ndarray]
 MAX_PANELS = 8  # observers shown one per panel; above, overlaid in one panel
@@ -96,7 +96,9 @@ def paths_figure(scenario: Scenario, plant: Trace, path: Path) -> Path:
     return save(fig, path)
 
 
-def errors_figure(scenario: Scenario, plant: Trace, observers: dict[int, Trace], windows: Sequence[Window], path: Path) -> Path:
+def errors_figure(
+    scenario: Scenario, plant: Trace, observers: dict[int, Trace], windows: Sequence[Window], path: Path
+) -> Path:
     count = scenario.robots.count
     reference = TaskReference.compile(scenario.task, count)
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
@@ -124,7 +126,9 @@ def errors_figure(scenario: Scenario, plant: Trace, observers: dict[int, Trace],
     return save(fig, path)
 
 
-def residuals_figure(scenario: Scenario, observers: dict[int, Trace], k: int, windows: Sequence[Window], path: Path) -> Path:
+def residuals_figure(
+    scenario: Scenario, observers: dict[int, Trace], k: int, windows: Sequence[Window], path: Path
+) -> Path:
     fig, axes = plt.subplots(len(observers), 1, figsize=(7, 1.6 * len(observers) + 0.8), sharex=True, squeeze=False)
     for ax, (i, trace) in zip(axes[:, 0], observers.items(), strict=True):
         residual, threshold = trace["residual"][:, k - 1], trace["threshold"][:, k - 1]

@@ -34,7 +34,9 @@ class MarginPoint:
     median_delay_s: float
 
 
-def replay(scenario: Scenario, traces: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], margin: float) -> list[AlarmRecord]:
+def replay(
+    scenario: Scenario, traces: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], margin: float
+) -> list[AlarmRecord]:
     """The alarm events the observers would have raised with ``margin x`` their thresholds."""
     events = []
     dt, hold = scenario.agent_dt, scenario.thresholds.clear_hold
@@ -44,8 +46,14 @@ def replay(scenario: Scenario, traces: dict[int, tuple[np.ndarray, np.ndarray, n
             state, raised, cleared = decide_alarms(state, r, mu, dt, hold)
             for targets, up in ((raised, True), (cleared, False)):
                 events += [
-                    AlarmRecord(t=float(t), observer=i, target=int(k) + 1, raised=up, residual=float(r[k]),
-                                threshold=float(mu[k]))
+                    AlarmRecord(
+                        t=float(t),
+                        observer=i,
+                        target=int(k) + 1,
+                        raised=up,
+                        residual=float(r[k]),
+                        threshold=float(mu[k]),
+                    )
                     for k in targets
                 ]
     return events

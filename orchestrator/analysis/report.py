@@ -43,8 +43,12 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             continue
         summary = read_summary(path)
         common: Row = {
-            "point": run.name, **run.params, "seed": run.seed, "runner": summary.runner,
-            "threshold": summary.threshold, "false_alarms": len(summary.false_alarms),
+            "point": run.name,
+            **run.params,
+            "seed": run.seed,
+            "runner": summary.runner,
+            "threshold": summary.threshold,
+            "false_alarms": len(summary.false_alarms),
             "false_alarm_rate_per_robot_hour": summary.false_alarm_rate_per_robot_hour,
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
             "missed_tick_fraction": summary.timing.missed_tick_fraction if summary.timing else None,
@@ -53,16 +57,22 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
         if not summary.faults:
             rows.append(common)
         for fault in summary.faults:
-            rows.append({
-                **common,
-                "fault_robot": fault.robot, "fault_kind": fault.kind, "fault_start": fault.start,
-                "detected_by_any": fault.detected_by_any, "detected_by_all": fault.detected_by_all,
-                "observers_detecting": sum(t is not None for t in fault.detected_by.values()),
-                "isolation_correct": fault.isolation_correct,
-                "delay_first_s": fault.delay.first, "delay_median_s": fault.delay.median,
-                "delay_last_s": fault.delay.last,
-                "time_to_clear_median_s": fault.time_to_clear.median if fault.time_to_clear else None,
-            })
+            rows.append(
+                {
+                    **common,
+                    "fault_robot": fault.robot,
+                    "fault_kind": fault.kind,
+                    "fault_start": fault.start,
+                    "detected_by_any": fault.detected_by_any,
+                    "detected_by_all": fault.detected_by_all,
+                    "observers_detecting": sum(t is not None for t in fault.detected_by.values()),
+                    "isolation_correct": fault.isolation_correct,
+                    "delay_first_s": fault.delay.first,
+                    "delay_median_s": fault.delay.median,
+                    "delay_last_s": fault.delay.last,
+                    "time_to_clear_median_s": fault.time_to_clear.median if fault.time_to_clear else None,
+                }
+            )
     return rows
 
 
@@ -126,7 +136,10 @@ def detection_figure(rows: Sequence[Row], x: str, series: str | None, mode: str,
     kinds = {r["fault_robot"]: r["fault_kind"] for r in rows if r.get("fault_robot") is not None}
     columns = max(1, len(robots))
     fig, axes = plt.subplots(2, columns, figsize=(5 * columns, 6.5), squeeze=False)
-    panels = (("detected_by_all", rate, "detected by all observers"), ("delay_median_s", median, "median detection delay [s]"))
+    panels = (
+        ("detected_by_all", rate, "detected by all observers"),
+        ("delay_median_s", median, "median detection delay [s]"),
+    )
     for col, robot in enumerate(robots):
         for row_index, (value, reducer, label) in enumerate(panels):
             ax = axes[row_index, col]
@@ -163,9 +176,16 @@ def margin_figure(sweeps: dict[str, list[MarginPoint]], path: Path) -> None:
     twin = ax.twinx()
     for index, (mode, points) in enumerate(sweeps.items()):
         margins = [p.margin for p in points]
-        ax.plot(margins, [p.false_alarm_rate_per_robot_hour for p in points], "o-", color=f"C{3 + index}",
-                label=f"{mode}: false alarms / robot-hour")
-        twin.plot(margins, [p.detection_rate for p in points], "s--", color=f"C{index}", label=f"{mode}: detected by all")
+        ax.plot(
+            margins,
+            [p.false_alarm_rate_per_robot_hour for p in points],
+            "o-",
+            color=f"C{3 + index}",
+            label=f"{mode}: false alarms / robot-hour",
+        )
+        twin.plot(
+            margins, [p.detection_rate for p in points], "s--", color=f"C{index}", label=f"{mode}: detected by all"
+        )
     ax.set_xlabel("threshold margin (multiplier of mu)")
     ax.set_ylabel("false alarms per robot-hour (o, solid)")
     ax.set_yscale("symlog", linthresh=1.0)
@@ -190,7 +210,9 @@ def axis_pairs(fields: Sequence[str]) -> list[tuple[str, str | None]]:
     return [(fields[0], fields[1]), (fields[1], fields[0])]
 
 
-def render_figures(spec: CampaignSpec, rows: Sequence[Row], figures: Path, sweeps: dict[str, list[MarginPoint]]) -> list[str]:
+def render_figures(
+    spec: CampaignSpec, rows: Sequence[Row], figures: Path, sweeps: dict[str, list[MarginPoint]]
+) -> list[str]:
     figures.mkdir(exist_ok=True)
     fields = [f for f in spec.sweep if f != "thresholds.mode"]  # the mode is a facet, not an axis
     modes = sorted({r["threshold"] for r in rows})
@@ -208,7 +230,8 @@ def render_figures(spec: CampaignSpec, rows: Sequence[Row], figures: Path, sweep
 def point_table(rows: Sequence[Row]) -> list[str]:
     robots = sorted({r["fault_robot"] for r in rows if r.get("fault_robot") is not None})
     lines = [
-        "| point | " + " | ".join(f"robot {r} detected by all | robot {r} median delay s" for r in robots)
+        "| point | "
+        + " | ".join(f"robot {r} detected by all | robot {r} median delay s" for r in robots)
         + " | false alarms / robot-hour | measured loss | measured delay p50 ms | y age p99 ms |",
         "|---|" + "---|---|" * len(robots) + "---|---|---|---|",
     ]
@@ -239,7 +262,8 @@ def margin_table(sweeps: dict[str, list[MarginPoint]]) -> list[str]:
         "|---|---|---|---|---|",
     ]
     lines += [
-        f"| {mode} | {p.margin} | {p.false_alarm_rate_per_robot_hour:.1f} | {p.detection_rate:.2f} | {p.median_delay_s:.2f} |"
+        f"| {mode} | {p.margin} | {p.false_alarm_rate_per_robot_hour:.1f} | {p.detection_rate:.2f} "
+        f"| {p.median_delay_s:.2f} |"
         for mode, points in sweeps.items()
         for p in points
     ]
@@ -258,8 +282,10 @@ def report(
     images = render_figures(spec, rows, out / "figures", sweeps)
     finished = len({(r["point"], r["seed"]) for r in rows})
     lines = [
-        f"# Campaign `{spec.name}`", "",
-        f"Base scenario `{spec.base}`, runner **{runner}**, seeds {spec.seeds}, {len(runs)} runs ({finished} with results).",
+        f"# Campaign `{spec.name}`",
+        "",
+        f"Base scenario `{spec.base}`, runner **{runner}**, seeds {spec.seeds}, "
+        f"{len(runs)} runs ({finished} with results).",
         "",
     ]
     if spec.sweep:

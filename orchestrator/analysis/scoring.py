@@ -61,8 +61,15 @@ def _cleared_at(spans: list[list[float]], end: float) -> float | None:
 
 
 def score_fault(
-    index: int, fault: Fault, faults: Sequence[Fault], events: Sequence[AlarmRecord], intervals: Spans, count: int,
-    recorded_until: float, impaired: Callable[[float], bool], injected: bool = False,
+    index: int,
+    fault: Fault,
+    faults: Sequence[Fault],
+    events: Sequence[AlarmRecord],
+    intervals: Spans,
+    count: int,
+    recorded_until: float,
+    impaired: Callable[[float], bool],
+    injected: bool = False,
 ) -> FaultScore:
     """Detections, clearings, delays and isolation of one fault."""
     k, start, end, stop = fault.robot, fault.start, fault.end, fault.stop_time
@@ -71,9 +78,9 @@ def score_fault(
         {str(i): _cleared_at(intervals.get((i, k), []), end) for i in range(1, count + 1)} if end is not None else None
     )
     delays = sorted(t - start for t in detected_by.values() if t is not None)
-    wrongly_flagged = sorted({
-        e.target for e in events if e.raised and start <= e.t < stop and not _active_on(faults, e.target, e.t)
-    })
+    wrongly_flagged = sorted(
+        {e.target for e in events if e.raised and start <= e.t < stop and not _active_on(faults, e.target, e.t)}
+    )
     clears = sorted(c - end for c in (cleared_by or {}).values() if c is not None) if end is not None else []
     return FaultScore(
         index=index,
@@ -95,7 +102,9 @@ def score_fault(
         ),
         isolation_correct=bool(delays) and not wrongly_flagged,
         wrongly_flagged=wrongly_flagged,
-        time_to_clear=None if end is None else TimeToClear(
+        time_to_clear=None
+        if end is None
+        else TimeToClear(
             median=statistics.median(clears) if clears else None,
             last=clears[-1] if len(clears) == count else None,
         ),
@@ -103,7 +112,9 @@ def score_fault(
     )
 
 
-def false_alarms(faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool]) -> list[FalseAlarm]:
+def false_alarms(
+    faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool]
+) -> list[FalseAlarm]:
     """Every alarm raised on a robot with no fault active at that moment."""
     return [
         FalseAlarm(observer=e.observer, target=e.target, t=e.t, network_impaired=impaired(e.t))

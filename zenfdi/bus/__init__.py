@@ -72,9 +72,7 @@ def _match(pattern: list[str], chunks: list[str]) -> bool:
     head, rest = pattern[0], pattern[1:]
     if head == "**":
         return any(
-            _match(rest, chunks[i:])
-            for i in range(len(chunks) + 1)
-            if not any(c.startswith("@") for c in chunks[:i])
+            _match(rest, chunks[i:]) for i in range(len(chunks) + 1) if not any(c.startswith("@") for c in chunks[:i])
         )
     if not chunks:
         return False

@@ -17,6 +17,7 @@ import zenoh
 
 from zenfdi.errors import RunError
 
+
 def zenoh_config(
     mode: str = "client",
     listen: list[str] | None = None,
@@ -111,7 +112,7 @@ class ZenohBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     @classmethod
-    def open(cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> "ZenohBus":
+    def open(cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> ZenohBus:
         return cls(open_session(conf, wait, describe))
 
     def advertise(self, key: str, must_arrive: bool = False) -> None:
@@ -151,7 +152,7 @@ class ZenohBus:
     def close(self) -> None:
         self.session.close()
 
-    def __enter__(self) -> "ZenohBus":
+    def __enter__(self) -> ZenohBus:
         return self
 
     def __exit__(self, *exc: object) -> None:

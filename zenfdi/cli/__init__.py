@@ -14,7 +14,9 @@ from zenfdi.logs import configure_logging
 
 
 def build_parser() -> OneLineParser:
-    parser = OneLineParser(prog="zenfdi", description="Decentralized observer-based FDI for multi-robot teams over Zenoh.")
+    parser = OneLineParser(
+        prog="zenfdi", description="Decentralized observer-based FDI for multi-robot teams over Zenoh."
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     parent = common_parent()
     runs.add_commands(sub, parent)

@@ -4,7 +4,7 @@ the detection table."""
 from __future__ import annotations
 
 import argparse
-from typing import Any, NoReturn
+from typing import Any, NoReturn, TypeAlias
 
 import yaml
 
@@ -23,8 +23,11 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def common_parent() -> argparse.ArgumentParser:
-    parent = argparse.ArgumentParser(add_help=False)
+Subcommands: TypeAlias = "argparse._SubParsersAction[OneLineParser]"
+
+
+def common_parent() -> OneLineParser:
+    parent = OneLineParser(add_help=False)
     parent.add_argument("--log-level", choices=LEVELS, default="info", help="diagnostics shown on stderr")
     return parent
 
@@ -59,8 +62,13 @@ def scenario_of(args: argparse.Namespace) -> Scenario:
 
 
 def add_endpoint_args(p: argparse.ArgumentParser, wait: float = 30.0) -> None:
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447",
+    )
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
     p.add_argument("--wait", type=float, default=wait, help="s to wait for the router, the orchestrator or the start")
     p.add_argument("--check", action="store_true", help="validate the arguments, print what would run, and exit")

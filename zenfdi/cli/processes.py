@@ -6,7 +6,7 @@ import argparse
 import json
 from collections.abc import Callable
 
-from zenfdi.cli.common import add_endpoint_args, check_endpoint_args
+from zenfdi.cli.common import OneLineParser, Subcommands, add_endpoint_args, check_endpoint_args
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id
 from zenfdi.shell import StopFlag, install_stop_signals
@@ -15,7 +15,9 @@ from zenfdi.shell import StopFlag, install_stop_signals
 def cmd_agent(args: argparse.Namespace) -> int:
     from zenfdi.agents.process import run_agent
 
-    return _run_role(args, f"agent {args.robot}", lambda bus, keys, stop: run_agent(bus, args.robot, keys, stop, args.wait))
+    return _run_role(
+        args, f"agent {args.robot}", lambda bus, keys, stop: run_agent(bus, args.robot, keys, stop, args.wait)
+    )
 
 
 def cmd_plant(args: argparse.Namespace) -> int:
@@ -60,8 +62,11 @@ def cmd_router(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], parent: argparse.ArgumentParser) -> None:
-    for name, func, text in (("agent", cmd_agent, "one robot's agent process"), ("plant", cmd_plant, "the plant process")):
+def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
+    for name, func, text in (
+        ("agent", cmd_agent, "one robot's agent process"),
+        ("plant", cmd_plant, "the plant process"),
+    ):
         p = sub.add_parser(name, help=text, parents=[parent])
         if name == "agent":
             p.add_argument("--robot", type=int, required=True, help="robot number, 1..N")

@@ -11,7 +11,15 @@ from typing import TYPE_CHECKING
 
 import yaml
 
-from zenfdi.cli.common import add_endpoint_args, add_scenario_args, check_endpoint_args, format_number, scenario_of
+from zenfdi.cli.common import (
+    OneLineParser,
+    Subcommands,
+    add_endpoint_args,
+    add_scenario_args,
+    check_endpoint_args,
+    format_number,
+    scenario_of,
+)
 from zenfdi.errors import RunError, WireError
 from zenfdi.keys import Keys, check_run_id
 from zenfdi.shell import StopFlag, install_stop_signals
@@ -23,9 +31,13 @@ if TYPE_CHECKING:
 def print_table(summary: Summary) -> None:
     print(f"threshold={summary.threshold} seed={summary.seed} runner={summary.runner}")
     for fault in summary.faults:
-        detected = ", ".join(f"{i}:{format_number(t)}" if t is not None else f"{i}:-" for i, t in fault.detected_by.items())
+        detected = ", ".join(
+            f"{i}:{format_number(t)}" if t is not None else f"{i}:-" for i, t in fault.detected_by.items()
+        )
         median = f"{fault.delay.median:.2f} s" if fault.delay.median is not None else "-"
-        print(f"  robot {fault.robot} {fault.kind} from {fault.start} s: detected by [{detected}], median delay {median}")
+        print(
+            f"  robot {fault.robot} {fault.kind} from {fault.start} s: detected by [{detected}], median delay {median}"
+        )
     print(f"  false alarms: {len(summary.false_alarms)}")
 
 
@@ -52,21 +64,39 @@ def cmd_run(args: argparse.Namespace) -> int:
         listen = [loopback_endpoint()]
     mode = "client" if connect else "router"  # with only a listen endpoint we are the router
     if args.check:
-        print(json.dumps({"run_id": run_id, "mode": mode, "listen": listen, "connect": connect, "launch": args.launch,
-                          "scenario": scenario.name}))
+        print(
+            json.dumps(
+                {
+                    "run_id": run_id,
+                    "mode": mode,
+                    "listen": listen,
+                    "connect": connect,
+                    "launch": args.launch,
+                    "scenario": scenario.name,
+                }
+            )
+        )
         return 0
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 
     children = connect or reachable_from_here(listen)
     launcher = (
         ProcessLauncher(children, args.wait, extra_args=("--log-level", args.log_level))
-        if args.launch == "all" else NoLauncher()
+        if args.launch == "all"
+        else NoLauncher()
     )
     stop = StopFlag()
     install_stop_signals(stop)
     with ZenohBus.open(zenoh_config(mode, listen, connect), args.wait, "for the orchestrator ") as bus:
         orchestrator = Orchestrator(
-            scenario, Path(args.out), bus, launcher, run_id, stop, wait=args.wait, figures=not args.no_figures,
+            scenario,
+            Path(args.out),
+            bus,
+            launcher,
+            run_id,
+            stop,
+            wait=args.wait,
+            figures=not args.no_figures,
             where=f"{mode} on {', '.join(listen or connect)}",
         )
         summary = orchestrator.run()
@@ -91,8 +121,10 @@ def cmd_inject(args: argparse.Namespace) -> int:
         try:
             data = parse_yaml(args.value)
         except yaml.YAMLError as exc:
-            raise RunError(f"{args.what}: expected a YAML mapping such as {example} but the parser said: "
-                           f"{str(exc).splitlines()[0]}") from None
+            raise RunError(
+                f"{args.what}: expected a YAML mapping such as {example} but the parser said: "
+                f"{str(exc).splitlines()[0]}"
+            ) from None
         if not isinstance(data, dict):
             raise RunError(f"{args.what}: expected a YAML mapping such as {example} but found {args.value!r}")
         request = msg.InjectRequest(action=args.what, entry=data)
@@ -124,7 +156,7 @@ def cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], parent: argparse.ArgumentParser) -> None:
+def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p = sub.add_parser("simulate", help="deterministic lockstep run on the in-memory bus", parents=[parent])
     add_scenario_args(p)
     p.add_argument("--out", required=True, help="results folder")
@@ -135,7 +167,9 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], paren
     add_scenario_args(p)
     p.add_argument("--out", required=True, help="results folder")
     p.add_argument("--run-id", help="run id used in every key (default: scenario name and time)")
-    p.add_argument("--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere")
+    p.add_argument(
+        "--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere"
+    )
     p.add_argument("--no-figures", action="store_true")
     add_endpoint_args(p)
     p.set_defaults(func=cmd_run, prefix="orchestrator")
@@ -143,8 +177,11 @@ def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], paren
     p = sub.add_parser("inject", help="add or end a fault, or change a link, in a live run", parents=[parent])
     p.add_argument("--run", required=True, help="run id of the live run")
     p.add_argument("what", choices=("fault", "end-fault", "link"))
-    p.add_argument("value", help="fault: YAML entry as in a scenario (start defaults to now); end-fault: its index; "
-                                 "link: YAML {from: j, to: i, <link settings>}")
+    p.add_argument(
+        "value",
+        help="fault: YAML entry as in a scenario (start defaults to now); end-fault: its index; "
+        "link: YAML {from: j, to: i, <link settings>}",
+    )
     add_endpoint_args(p, wait=5.0)
     p.set_defaults(func=cmd_inject, prefix="")
 

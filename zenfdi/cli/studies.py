@@ -8,7 +8,7 @@ import signal
 import sys
 from pathlib import Path
 
-from zenfdi.cli.common import add_scenario_args, scenario_of
+from zenfdi.cli.common import OneLineParser, Subcommands, add_scenario_args, scenario_of
 from zenfdi.errors import RunError
 
 
@@ -67,13 +67,17 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         print(f"zenfdi campaign: {exc}", file=sys.stderr)
         return 130
     out = Path(args.out)
-    print(f"{result.runs} runs ({result.ran} run now), {len(result.failures)} failed; "
-          f"report in {out / 'report.md'}, table in {out / 'campaign.csv'}")
+    print(
+        f"{result.runs} runs ({result.ran} run now), {len(result.failures)} failed; "
+        f"report in {out / 'report.md'}, table in {out / 'campaign.csv'}"
+    )
     return 1 if result.failures else 0
 
 
-def add_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser], parent: argparse.ArgumentParser) -> None:
-    p = sub.add_parser("calibrate", help="make the calibration file of the 'calibrated' threshold mode", parents=[parent])
+def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
+    p = sub.add_parser(
+        "calibrate", help="make the calibration file of the 'calibrated' threshold mode", parents=[parent]
+    )
     add_scenario_args(p)
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--margin", type=float, default=1.5)

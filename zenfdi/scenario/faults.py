@@ -10,7 +10,7 @@ Three families, acting in three places:
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, NonNegativeFloat, PositiveFloat, model_validator
 
@@ -114,18 +114,16 @@ class SilentFault(FaultWindow):
 
 
 Fault = Annotated[
-    Union[
-        AdditiveFault,
-        StopFault,
-        RampFault,
-        IntermittentFault,
-        EffectivenessFault,
-        PoseBiasFault,
-        FrozenPoseFault,
-        FrozenYFault,
-        BiasedYFault,
-        SilentFault,
-    ],
+    AdditiveFault
+    | StopFault
+    | RampFault
+    | IntermittentFault
+    | EffectivenessFault
+    | PoseBiasFault
+    | FrozenPoseFault
+    | FrozenYFault
+    | BiasedYFault
+    | SilentFault,
     Field(discriminator="kind"),
 ]
 ActuatorFault = AdditiveFault | StopFault | RampFault | IntermittentFault | EffectivenessFault

@@ -6,9 +6,11 @@ numbered 1..N in every field of a scenario.
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, NonNegativeFloat, PositiveFloat, model_validator
@@ -16,7 +18,7 @@ from pydantic import Field, NonNegativeFloat, PositiveFloat, model_validator
 from zenfdi import graph as graphs
 from zenfdi.scenario.base import Strict, Vector
 from zenfdi.scenario.faults import BiasedYFault, Fault
-from zenfdi.scenario.impairments import Network
+from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
 
 # --- robots and placement -------------------------------------------------------------------------
 
@@ -40,7 +42,7 @@ class ExplicitPositions(Strict):
     positions: list[Vector]
 
 
-Placement = Annotated[Union[UniformBox, ExplicitPositions], Field(discriminator="kind")]
+Placement = Annotated[UniformBox | ExplicitPositions, Field(discriminator="kind")]
 
 
 class Robots(Strict):
@@ -131,13 +133,13 @@ class WaypointCentroid(Strict):
     @model_validator(mode="after")
     def _increasing(self) -> WaypointCentroid:
         times = [p[0] for p in self.points]
-        if len(times) < 2 or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        if len(times) < 2 or any(b <= a for a, b in itertools.pairwise(times)):
             raise ValueError(f"points: expected at least 2 points with increasing times but found times {times}")
         return self
 
 
 Centroid = Annotated[
-    Union[ConstantCentroid, SinusoidCentroid, TrapezoidCentroid, WaypointCentroid],
+    ConstantCentroid | SinusoidCentroid | TrapezoidCentroid | WaypointCentroid,
     Field(discriminator="kind"),
 ]
 
@@ -163,7 +165,7 @@ class OffsetFormation(Strict):
     offsets: list[Vector]
 
 
-Formation = Annotated[Union[LineFormation, CircleFormation, OffsetFormation], Field(discriminator="kind")]
+Formation = Annotated[LineFormation | CircleFormation | OffsetFormation, Field(discriminator="kind")]
 
 
 class Task(Strict):
@@ -173,7 +175,7 @@ class Task(Strict):
     @model_validator(mode="after")
     def _stages_ordered(self) -> Task:
         times = [stage.t for stage in self.formation]
-        if not times or times[0] != 0.0 or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        if not times or times[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(times)):
             raise ValueError(f"formation: expected stages starting at t=0 with increasing t but found {times}")
         return self
 
@@ -263,12 +265,12 @@ class Scenario(Strict):
 
     @property
     def plant_steps_per_tick(self) -> int:
-        return int(round(self.plant.rate / self.agents.rate))
+        return round(self.plant.rate / self.agents.rate)
 
     @property
     def ticks(self) -> int:
         """Number of agent ticks in the run: t = 0, dt, ..., < duration."""
-        return int(math.floor(self.duration * self.agents.rate + 1e-9))
+        return math.floor(self.duration * self.agents.rate + 1e-9)
 
     def calibration_path(self) -> Path | None:
         return Path(self.thresholds.calibration) if self.thresholds.calibration else None
@@ -295,7 +297,11 @@ def _check_robot_references(scenario: Scenario) -> None:
         if isinstance(fault, BiasedYFault) and fault.block not in robots:
             raise ValueError(f"faults.{index}.block: expected a robot in 1..{count} but found {fault.block}")
     network = scenario.network
-    for name, entries in (("links", network.links), ("down", network.down)):
+    endpoints: tuple[tuple[str, Sequence[LinkOverride | LinkDown]], ...] = (
+        ("links", network.links),
+        ("down", network.down),
+    )
+    for name, entries in endpoints:
         for index, entry in enumerate(entries):
             if entry.source not in robots or entry.target not in robots or entry.source == entry.target:
                 raise ValueError(
