@@ -113,6 +113,43 @@ class Zenfdi:
         os.kill(self.process.pid, sig)
 
 
+class RunProbe:
+    """A Zenoh client of a live run that waits for events: a telemetry batch reaching a run time."""
+
+    def __init__(self, endpoint: str, run_id: str, count: int = 5) -> None:
+        from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+        from zenfdi.keys import Keys
+
+        self.bus = ZenohBus.open(zenoh_config("client", connect=[endpoint]), wait=30.0)
+        self.keys = Keys(run_id)
+        self._telemetry = self.bus.subscribe(self.keys.telemetries, depth=1024)
+        self.reached = 0.0
+        self.count = count
+
+    def wait_run_time(self, t: float, timeout: float = 60.0) -> float:
+        """Block until some agent has published telemetry of run time >= ``t`` s; returns that time."""
+        from zenfdi import messages as msg
+
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for _key, payload, _ in self._telemetry.drain():
+                batch = msg.decode(msg.AgentTelemetry, payload, msg.Expect.any_robot(self.count))
+                self.reached = max(self.reached, float(batch.time[-1]))
+            if self.reached >= t:
+                return self.reached
+            time.sleep(0.01)
+        raise AssertionError(f"no telemetry of run time >= {t} s within {timeout} s (reached {self.reached})")
+
+    def close(self) -> None:
+        self.bus.close()
+
+    def __enter__(self) -> RunProbe:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def reap(pids: list[int]) -> list[int]:
     """Kill what is still alive (by PID) and return those PIDs: a tidy test returns []."""
     left = [pid for pid in pids if pid_alive(pid)]

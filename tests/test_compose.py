@@ -34,11 +34,56 @@ def test_shipped_compose_file_is_current(tmp_path):
     assert yaml.safe_load(out.read_text()) == yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 
 
-def test_dockerfile_installs_the_package_and_runs_the_cli():
-    text = (ROOT / "Dockerfile").read_text()
-    for folder in ("zenfdi", "agents", "plant", "orchestrator", "configs"):
-        assert f"COPY {folder} " in text
-    assert 'ENTRYPOINT ["zenfdi"]' in text
+def test_what_the_dockerfile_copies_is_enough_to_install_and_run(tmp_path):
+    # No Docker engine here: rebuild the image's /app from the Dockerfile's COPY lines alone, install
+    # it into a fresh folder and run a short simulation with it. A package folder the Dockerfile forgets
+    # to copy makes this fail.
+    import shutil
+    import subprocess
+    import sys
+
+    app = tmp_path / "app"
+    app.mkdir()
+    copies = [line.split()[1:-1] for line in (ROOT / "Dockerfile").read_text().splitlines() if line.startswith("COPY ")]
+    for sources in copies:
+        for source in sources:
+            path = ROOT / source
+            (shutil.copytree if path.is_dir() else shutil.copy)(path, app / source)
+    site = tmp_path / "site"
+    install = [
+        sys.executable,
+        "-m",
+        "pip",
+        "install",
+        "--quiet",
+        "--no-deps",
+        "--no-build-isolation",
+        "--target",
+        str(site),
+        str(app),
+    ]
+    subprocess.run(install, check=True, capture_output=True, timeout=300)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "zenfdi",
+            "simulate",
+            "configs/paper-simulation.yaml",
+            "--out",
+            str(tmp_path / "out"),
+            "--no-figures",
+            "--set",
+            "duration=2",
+        ],
+        cwd=app,
+        env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert (tmp_path / "out" / "summary.json").exists()
 
 
 def test_bad_cli_arguments_are_one_line_errors(capsys):

@@ -10,7 +10,14 @@ from tests.conftest import scenario_variant
 from zenfdi.agents import thresholds as th
 from zenfdi.agents.alarms import decide_alarms, initial_alarm_state
 from zenfdi.agents.calibration import load_calibration
-from zenfdi.agents.observer import initial_observer_state, residual
+from zenfdi.agents.observer import (
+    ObserverState,
+    estimate,
+    hold_input,
+    initial_observer_state,
+    observer_step,
+    residual,
+)
 from zenfdi.agents.tasks import TaskReference, control_law, task_jacobian, task_jacobian_inverse
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import adjacency, laplacian, named_arcs
@@ -48,16 +55,66 @@ def test_control_law_drives_the_task_error_at_rate_k_c():
     assert np.allclose(error_dot, -1.3 * (sigma_d - task_jacobian(x)))
 
 
-def test_residual_is_eq_20():
+PAPER_ARCS = [(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)]
+
+
+def team_residuals(y: np.ndarray, estimates: np.ndarray, own_noise: np.ndarray) -> np.ndarray:
+    """Every observer's residual (20) on the paper graph: (observer i, robot k, 2).
+
+    ``y`` (N, 2) is the true y, ``estimates[i]`` observer i's Y_i (N, 2), ``own_noise[i]`` its own
+    measurement noise; U_i = 0, so y_m's own block is x_{i,m} = y_i + nu_i."""
+    count = len(y)
+    heard = {i: [estimates[j - 1] for j, r in PAPER_ARCS if r == i + 1] for i in range(count)}
+    state = initial_observer_state(np.zeros(2), count)
+    return np.stack(
+        [
+            residual(type(state)(y=estimates[i], u_integral=np.zeros((count, 2))), i, y[i] + own_noise[i], heard[i])
+            for i in range(count)
+        ]
+    )
+
+
+def test_residual_on_block_k_is_the_grounded_laplacian_times_the_errors_eq_22():
+    # r^k = L_bar_k y~^k + Gamma_k^T nu_k with y~^k_i = y_k - (Y_i)_k: the structure the thresholds rest on
     rng = np.random.default_rng(1)
-    state = initial_observer_state(np.array([1.0, 2.0]), 4)
-    state = type(state)(y=rng.normal(size=(4, 2)), u_integral=rng.normal(size=(4, 2)))
-    neighbours = [rng.normal(size=(4, 2)) for _ in range(2)]
-    measurement = rng.normal(size=2)
-    r = residual(state, 1, measurement, neighbours)
-    expected = sum(y_j - state.y for y_j in neighbours)
-    expected[1] += measurement - state.u_integral[1] - state.y[1]
-    assert np.allclose(r, expected)
+    count = 5
+    y = rng.normal(size=(count, 2))
+    estimates = y[None] - rng.normal(size=(count, count, 2))  # observer i's Y_i
+    noise = rng.normal(size=(count, 2)) * 0.05
+    r = team_residuals(y, estimates, noise)
+    lap = laplacian(adjacency(PAPER_ARCS, count))
+    for k in range(count):
+        errors = y[k] - estimates[:, k]  # (observer, 2)
+        expected = (lap + np.outer(np.eye(count)[k], np.eye(count)[k])) @ errors
+        expected[k] += noise[k]
+        assert np.allclose(r[:, k], expected, atol=1e-12)
+
+
+def test_observer_step_makes_the_error_follow_the_euler_recursion_of_eq_7():
+    # noise-free, y constant: e^{n+1} = (I - k_o dt M_k) e^n on every block k, for one step of (7)
+    rng = np.random.default_rng(2)
+    count, k_o, dt = 5, 2.0, 0.02
+    y = rng.normal(size=(count, 2))
+    estimates = y[None] - rng.normal(size=(count, count, 2))
+    r = team_residuals(y, estimates, np.zeros((count, 2)))
+    stepped = np.stack(
+        [
+            observer_step(ObserverState(estimates[i], np.zeros((count, 2))), r[i], np.zeros((count, 2)), k_o, dt).y
+            for i in range(count)
+        ]
+    )
+    lap = laplacian(adjacency(PAPER_ARCS, count))
+    for k in range(count):
+        grounded = lap + np.outer(np.eye(count)[k], np.eye(count)[k])
+        assert np.allclose(y[k] - stepped[:, k], (np.eye(count) - k_o * dt * grounded) @ (y[k] - estimates[:, k]))
+
+
+def test_hold_input_integrates_the_held_commands_and_leaves_y_alone():
+    state = ObserverState(y=np.ones((3, 2)), u_integral=np.zeros((3, 2)))
+    u_hat = np.array([[0.1, 0.0], [0.0, -0.2], [0.3, 0.3]])
+    held = hold_input(state, u_hat, 0.5)
+    assert np.array_equal(held.y, state.y)
+    assert np.allclose(estimate(held), state.y + 0.5 * u_hat)  # x_hat moved as the robots did under u_hat
 
 
 def test_lyapunov_constants_bound_the_matrix_exponential():

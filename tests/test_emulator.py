@@ -17,9 +17,11 @@ import numpy as np
 import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
-from tests.processes import Zenfdi, free_port, pid_alive, wait_until
+from tests.processes import RunProbe, Zenfdi, free_port, pid_alive, wait_until
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.orchestrator.results import AlarmRecord
+from zenfdi.scenario import load_scenario
 from zenfdi.wire import Header, pack, unpack
 
 pytestmark = pytest.mark.integration
@@ -65,19 +67,39 @@ def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, pr
     assert emulated["timing"]["missed_tick_fraction"] < 0.05
 
 
-def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path, processes):
+def live_run(tmp_path, processes, *settings: str, run_id: str = "live") -> tuple[Zenfdi, dict[str, int], RunProbe]:
+    """``zenfdi run`` on a known endpoint and run id, its children's PIDs, and a probe of its telemetry."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sets = [arg for setting in settings for arg in ("--set", setting)]
     run = Zenfdi(
-        "run", SCENARIO, "--out", str(tmp_path), "--set", "duration=8", "--set", "faults=[]", registry=processes
+        "run",
+        SCENARIO,
+        "--out",
+        str(tmp_path),
+        "--no-figures",
+        "--run-id",
+        run_id,
+        "--listen",
+        endpoint,
+        *sets,
+        registry=processes,
     )
     pids = run.child_pids()
-    start = started_at(run)
-    assert wait_until(lambda: time.time() > start + 1.0, 30)
+    started_at(run)
+    return run, pids, RunProbe(endpoint, run_id)
+
+
+def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path, processes):
+    run, pids, probe = live_run(tmp_path, processes, "duration=8", "faults=[]")
+    with probe:
+        probe.wait_run_time(1.0)
     killed_at = time.time()
     os.kill(pids["agent-3"], signal.SIGKILL)
     run.expect(r"agent 3 lost at t = ", 5)
     assert run.wait(timeout=60) == 0
     summary = summary_of(tmp_path)
     assert [entry["robot"] for entry in summary["lost_agents"]] == [3]
+    start = float(run.expect(r"t = 0 at ([0-9.]+)", 1).group(1))
     assert start + summary["lost_agents"][0]["t"] - killed_at < 1.0
     assert summary["recorded_until"] > 7.0  # the others went on to the end
     assert {"what": "command_timeout", "robot": 3} in [
@@ -86,22 +108,9 @@ def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path
 
 
 def test_losing_an_agent_ends_the_run_when_the_scenario_says_so(tmp_path, processes):
-    run = Zenfdi(
-        "run",
-        SCENARIO,
-        "--out",
-        str(tmp_path),
-        "--set",
-        "duration=60",
-        "--set",
-        "faults=[]",
-        "--set",
-        "emulator.on_agent_loss=stop",
-        registry=processes,
-    )
-    pids = run.child_pids()
-    start = started_at(run)
-    assert wait_until(lambda: time.time() > start + 1.0, 30)
+    run, pids, probe = live_run(tmp_path, processes, "duration=60", "faults=[]", "emulator.on_agent_loss=stop")
+    with probe:
+        probe.wait_run_time(1.0)
     os.kill(pids["agent-2"], signal.SIGKILL)
     assert run.wait(timeout=30) == 0
     summary = summary_of(tmp_path)
@@ -111,10 +120,9 @@ def test_losing_an_agent_ends_the_run_when_the_scenario_says_so(tmp_path, proces
 
 
 def test_ctrl_c_stops_every_child_within_5_s_and_leaves_valid_results(tmp_path, processes):
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--set", "duration=60", registry=processes)
-    pids = run.child_pids()
-    start = started_at(run)
-    assert wait_until(lambda: time.time() > start + 1.5, 30)
+    run, pids, probe = live_run(tmp_path, processes, "duration=60")
+    with probe:
+        probe.wait_run_time(1.5)
     interrupted = time.monotonic()
     run.signal(signal.SIGINT)
     assert wait_until(lambda: not any(pid_alive(p) for p in pids.values()), 5.0)
@@ -128,14 +136,23 @@ def test_ctrl_c_stops_every_child_within_5_s_and_leaves_valid_results(tmp_path, 
 
 
 def test_children_exit_by_themselves_when_the_orchestrator_dies(tmp_path, processes):
-    run = Zenfdi("run", SCENARIO, "--out", str(tmp_path), "--set", "duration=60", registry=processes)
-    pids = run.child_pids()
-    start = started_at(run)
-    assert wait_until(lambda: time.time() > start + 1.0, 30)
+    # a small start box and a big fault at 0.5 s: alarms are raised (and logged) before the kill
+    run, pids, probe = live_run(
+        tmp_path,
+        processes,
+        "duration=60",
+        "robots.placement.size=[0.1, 0.1]",
+        "faults=[{robot: 3, kind: additive, vector: [3.0, 3.0], start: 0.5}]",
+    )
+    with probe:
+        probe.wait_run_time(1.5)
     run.signal(signal.SIGKILL)
     assert wait_until(lambda: not any(pid_alive(p) for p in pids.values()), 5.0)
     run.wait(timeout=10)
-    assert (tmp_path / "alarms.jsonl").exists()  # what was recorded so far is on disk
+    # what was recorded so far is on disk: the resolved scenario, and every alarm, flushed as it came
+    assert load_scenario(tmp_path / "scenario.yaml").duration == 60.0
+    alarms = [AlarmRecord.model_validate_json(line) for line in (tmp_path / "alarms.jsonl").read_text().splitlines()]
+    assert {(a.target, a.raised) for a in alarms} >= {(3, True)}
 
 
 def _junk_for(key: str) -> list[bytes]:
@@ -234,11 +251,11 @@ def _topology(tmp_path, processes, duration: str):
     common = ["--run", "topology", "--connect", endpoint]
     others = [Zenfdi("plant", *common, registry=processes)]
     others += [Zenfdi("agent", "--robot", str(i), *common, registry=processes) for i in range(1, 6)]
-    return router, orchestrator, others
+    return router, orchestrator, others, endpoint
 
 
 def test_compose_topology_runs_as_separate_client_processes(tmp_path, processes):
-    router, orchestrator, others = _topology(tmp_path, processes, "6")
+    router, orchestrator, others, _ = _topology(tmp_path, processes, "6")
     started_at(orchestrator)
     assert orchestrator.wait(timeout=60) == 0, "\n".join(orchestrator.lines[-20:])
     for process in others:
@@ -251,9 +268,10 @@ def test_compose_topology_runs_as_separate_client_processes(tmp_path, processes)
 
 
 def test_remote_processes_exit_when_the_orchestrator_dies(tmp_path, processes):
-    router, orchestrator, others = _topology(tmp_path, processes, "60")
-    start = started_at(orchestrator)
-    assert wait_until(lambda: time.time() > start + 1.0, 30)
+    router, orchestrator, others, endpoint = _topology(tmp_path, processes, "60")
+    started_at(orchestrator)
+    with RunProbe(endpoint, "topology") as probe:
+        probe.wait_run_time(1.0)
     orchestrator.signal(signal.SIGKILL)  # not their parent: only its liveliness token tells them
     assert wait_until(lambda: not any(pid_alive(p.process.pid) for p in others), 5.0)
     router.signal(signal.SIGINT)

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.processes import Zenfdi, free_port, wait_until
+from tests.processes import RunProbe, Zenfdi, free_port
 
 pytestmark = pytest.mark.integration
 
@@ -74,8 +73,9 @@ def test_inject_adds_and_ends_a_fault_and_changes_a_link_in_a_live_run(tmp_path,
         "faults=[]",
         registry=processes,
     )
-    start = float(run.expect(r"t = 0 at ([0-9.]+)", 60).group(1))
-    assert wait_until(lambda: time.time() > start + 2.0, 30)
+    run.expect(r"t = 0 at ([0-9.]+)", 60)
+    probe = RunProbe(endpoint, "live")
+    probe.wait_run_time(2.0)
     common = ["--run", "live", "--connect", endpoint]
     added = Zenfdi("inject", *common, "fault", "{robot: 3, kind: additive, vector: [0.3, 0.3]}", registry=processes)
     assert added.wait(timeout=30) == 0, added.lines
@@ -84,7 +84,8 @@ def test_inject_adds_and_ends_a_fault_and_changes_a_link_in_a_live_run(tmp_path,
     assert link.wait(timeout=30) == 0, link.lines
     bad = Zenfdi("inject", *common, "fault", "{robot: 9, kind: stop}", registry=processes)
     assert bad.wait(timeout=30) == 2 and "expected a robot in 1..5 but found 9" in bad.lines[-1]
-    assert wait_until(lambda: time.time() > start + 8.0, 30)
+    probe.wait_run_time(8.0)
+    probe.close()
     ended = Zenfdi("inject", *common, "end-fault", "0", registry=processes)
     assert ended.wait(timeout=30) == 0, ended.lines
     assert run.wait(timeout=60) == 0

@@ -1,0 +1,117 @@
+"""The orchestrator's logic on the in-memory bus, its processes as threads: gating on liveliness,
+start, stop, loss of an agent, injection and scoring — without Zenoh or child processes."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from tests.conftest import scenario_variant
+from tests.threads import ThreadLauncher
+from zenfdi import messages as msg
+from zenfdi.bus.memory import MemoryBus
+from zenfdi.errors import RunError
+from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.run import Orchestrator
+from zenfdi.shell import StopFlag
+
+# a small box (small initial error bound, so thresholds settle within a second) and a big fault
+FAST = {"robots__placement__size": [0.1, 0.1], "duration": 3.0}
+BIG_FAULT = [{"robot": 3, "kind": "additive", "vector": [3.0, 3.0], "start": 1.0}]
+
+
+def orchestrate(tmp_path, launcher_options=None, stop=None, **overrides):
+    bus = MemoryBus(clock=time.time)
+    scenario = scenario_variant(**{**FAST, **overrides})
+    launcher = ThreadLauncher(bus, **(launcher_options or {}))
+    stop = StopFlag() if stop is None else stop
+    orchestrator = Orchestrator(scenario, tmp_path, bus, launcher, "threads", stop, wait=10.0, figures=False)
+    return orchestrator, launcher, bus
+
+
+def test_a_run_on_the_memory_bus_starts_records_and_scores(tmp_path):
+    orchestrator, launcher, _ = orchestrate(tmp_path, faults=BIG_FAULT)
+    summary = orchestrator.run()
+    assert summary.runner == "emulator" and summary.interrupted is None
+    assert summary.faults[0].detected_by_all, summary.faults[0].detected_by
+    assert summary.false_alarms == []
+    assert set(summary.agents) == {"1", "2", "3", "4", "5"} and summary.plant is not None
+    assert summary.recorded_until > 2.9  # every agent ran to the end
+    assert all(role.error is None for role in launcher.roles.values())
+    assert read_summary(tmp_path / "summary.json") == summary
+
+
+def test_the_start_waits_for_every_process_and_names_the_missing_one(tmp_path):
+    orchestrator, _, _ = orchestrate(tmp_path, launcher_options={"skip": ("agent-4",)})
+    orchestrator.wait = 1.0
+    with pytest.raises(RunError, match=r"but agent/4 did not"):
+        orchestrator.run()
+
+
+def test_a_process_that_ends_before_the_start_fails_the_run_with_its_reason(tmp_path):
+    # robot 9 in a 5-robot team: the agent refuses to start, and the orchestrator says why
+    class Misnumbered(ThreadLauncher):
+        def launch(self, run_id, robots):
+            return super().launch(run_id, 9)
+
+    bus = MemoryBus(clock=time.time)
+    orchestrator = Orchestrator(scenario_variant(**FAST), tmp_path, bus, Misnumbered(bus), "threads", StopFlag())
+    with pytest.raises(
+        RunError, match=r"agent-\d exited with code 1 before the start: --robot: expected a robot in 1..5"
+    ):
+        orchestrator.run()
+
+
+def test_a_lost_agent_is_reported_and_the_run_goes_on(tmp_path):
+    orchestrator, launcher, bus = orchestrate(tmp_path, duration=3.0)
+    telemetry = bus.subscribe("zenfdi/threads/telemetry/3")
+    killer = threading.Thread(target=_kill_after_first_second, args=(launcher, telemetry, "agent-3"), daemon=True)
+    killer.start()
+    summary = orchestrator.run()
+    assert [entry.robot for entry in summary.lost_agents] == [3]
+    assert 1.0 <= summary.lost_agents[0].t < 2.5
+    assert summary.interrupted is None and summary.recorded_until > 2.9
+    assert any(e.what == "command_timeout" and e.robot == 3 for e in summary.plant_events)
+
+
+def test_on_agent_loss_stop_ends_the_run(tmp_path):
+    orchestrator, launcher, bus = orchestrate(tmp_path, duration=30.0, emulator__on_agent_loss="stop")
+    telemetry = bus.subscribe("zenfdi/threads/telemetry/2")
+    threading.Thread(target=_kill_after_first_second, args=(launcher, telemetry, "agent-2"), daemon=True).start()
+    summary = orchestrator.run()
+    assert summary.interrupted == "agent 2 lost" and summary.recorded_until < 5.0
+
+
+def test_the_stop_flag_ends_the_run_and_every_process_hears_the_stop(tmp_path):
+    stop = StopFlag()
+    orchestrator, launcher, bus = orchestrate(tmp_path, stop=stop, duration=30.0)
+    telemetry = bus.subscribe("zenfdi/threads/telemetry/1")
+    threading.Thread(target=_stop_after_first_second, args=(stop, telemetry), daemon=True).start()
+    summary = orchestrator.run()
+    assert summary.interrupted == "SIGINT" and summary.recorded_until < 5.0
+    stopped_by = {name: role.result.loop.stopped_by for name, role in launcher.roles.items()}
+    assert set(stopped_by.values()) == {"stop message"}, stopped_by
+
+
+def _first_telemetry_after(subscription, t: float, timeout: float = 20.0) -> None:
+    """Block until a telemetry batch of run time >= t arrives (the event a test acts on)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for _key, payload, _ in subscription.drain():
+            batch = msg.decode(msg.AgentTelemetry, payload, msg.Expect.any_robot(5))
+            if batch.time[-1] >= t:
+                return
+        time.sleep(0.01)
+    raise AssertionError(f"no telemetry of t >= {t} within {timeout} s")
+
+
+def _kill_after_first_second(launcher: ThreadLauncher, subscription, name: str) -> None:
+    _first_telemetry_after(subscription, 1.0)
+    launcher.kill(name)
+
+
+def _stop_after_first_second(stop: StopFlag, subscription) -> None:
+    _first_telemetry_after(subscription, 1.0)
+    stop.set("SIGINT")

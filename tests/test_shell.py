@@ -1,0 +1,92 @@
+"""The process shells' machinery: deadlines and missed ticks, and runtime injection end to end on the memory bus."""
+
+from __future__ import annotations
+
+from tests.conftest import scenario_variant
+from zenfdi import messages as msg
+from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.node import AgentNode
+from zenfdi.bus.memory import MemoryBus
+from zenfdi.injection import apply_change, parse_fault
+from zenfdi.keys import Keys
+from zenfdi.orchestrator.inject import InjectionDesk
+from zenfdi.plant.node import PlantNode, plant_rng
+from zenfdi.scenario import LinkSettings
+from zenfdi.shell import FixedRate
+
+
+class FakeTime:
+    """A clock that advances only when the loop sleeps, plus ``late`` s of extra time per sleep."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+        self.late = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def wait(self, seconds: float) -> bool:
+        self.now += max(0.0, seconds) + self.late
+        return False
+
+    def __bool__(self) -> bool:
+        return False
+
+
+def test_fixed_rate_keeps_deadlines_and_counts_ticks_that_start_a_whole_period_late():
+    clock = FakeTime()
+    rate = FixedRate(start=100.0, period=0.1, stop=clock, clock=clock)  # type: ignore[arg-type]
+    assert [rate.next_tick() for _ in range(3)] == [0, 1, 2]
+    assert rate.missed == 0 and max(rate.lateness) < 1e-9
+    clock.late = 0.35  # the process stalls: the next tick starts 3.5 periods after its deadline
+    assert rate.next_tick() == 6
+    assert rate.missed == 3 and rate.skips == [(6, 3)]
+    clock.late = 0.0
+    assert rate.next_tick() == 7  # and the deadlines did not drift
+    assert abs(clock.now - (100.0 + 7 * 0.1)) < 1e-9
+
+
+def test_injection_desk_refuses_bad_requests_and_queues_good_ones():
+    scenario = scenario_variant()
+    keys = Keys("desk")
+    now: list[float | None] = [None]
+    desk = InjectionDesk(scenario, keys, lambda: now[0])
+
+    def ask(request: msg.InjectRequest) -> msg.InjectAnswer:
+        return msg.decode(msg.InjectAnswer, desk.handle(msg.encode(request)), msg.Expect.process(5))
+
+    fault = {"robot": 2, "kind": "stop"}
+    assert ask(msg.InjectRequest(action="fault", entry=fault)).message == "the run has not started yet"
+    now[0] = 4.2
+    refused = ask(msg.InjectRequest(action="fault", entry={"robot": 9, "kind": "stop"}))
+    assert not refused.ok and "expected a robot in 1..5 but found 9" in refused.message
+    assert not ask(msg.InjectRequest(action="link", entry={"from": 1, "to": 3, "loss": 0.5})).ok  # not an arc
+    assert not ask(msg.InjectRequest(action="end_fault", index=7)).ok
+    added = ask(msg.InjectRequest(action="fault", entry=fault))
+    assert added.ok and added.message == "fault 2 (stop on robot 2) from t = 4.2 s"
+    assert ask(msg.InjectRequest(action="link", entry={"from": 1, "to": 2, "loss": 0.5})).ok
+    outbox = desk.take_outbox()
+    assert [key for key, _ in outbox] == [keys.fault_control, keys.link_control] and desk.take_outbox() == []
+    change = msg.decode(msg.FaultChange, outbox[0][1], msg.Expect.process(5))
+    assert change.action == "add" and change.fault.start == 4.2 and desk.injected == {2}
+    assert [e["what"] for e in desk.timeline] == ["fault_injected", "link_changed"]
+
+
+def test_runtime_changes_reach_the_node_that_owns_them():
+    scenario = scenario_variant(faults=[])
+    bus, keys = MemoryBus(), Keys("apply")
+    table = thresholds_for(scenario, [1])
+    agent = AgentNode(bus, scenario, 2, table.row(1), keys)
+    plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
+    silent = msg.FaultChange(action="add", fault=parse_fault({"robot": 2, "kind": "silent", "start": 1.0}, 5))
+    stop = msg.FaultChange(action="add", fault=parse_fault({"robot": 2, "kind": "stop", "start": 1.0}, 5))
+    for change in (silent, stop):
+        apply_change(change, agent)
+        apply_change(change, plant)
+    assert [f.kind for f in agent.faults] == ["silent"]  # a message fault belongs to the agent
+    assert [f.kind for f in plant.actuator_faults] == ["stop"]  # an actuator fault to the plant
+    apply_change(msg.LinkChange(source=1, target=2, settings=LinkSettings(loss=1.0)), agent)
+    apply_change(msg.LinkChange(source=4, target=5, settings=LinkSettings(loss=1.0)), agent)  # another receiver's link
+    assert agent.link_models[1].settings.loss == 1.0 and agent.link_models[4].settings.loss == 0.0
+    apply_change(msg.FaultChange(action="end", fault=stop.fault, end=3.0), plant)
+    assert plant.actuator_faults[0].active(2.9) and not plant.actuator_faults[0].active(3.0)
