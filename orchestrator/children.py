@@ -104,6 +104,7 @@ class ProcessLauncher:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             env=env,
+            # runs between fork and exec, where only async-signal-safe calls belong: prctl is one
             preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
             text=True,
             errors="replace",

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -171,7 +171,7 @@ class Recorder:
 def summarize(
     scenario: Scenario,
     recorder: Recorder,
-    runner: str,
+    runner: Literal["lockstep", "emulator"],
     faults: Sequence[Fault] | None = None,
     injected: frozenset[int] = frozenset(),
     link_changes: Sequence[LinkChangeAt] = (),
@@ -187,7 +187,7 @@ def summarize(
     agents = dict(sorted(recorder.agent_stats.items()))
     return Summary(
         scenario=scenario.name,
-        runner=runner,  # type: ignore[arg-type]
+        runner=runner,
         seed=scenario.seed,
         threshold=scenario.thresholds.mode,
         duration=scenario.duration,
