@@ -1,4 +1,4 @@
-"""The lockstep runner: noise-free checks of MATH.md and the paper's two cases."""
+"""The lockstep runner: noise-free checks of docs/math.md and the paper's two cases."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Communication graph: adjacency, Laplacian and connectivity (paper Sec. II-A).
 
-Convention (MATH.md): ``a_ij = 1`` when there is an arc ``j -> i``, i.e. robot i *receives* from
+Convention (docs/math.md): ``a_ij = 1`` when there is an arc ``j -> i``, i.e. robot i *receives* from
 robot j. Indices here are 0-based; robot numbers shown to users are 1-based.
 """
 
