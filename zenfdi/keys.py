@@ -40,6 +40,10 @@ class Keys:
     def alarm(self, robot: int) -> str:
         return f"{self.root}/alarm/{robot}"
 
+    def link_alarm(self, robot: int) -> str:
+        """Observer ``robot``'s communication alarms: a neighbour's Y (or its pose) older than the age bound."""
+        return f"{self.root}/link_alarm/{robot}"
+
     def telemetry(self, robot: int) -> str:
         return f"{self.root}/telemetry/{robot}"
 
@@ -49,6 +53,10 @@ class Keys:
     @property
     def alarms(self) -> str:
         return f"{self.root}/alarm/*"
+
+    @property
+    def link_alarms(self) -> str:
+        return f"{self.root}/link_alarm/*"
 
     @property
     def telemetries(self) -> str:
