@@ -1,4 +1,4 @@
-"""Calibration files for the ``calibrated`` threshold mode, and building any mode's threshold table.
+"""Calibration files for the ``calibrated`` threshold mode.
 
 A calibration file (JSON) holds, per observer i and target k, the largest fault-free residual seen
 after the initial transient in calibration runs, and the margin it was multiplied by. It records what
@@ -9,16 +9,12 @@ scenario that differs in any of those: a calibration made at another rate gives 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from zenfdi.agents import thresholds as th
 from zenfdi.errors import CalibrationError
-from zenfdi.graph import laplacian
-from zenfdi.placement import placement_diameter
 from zenfdi.scenario import Scenario
 
 FORMAT = "zenfdi-calibration"
@@ -67,52 +63,3 @@ def load_calibration(path: Path, scenario: Scenario) -> np.ndarray:
             f"thresholds.calibration: expected steady of shape ({count}, {count}) but found {steady.shape}"
         )
     return steady
-
-
-def threshold_table(
-    scenario: Scenario, observers: Sequence[int], steady: np.ndarray | None = None
-) -> th.ThresholdTable:
-    """Thresholds of the scenario's mode for the 0-based ``observers``, on the agent tick grid.
-
-    ``steady`` is the calibration (N, N) m, needed only in ``calibrated`` mode.
-    """
-    observers = tuple(observers)
-    lap = laplacian(scenario.adjacency())
-    k_o, nu, eta = scenario.agents.k_o, scenario.plant.measurement_noise, scenario.plant.model_uncertainty
-    y0 = initial_error_bound(scenario)
-    ticks = scenario.ticks + 1
-    mode = scenario.thresholds.mode
-    if mode == "paper":
-        times = np.arange(ticks) * scenario.agent_dt
-        values = th.paper_threshold(lap, k_o, nu, eta, y0, times, observers)
-    else:
-        terms = th.exact_terms(lap, k_o, scenario.agent_dt, ticks, observers)
-        if mode == "exact":
-            values = th.exact_threshold(terms, observers, k_o, nu, eta, y0)
-        else:
-            if steady is None:
-                raise CalibrationError("thresholds.calibration: calibrated mode needs a calibration but none was given")
-            values = th.calibrated_threshold(terms, observers, steady, y0)
-    return th.ThresholdTable(mode=mode, values=values, observers=observers)
-
-
-def initial_error_bound(scenario: Scenario) -> float:
-    """``thresholds.initial_error_bound`` if given, else the bound from the placement's diameter."""
-    if scenario.thresholds.initial_error_bound is not None:
-        return scenario.thresholds.initial_error_bound
-    return th.initial_error_bound(
-        scenario.robots.count, placement_diameter(scenario.robots), scenario.plant.measurement_noise
-    )
-
-
-def thresholds_for(scenario: Scenario, observers: Sequence[int]) -> th.ThresholdTable:
-    """Read the calibration file named by the scenario if its mode needs one, then build the table."""
-    steady = None
-    if scenario.thresholds.mode == "calibrated":
-        path = scenario.calibration_path()
-        if path is None:
-            raise CalibrationError(
-                "thresholds.calibration: expected a calibration file for mode 'calibrated' but found none"
-            )
-        steady = load_calibration(path, scenario)
-    return threshold_table(scenario, observers, steady)

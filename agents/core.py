@@ -65,16 +65,14 @@ class AgentOutputs:
     cleared: np.ndarray  # 0-based robots cleared at this tick
 
 
-def initial_agent_state(params: AgentParams, own_measurement: np.ndarray) -> AgentState:
-    return AgentState(
-        observer=initial_observer_state(own_measurement, params.count), alarms=initial_alarm_state(params.count)
-    )
+def initial_agent_state(params: AgentParams, own_y: np.ndarray) -> AgentState:
+    return AgentState(observer=initial_observer_state(own_y, params.count), alarms=initial_alarm_state(params.count))
 
 
 def agent_step(
     state: AgentState,
     params: AgentParams,
-    own_measurement: np.ndarray,
+    own_y: np.ndarray,
     neighbour_y: Sequence[np.ndarray],
     tick: int,
     t: float,
@@ -82,13 +80,13 @@ def agent_step(
 ) -> tuple[AgentState, AgentOutputs]:
     """Control (14), residual (20), decision (30), then observer (7) over ``dt`` s.
 
-    ``own_measurement`` (2,) m is x_{i,m}; ``neighbour_y`` the latest Y_j (N, 2) of the in-neighbours
-    heard from; ``tick`` indexes the threshold table (clamped to its last row).
+    ``own_y`` (2,) m is the robot's measured y (``x_{i,m} - int u_i``); ``neighbour_y`` the Y_j (N, 2) of
+    the in-neighbours heard from; ``tick`` indexes the threshold table (clamped to its last row).
     """
     x_hat = estimate(state.observer)
     sigma_d, sigma_d_dot = params.reference.at(t)
     u_hat = control_law(x_hat, sigma_d, sigma_d_dot, params.k_c)
-    r = residual(state.observer, params.index, own_measurement, neighbour_y)
+    r = residual(state.observer, params.index, own_y, neighbour_y)
     norms = residual_norms(r)
     mu = params.thresholds[min(tick, len(params.thresholds) - 1)]
     alarms, raised, cleared = decide_alarms(state.alarms, norms, mu, dt, params.clear_hold)

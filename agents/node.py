@@ -1,19 +1,28 @@
 """The agent node: bus I/O around :func:`agents.core.agent_step`, shared by the process and the lockstep runner.
 
-Each tick: receive (own pose, latest Y_j of each in-neighbour) -> core step -> publish Y_i, send u_i,
-publish alarm changes and (batched) telemetry. Malformed messages are dropped and counted.
+Before the start, :meth:`AgentNode.initialize` sets ``Y_i(0)`` from the first pose and publishes it
+(stamped one period before t = 0, outside any link impairment), so that at tick 0 every neighbour's
+initial estimate is known, as the analysis assumes (docs/math.md, "message age").
+
+Each tick n (run time t_n = n dt): receive (own pose, the Y_j of each in-neighbour) -> core step ->
+publish Y_i, send u_i, publish alarm changes, communication-alarm changes and (batched) telemetry.
+The Y_j used at tick n is the newest one its sender published at a tick before n: one arriving early
+(from the sender's tick n or later) waits for a later tick, so the emulator's trajectory is always one
+the discrete-time analysis covers. Ticks the process missed are stepped late, one by one, with the
+data at hand (their ages count). Malformed messages are dropped and counted.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from zenfdi import messages as msg
+from zenfdi.agents.age import TICK, AgeBound
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.message_faults import published_y
-from zenfdi.agents.observer import hold_input
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys
@@ -22,20 +31,34 @@ from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFau
 from zenfdi.stats import AgentStats, DropCounter, LinkStats, LoopTiming, percentiles
 from zenfdi.wire import Header
 
+POSE = 0  # source number of a communication alarm on the own pose
+HANDSHAKE_EVERY = 0.1  # s between repeats of the initial estimate before the start
+HELD = 64  # released Y_j kept per link, newest first used
+
 
 @dataclass
 class NeighbourLink:
-    """What robot i knows of one in-neighbour j: its latest Y_j and the link's figures."""
+    """What robot i knows of one in-neighbour j: the Y_j it holds and the link's figures."""
 
+    held: deque[msg.Estimate] = field(default_factory=lambda: deque(maxlen=HELD))  # released, by arrival
+    used: msg.Estimate | None = None  # the Y_j of the last tick
     received: int = 0
-    stale: int = 0  # arrived with a sequence number not newer than the one held (reordered)
-    seq: int = -1
-    y: np.ndarray | None = None
-    sent_wall: float = 0.0
+    stale: int = 0  # arrived with a sequence number not newer than one already held (reordered, duplicated)
     latency: list[float] = field(default_factory=list)  # s, publish -> receipt (transport only)
     delay: list[float] = field(default_factory=list)  # s, publish -> release by the link model
-    age: list[float] = field(default_factory=list)  # s, publish -> the tick that uses it
+    age: list[float] = field(default_factory=list)  # s, age at use on the tick grid
     timed_out: int = 0  # ticks at which Y_j was older than network.neighbour_timeout
+    alarm: bool = False  # communication alarm active
+
+    def newest_usable(self, latest_t: float) -> msg.Estimate | None:
+        """The newest Y_j published at run time <= ``latest_t``; older ones are forgotten."""
+        best = None
+        for estimate in self.held:
+            if estimate.header.t <= latest_t + TICK and (best is None or estimate.header.seq > best.header.seq):
+                best = estimate
+        if best is not None:
+            self.held = deque((e for e in self.held if e.header.seq >= best.header.seq), maxlen=HELD)
+        return best
 
 
 @dataclass
@@ -58,10 +81,13 @@ class TelemetryRows:
 
 
 class AgentNode:
-    def __init__(self, bus: Bus, scenario: Scenario, robot: int, thresholds: np.ndarray, keys: Keys) -> None:
-        self.bus, self.scenario, self.keys = bus, scenario, keys
+    def __init__(
+        self, bus: Bus, scenario: Scenario, robot: int, thresholds: np.ndarray, keys: Keys, age: AgeBound
+    ) -> None:
+        self.bus, self.scenario, self.keys, self.age = bus, scenario, keys, age
         self.robot = robot  # 1-based
         self.index = robot - 1
+        self.dt = scenario.agent_dt
         self.params = AgentParams.from_scenario(scenario, self.index, thresholds)
         self.count = scenario.robots.count
         self.neighbours = scenario.in_neighbours(robot)
@@ -76,39 +102,43 @@ class AgentNode:
         self._pose_sub = bus.subscribe(keys.pose(robot), depth=8)
         self._y_subs = {j: bus.subscribe(keys.y(j), depth=64) for j in self.neighbours}
         self.links = {j: NeighbourLink() for j in self.neighbours}
-        self._pose: np.ndarray | None = None
-        self._pose_seq = -1
+        self.pose: msg.Pose | None = None  # the pose of the last tick
+        self._poses: deque[msg.Pose] = deque(maxlen=16)  # newest valid poses received
+        self.pose_alarm = False
+        self.pose_age: list[float] = []
         self.state: AgentState | None = None
         self.seq = 0
         self.drops = DropCounter()
         self.ticks = 0
-        self.waiting_ticks = 0  # ticks spent waiting for a first pose
-        self.caught_up_ticks = 0
+        self.catch_up_ticks = 0  # ticks stepped late, after the process missed their deadline
         self.published_y = 0
         self._telemetry = TelemetryRows()
-        self._last: tuple[int, AgentOutputs] | None = None  # previous tick and its outputs
+        self._last_tick = -1
+        self._last_handshake = -float("inf")
         self._now = 0.0
         for key in (keys.y(robot), keys.cmd(robot), keys.telemetry(robot)):
             bus.advertise(key)
-        for key in (keys.alarm(robot), keys.stats(robot)):
+        for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
             bus.advertise(key, must_arrive=True)
 
     # --- receive ---------------------------------------------------------------------------------
 
     def _receive_pose(self) -> None:
-        # only the newest valid pose matters: decode newest first, leave older ones undecoded
-        for _key, payload, _received in reversed(self._pose_sub.drain()):
+        for _key, payload, _received in self._pose_sub.drain():
             try:
                 pose = msg.decode(msg.Pose, payload, self._expect_pose)
             except WireError as exc:
                 self.drops.drop("pose", str(exc))
                 continue
-            if pose.header.seq > self._pose_seq:
-                self._pose, self._pose_seq = pose.x, pose.header.seq
-            break
+            if not self._poses or pose.header.seq > self._poses[-1].header.seq:
+                self._poses.append(pose)
+
+    def _pose_at(self, t: float) -> msg.Pose | None:
+        """The newest pose stamped at or before run time t (else the oldest held)."""
+        usable = [p for p in self._poses if p.header.t <= t + TICK]
+        return usable[-1] if usable else (self._poses[0] if self._poses else None)
 
     def _receive_estimates(self) -> None:
-        now = self._now
         for j, subscription in self._y_subs.items():
             link, model = self.links[j], self.link_models[j]
             for _key, payload, received in subscription.drain():
@@ -117,70 +147,131 @@ class AgentNode:
                 except WireError as exc:
                     self.drops.drop("y", str(exc))
                     continue
-                model.offer((estimate, received), received - self.start_wall)
-            for released, (estimate, received) in model.release(now):
-                header = estimate.header
-                link.received += 1
-                link.latency.append(received - header.wall)
-                link.delay.append(released - (header.wall - self.start_wall))
-                if header.seq <= link.seq:
-                    link.stale += 1
+                if estimate.header.t < 0.0:  # the initial estimate: before the run, outside the link model
+                    self._hold(link, estimate, counted=False)
                     continue
-                link.seq, link.y, link.sent_wall = header.seq, estimate.y, header.wall
+                link.latency.append(received - estimate.header.wall)
+                model.offer(estimate, received - self.start_wall)
+            for released, estimate in model.release(self._now):
+                link.received += 1
+                link.delay.append(released - (estimate.header.wall - self.start_wall))
+                self._hold(link, estimate, counted=True)
+
+    @staticmethod
+    def _hold(link: NeighbourLink, estimate: msg.Estimate, counted: bool) -> None:
+        known = [e.header.seq for e in link.held] + ([link.used.header.seq] if link.used is not None else [])
+        if known and estimate.header.seq <= max(known):
+            link.stale += counted
+            return
+        link.held.append(estimate)
+
+    # --- before the start ------------------------------------------------------------------------
+
+    def initialize(self, wall: float) -> bool:
+        """Before the start: set Y_i(0) from the first pose and (re)publish it every
+        ``HANDSHAKE_EVERY`` s; True once every in-neighbour's initial estimate is held too."""
+        self._receive_pose()
+        self._receive_estimates()
+        self.pose = self._pose_at(0.0)
+        if self.pose is None:
+            return False
+        if self.state is None:
+            self.state = initial_agent_state(self.params, self.pose.measured_y)
+        if wall - self._last_handshake >= HANDSHAKE_EVERY or wall < self._last_handshake:
+            self._last_handshake = wall
+            header = Header(self.robot, 0, -self.dt, wall)  # tick -1: Y_i(0) is what tick 0 will use
+            self.bus.publish(self.keys.y(self.robot), msg.encode(msg.Estimate(header, self.state.observer.y)))
+        return all(link.held or link.used for link in self.links.values())
 
     # --- tick ------------------------------------------------------------------------------------
 
     def tick(self, tick: int, wall: float) -> AgentOutputs | None:
-        """Run tick number ``tick`` (run time tick * agent dt) at wall time ``wall``."""
+        """Run tick number ``tick`` (run time tick * agent dt) at wall time ``wall``, after stepping any
+        ticks missed since the last one."""
         self._now = wall - self.start_wall
         self._receive_pose()
         self._receive_estimates()
-        if self._pose is None:
-            self.waiting_ticks += 1
-            return None
-        dt = self.scenario.agent_dt
-        if self.state is None:
-            self.state = initial_agent_state(self.params, self._pose)
-        elif self._last is not None and tick - self._last[0] > 1:
-            # ticks were skipped: the plant held the last commands all along
-            gap = (tick - self._last[0] - 1) * dt
-            observer = hold_input(self.state.observer, self._last[1].u_hat, gap)
-            self.state = AgentState(observer=observer, alarms=self.state.alarms)
-            self.caught_up_ticks += tick - self._last[0] - 1
-        t = tick * self.scenario.agent_dt
-        self.state, out = agent_step(self.state, self.params, self._pose, self._heard(wall), tick, t, dt)
-        self._last = (tick, out)
+        if self.state is None:  # no pose before the start (the handshake gates the start, so only by hand)
+            self.pose = self._pose_at(0.0)
+            if self.pose is None:
+                return None
+            self.state = initial_agent_state(self.params, self.pose.measured_y)
+        for late in range(self._last_tick + 1, tick):
+            self._step(late, wall, publish=False)
+            self.catch_up_ticks += 1
+        return self._step(tick, wall, publish=True)
+
+    def _step(self, tick: int, wall: float, publish: bool) -> AgentOutputs:
+        t = tick * self.dt
+        self.pose = self._pose_at(t)
+        if self.state is None or self.pose is None:
+            raise RuntimeError("an agent steps only once initialized")  # internal: tick() ensures it
+        heard = self._inputs(t)
+        self.state, out = agent_step(self.state, self.params, self.pose.measured_y, heard, tick, t, self.dt)
+        self._last_tick = tick
         self.ticks += 1
-        self._publish(t, wall, out)
+        self.seq += 1
+        header = Header(self.robot, self.seq, t, wall)
+        if publish:
+            self._publish_estimate_and_command(header, out)
+        self._publish_alarms(header, out)
+        self._telemetry.add(t, out)
+        if len(self._telemetry) >= self.scenario.emulator.telemetry_every:
+            self.flush_telemetry(wall)
         return out
 
-    def _heard(self, wall: float) -> list[np.ndarray]:
-        """The latest Y_j of every in-neighbour heard from (and not timed out), with their ages."""
+    def _inputs(self, t: float) -> list[np.ndarray]:
+        """The Y_j to use at run time t (each published at a tick before t), their ages, and the
+        communication alarms they raise or clear."""
         heard = []
         timeout = self.scenario.network.neighbour_timeout
-        for link in self.links.values():
-            if link.y is not None:
-                age = wall - link.sent_wall
-                if timeout is not None and age > timeout:
-                    link.timed_out += 1
-                    continue
-                heard.append(link.y)
-                link.age.append(age)
+        for j, link in self.links.items():
+            newest = link.newest_usable(t - self.dt)
+            if newest is not None:
+                link.used = newest
+            age = None if link.used is None else t - link.used.header.t
+            self._link_alarm(j, link.alarm, age, t)
+            link.alarm = self._late(age)
+            if link.used is None:
+                continue
+            if timeout is not None and age is not None and age > timeout:
+                link.timed_out += 1
+                continue
+            heard.append(link.used.y)
+            link.age.append(age or 0.0)
+        pose_age = abs(t - self.pose.header.t) if self.pose is not None else None
+        if pose_age is not None:
+            self.pose_age.append(pose_age)
+        late_pose = pose_age is None or pose_age > self.age.pose_age + TICK
+        if self.age.max_age is not None and late_pose != self.pose_alarm:
+            self._publish_link_alarm(POSE, late_pose, pose_age, t)
+        self.pose_alarm = late_pose and self.age.max_age is not None
         return heard
 
-    def _header(self, t: float, wall: float) -> Header:
-        return Header(self.robot, self.seq, t, wall)
+    def _late(self, age: float | None) -> bool:
+        if self.age.max_age is None:
+            return False  # no age bound, no communication alarm
+        return age is None or age > self.age.max_age + TICK
 
-    def _publish(self, t: float, wall: float, out: AgentOutputs) -> None:
-        self.seq += 1
-        header = self._header(t, wall)
+    def _link_alarm(self, source: int, active: bool, age: float | None, t: float) -> None:
+        late = self._late(age)
+        if late != active:
+            self._publish_link_alarm(source, late, age, t)
+
+    def _publish_link_alarm(self, source: int, raised: bool, age: float | None, t: float) -> None:
+        change = msg.LinkAlarmChange(Header(self.robot, self.seq, t, self._now + self.start_wall), source, raised, age)
+        self.bus.publish(self.keys.link_alarm(self.robot), msg.encode(change))
+
+    def _publish_estimate_and_command(self, header: Header, out: AgentOutputs) -> None:
         y: np.ndarray | None = out.y
         if self.faults:
-            y, self._frozen_y = published_y(out.y, self.faults, t, self._frozen_y)
+            y, self._frozen_y = published_y(out.y, self.faults, header.t, self._frozen_y)
         if y is not None:
             self.published_y += 1
             self.bus.publish(self.keys.y(self.robot), msg.encode(msg.Estimate(header, y)))
         self.bus.publish(self.keys.cmd(self.robot), msg.encode(msg.Command(header, out.command)))
+
+    def _publish_alarms(self, header: Header, out: AgentOutputs) -> None:
         for targets, raised in ((out.raised, True), (out.cleared, False)):
             for k in targets:
                 change = msg.AlarmChange(
@@ -191,9 +282,6 @@ class AgentNode:
                     threshold=float(out.thresholds[k]),
                 )
                 self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
-        self._telemetry.add(t, out)
-        if len(self._telemetry) >= self.scenario.emulator.telemetry_every:
-            self.flush_telemetry(wall)
 
     def flush_telemetry(self, wall: float) -> None:
         rows = self._telemetry
@@ -201,7 +289,7 @@ class AgentNode:
             return
         self._telemetry = TelemetryRows()
         batch = msg.AgentTelemetry(
-            self._header(rows.time[-1], wall),
+            Header(self.robot, self.seq, rows.time[-1], wall),
             time=np.array(rows.time),
             residual=np.stack(rows.residual),
             threshold=np.stack(rows.threshold),
@@ -246,11 +334,11 @@ class AgentNode:
         return AgentStats(
             robot=self.robot,
             ticks=self.ticks,
-            waiting_ticks=self.waiting_ticks,
-            caught_up_ticks=self.caught_up_ticks,
+            catch_up_ticks=self.catch_up_ticks,
             published=self.published_y,
             dropped=self.drops.summary(),
             links={str(j): self._link_stats(j) for j in self.links},
+            pose_age_s=percentiles(self.pose_age),
             loop=loop,
         )
 
@@ -258,5 +346,7 @@ class AgentNode:
         """Flush telemetry and publish the final statistics (``loop``: the shell's deadline figures)."""
         self.flush_telemetry(wall)
         stats = self.stats(loop)
-        self.bus.publish(self.keys.stats(self.robot), msg.encode(msg.AgentFinal(self._header(0.0, wall), stats)))
+        self.bus.publish(
+            self.keys.stats(self.robot), msg.encode(msg.AgentFinal(Header(self.robot, self.seq, 0.0, wall), stats))
+        )
         return stats

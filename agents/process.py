@@ -1,6 +1,9 @@
 """The agent process shell: one robot's node on a bus, at a fixed rate (``zenfdi agent``).
 
 It takes the bus it runs on (a Zenoh session in the agent process, the in-memory bus in tests).
+Start-up: fetch the scenario, admit its age bound, precompute this observer's thresholds, take the
+first pose and publish Y_i(0) until every in-neighbour's Y_j(0) has arrived, then declare readiness
+(the liveliness token the orchestrator gates the start on) and wait for the start.
 """
 
 from __future__ import annotations
@@ -8,8 +11,9 @@ from __future__ import annotations
 import logging
 import time
 
-from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.age import admit
 from zenfdi.agents.node import AgentNode
+from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys
@@ -28,18 +32,20 @@ log = logging.getLogger(__name__)
 
 
 def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30.0) -> AgentStats:
-    """Fetch the scenario, precompute this observer's thresholds, declare readiness, wait for the
-    start, run the ticks, publish the final statistics."""
+    """Fetch the scenario, precompute this observer's thresholds, hand over the initial estimates,
+    declare readiness, wait for the start, run the ticks, publish the final statistics."""
     watch = OrchestratorWatch(bus, keys, stop)
     scenario = fetch_scenario(bus, keys, wait, stop)
     if not 1 <= robot <= scenario.robots.count:
         raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")
-    table = thresholds_for(scenario, [robot - 1])
-    node = AgentNode(bus, scenario, robot, table.row(robot - 1), keys)
+    age = admit(scenario, "emulator")
+    table = thresholds_for(scenario, [robot - 1], age)
+    node = AgentNode(bus, scenario, robot, table.row(robot - 1), keys, age)
     controls = Controls(bus, keys, scenario.robots.count, watch, stop, node, node.drops)
+    handshake(node, watch, stop, wait)
     token = bus.declare_alive(keys.alive_agent(robot))  # ready: the orchestrator may start us now
     try:
-        start = controls.wait_for_start(wait)
+        start = controls.wait_for_start(wait, between=lambda: node.initialize(time.time()))
         node.start_wall = start
         staggered = scenario.emulator.tick_phase == "staggered"
         phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if staggered else 0.0
@@ -50,7 +56,24 @@ def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30
             node.tick(tick, time.time())
 
         cpu = fixed_rate_loop(rate, scenario.ticks, step, controls.drain)
-        loop = loop_timing(rate, cpu, stop)
-        return node.finish(time.time(), loop)
+        return node.finish(time.time(), loop_timing(rate, cpu, stop))
     finally:
         token.undeclare()
+
+
+def handshake(node: AgentNode, watch: OrchestratorWatch, stop: StopFlag, wait: float) -> None:
+    """Until the first pose and every in-neighbour's initial estimate are here (or ``wait`` s)."""
+    deadline = time.monotonic() + wait
+    while not node.initialize(time.time()):
+        watch.check()
+        if stop:
+            raise RunError(f"stopped ({stop.reason}) during the start-up handshake")
+        if time.monotonic() > deadline:
+            missing = [str(j) for j, link in node.links.items() if not (link.held or link.used)]
+            what = (
+                "no pose from the plant"
+                if node.pose is None
+                else f"no initial estimate from robots {', '.join(missing)}"
+            )
+            raise RunError(f"agent {node.robot}: expected the start-up handshake within {wait:.0f} s but had {what}")
+        stop.wait(0.02)

@@ -8,12 +8,14 @@ period in ``plant_steps_per_tick`` steps with the commands just sent.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from pathlib import Path
 
-from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.age import AgeBound, admit
 from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.node import AgentNode
+from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
@@ -22,6 +24,13 @@ from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import Scenario
 
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
+log = logging.getLogger(__name__)
+
+
+def warn_unproven(age: AgeBound) -> None:
+    """One line when a derived age bound fell back to the instant-communication thresholds."""
+    if age.requested == "derived" and not age.proven:
+        log.warning("no proven threshold: %s", age.note)
 
 
 def simulate(
@@ -39,12 +48,16 @@ def simulate(
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
     count = scenario.robots.count
-    table = thresholds_for(scenario, range(count))
+    age = admit(scenario, "lockstep")
+    warn_unproven(age)
+    table = thresholds_for(scenario, range(count), age)
     recorder = Recorder(bus, scenario, keys, out)
-    agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys) for i in range(count)]
+    agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys, age) for i in range(count)]
     plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
     plant.publish_poses(0.0, 0.0)
+    for agent in agents:  # Y_i(0) from the poses of t = 0, known to every neighbour at tick 0
+        agent.initialize(0.0)
     for n in range(scenario.ticks):
         now[0] = n * agent_dt
         outputs = [agent.tick(n, now[0]) for agent in agents]
@@ -63,7 +76,7 @@ def simulate(
         agent.finish(end)
     plant.finish(end)
     recorder.close()
-    summary = summarize(scenario, recorder, "lockstep")
+    summary = summarize(scenario, recorder, "lockstep", age=age)
     write_summary(Path(out), summary)
     if figures:
         from zenfdi.orchestrator.analysis.figures import render_figures

@@ -18,12 +18,13 @@ from typing import Any, Literal
 import numpy as np
 
 from zenfdi import messages as msg
+from zenfdi.agents.age import AgeBound
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys, robot_of
 from zenfdi.orchestrator.analysis.links import link_statistics
-from zenfdi.orchestrator.analysis.scoring import LinkChangeAt, impairment, score
-from zenfdi.orchestrator.results import AlarmRecord, DropsByProcess, Summary
+from zenfdi.orchestrator.analysis.scoring import LinkChangeAt, impairment, link_alarm_spans, score
+from zenfdi.orchestrator.results import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
 
@@ -52,6 +53,7 @@ class Recorder:
         (self.out / "scenario.yaml").write_text(scenario_to_yaml(scenario))
         self._alarm_file = (self.out / "alarms.jsonl").open("w")
         self._alarms = bus.subscribe(keys.alarms, depth=100_000)
+        self._link_alarms = bus.subscribe(keys.link_alarms, depth=100_000)
         self._telemetry = bus.subscribe(keys.telemetries, depth=100_000)
         self._plant_telemetry = bus.subscribe(keys.plant_telemetry, depth=100_000)
         self._plant_events = bus.subscribe(keys.plant_events, depth=10_000)
@@ -60,6 +62,7 @@ class Recorder:
         self._robots = msg.Expect.any_robot(count)
         self._process = msg.Expect.process(count)
         self.alarm_events: list[AlarmRecord] = []
+        self.link_alarm_events: list[LinkAlarmRecord] = []
         self.plant_events: list[PlantEventRecord] = []
         self.agent_stats: dict[int, AgentStats] = {}
         self.plant_stats: PlantStats | None = None
@@ -71,6 +74,7 @@ class Recorder:
 
     def poll(self) -> None:
         self._receive_alarms()
+        self._receive_link_alarms()
         self._receive_telemetry()
         self._receive_plant_telemetry()
         self._receive_plant_events()
@@ -92,6 +96,24 @@ class Recorder:
                 threshold=change.threshold,
             )
             self.alarm_events.append(record)
+            self._alarm_file.write(record.model_dump_json() + "\n")
+            self._alarm_file.flush()
+
+    def _receive_link_alarms(self) -> None:
+        for _key, payload, _ in self._link_alarms.drain():
+            try:
+                change = msg.decode(msg.LinkAlarmChange, payload, self._robots)
+            except WireError as exc:
+                self.drops.drop("link_alarm", str(exc))
+                continue
+            record = LinkAlarmRecord(
+                t=change.header.t,
+                observer=change.header.sender,
+                source=change.source,
+                raised=change.raised,
+                age=change.age,
+            )
+            self.link_alarm_events.append(record)
             self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
 
@@ -172,6 +194,7 @@ def summarize(
     scenario: Scenario,
     recorder: Recorder,
     runner: Literal["lockstep", "emulator"],
+    age: AgeBound | None = None,
     faults: Sequence[Fault] | None = None,
     injected: frozenset[int] = frozenset(),
     link_changes: Sequence[LinkChangeAt] = (),
@@ -183,7 +206,10 @@ def summarize(
     arcs = scenario.listened_arcs()
     impaired = impairment(scenario.network, arcs, link_changes)
     recorded_until = recorder.recorded_until()
-    scored = score(faults, recorder.alarm_events, recorder.count, scenario.duration, impaired, injected, recorded_until)
+    spans = link_alarm_spans(recorder.link_alarm_events)
+    scored = score(
+        faults, recorder.alarm_events, recorder.count, scenario.duration, impaired, injected, recorded_until, spans
+    )
     agents = dict(sorted(recorder.agent_stats.items()))
     return Summary(
         scenario=scenario.name,
@@ -193,7 +219,9 @@ def summarize(
         duration=scenario.duration,
         recorded_until=recorded_until,
         robots=recorder.count,
+        age_bound=age_record(age) if age is not None else None,
         **dict(scored),
+        link_alarms=spans,
         alarms=len(recorder.alarm_events),
         plant_events=recorder.plant_events,
         dropped=DropsByProcess(
@@ -205,6 +233,20 @@ def summarize(
         network=link_statistics(scenario, agents),
         plant=recorder.plant_stats,
         **emulator,
+    )
+
+
+def age_record(age: AgeBound) -> AgeBoundRecord:
+    return AgeBoundRecord(
+        requested=age.requested,
+        max_age=age.max_age,
+        pose_age=age.pose_age,
+        lags=age.lags,
+        reason=age.reason,
+        unbounded=list(age.unbounded),
+        proven=age.proven,
+        largest_admissible=age.largest_admissible,
+        note=age.note,
     )
 
 

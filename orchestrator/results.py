@@ -17,14 +17,51 @@ from zenfdi.stats import AgentStats, Drops, Percentiles, PlantEventRecord, Plant
 
 
 class AlarmRecord(Record):
-    """One line of ``alarms.jsonl``: observer raised or cleared its alarm on target at t."""
+    """A line of ``alarms.jsonl``: observer raised or cleared its alarm on robot ``target`` at t."""
 
+    kind: Literal["robot"] = "robot"
     t: float
     observer: int = Field(ge=1)
     target: int = Field(ge=1)
     raised: bool
     residual: float  # m
     threshold: float  # m
+
+
+class LinkAlarmRecord(Record):
+    """A line of ``alarms.jsonl``: observer's data from ``source`` (a robot's Y, or 0 for its own pose)
+    became older than the age bound (raised) or fresh again (cleared) at t."""
+
+    kind: Literal["link"] = "link"
+    t: float
+    observer: int = Field(ge=1)
+    source: int = Field(ge=0)
+    raised: bool
+    age: float | None  # s; None: never heard
+
+
+class LinkAlarmSpan(Record):
+    """How long an observer's data from one source was older than the age bound."""
+
+    observer: int = Field(ge=1)
+    source: int = Field(ge=0)  # robot, or 0: the own pose
+    start: float
+    end: float | None  # None: still active at the end of the run
+    worst_age: float | None  # s
+
+
+class AgeBoundRecord(Record):
+    """The age bound of the run's thresholds (docs/math.md, "message age") and why it was chosen."""
+
+    requested: str  # off | explicit | derived
+    max_age: float | None  # s
+    pose_age: float  # s
+    lags: int  # whole periods of lag the thresholds allow
+    reason: str
+    unbounded: list[str]  # what may push ages past the bound (the link alarms report it)
+    proven: bool  # the thresholds hold for every age pattern up to max_age
+    largest_admissible: float | None  # s, when computed
+    note: str
 
 
 class Delay(Record):
@@ -65,6 +102,26 @@ class FalseAlarm(Record):
     target: int = Field(ge=1)
     t: float
     network_impaired: bool
+    age_bound_held: bool  # no communication alarm of this observer was active at t
+    age_bound_held_everywhere: bool  # no communication alarm of any observer had been raised up to t
+
+
+class MessageFaultScore(Record):
+    """A message fault (frozen_y, biased_y, silent) of robot ``robot``: who raised what during it, on
+    which robots it was (wrongly) blamed, and whether it showed up as a communication fault."""
+
+    index: int = Field(ge=0)
+    robot: int = Field(ge=1)
+    kind: str
+    start: float
+    end: float | None
+    injected: bool = False
+    spec: dict[str, Any]
+    observed: bool
+    alarms: dict[str, list[int]]  # observer -> robots it raised alarms on during the fault
+    attributed_to: list[int]  # robots flagged during the fault (the fault's robot included if it was)
+    link_alarmed_by: dict[str, float | None]  # observer -> first communication alarm on this robot's Y
+    seen_as_communication_fault: bool
 
 
 class MissedDetection(Record):
@@ -76,6 +133,7 @@ class MissedDetection(Record):
 
 class Score(Record):
     faults: list[FaultScore]
+    message_faults: list[MessageFaultScore]
     false_alarms: list[FalseAlarm]
     false_alarm_rate_per_robot_hour: float
     false_alarms_while_impaired: int
@@ -144,13 +202,16 @@ class Summary(Record):
     duration: float
     recorded_until: float
     robots: int
+    age_bound: AgeBoundRecord | None
     faults: list[FaultScore]
+    message_faults: list[MessageFaultScore]
     false_alarms: list[FalseAlarm]
     false_alarm_rate_per_robot_hour: float
     false_alarms_while_impaired: int
     alarms_raised: int
     alarms_raised_while_impaired: int
     missed_detections: list[MissedDetection]
+    link_alarms: list[LinkAlarmSpan]
     alarms: int
     plant_events: list[PlantEventRecord]
     dropped: DropsByProcess

@@ -16,11 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from zenfdi import messages as msg
+from zenfdi.agents.age import admit
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id, robot_of
 from zenfdi.orchestrator.children import Launcher
 from zenfdi.orchestrator.inject import InjectionDesk
+from zenfdi.orchestrator.lockstep import warn_unproven
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import CpuSeconds, LostAgent, Summary, Timing
 from zenfdi.scenario import Scenario, scenario_to_yaml
@@ -55,6 +57,7 @@ class Orchestrator:
         self.scenario, self.out, self.bus, self.launcher = scenario, Path(out), bus, launcher
         self.run_id, self.keys = check_run_id(run_id), Keys(run_id)
         self.stop, self.wait, self.figures, self.where = stop, wait, figures, where
+        self.age = admit(scenario, "emulator")  # an explicit max_age the analysis cannot prove is refused here
         self.lost: list[LostAgent] = []
         self.rejoined: list[LostAgent] = []
         self.start_wall: float | None = None
@@ -72,6 +75,7 @@ class Orchestrator:
 
     def _run(self, started: float) -> Summary:
         scenario, keys, bus = self.scenario, self.keys, self.bus
+        warn_unproven(self.age)
         served = msg.encode(msg.ScenarioAnswer(yaml=scenario_to_yaml(scenario)))
         bus.answer(keys.scenario, lambda _request: served)
         bus.answer(keys.inject, self.desk.handle)
@@ -103,6 +107,7 @@ class Orchestrator:
             scenario,
             recorder,
             "emulator",
+            age=self.age,
             faults=self.desk.faults,
             injected=frozenset(self.desk.injected),
             link_changes=self.desk.link_changes,

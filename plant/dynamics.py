@@ -75,20 +75,29 @@ def unicycle_commands(heading: np.ndarray, velocity: np.ndarray, offset: float) 
 
 
 def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: float) -> PlantState:
-    """Unicycle ``c_dot = v [cos th, sin th]``, ``th_dot = w`` with (v, w) from the low-level
-    controller held over dt and integrated exactly along the arc."""
-    linear, angular = unicycle_commands(state.heading, velocity, offset)
-    heading = state.heading
-    centre = state.points - offset * np.column_stack([np.cos(heading), np.sin(heading)])
-    turn = angular * dt
-    new_heading = heading + turn
-    small = np.abs(turn) < 1e-9
-    safe = np.where(small, 1.0, angular)
-    dx = np.where(small, linear * dt * np.cos(heading), linear / safe * (np.sin(new_heading) - np.sin(heading)))
-    dy = np.where(small, linear * dt * np.sin(heading), -linear / safe * (np.cos(new_heading) - np.cos(heading)))
-    centre = centre + np.column_stack([dx, dy])
-    points = centre + offset * np.column_stack([np.cos(new_heading), np.sin(new_heading)])
-    return PlantState(points=points, heading=np.mod(new_heading + np.pi, 2 * np.pi) - np.pi)
+    """The sampled low-level controller: over a plant step of ``dt`` s it holds the one pair (v, w) that
+    carries the near-identity point exactly from p to p + velocity dt along the unicycle's arc
+    (docs/math.md, "unicycles"). For small steps (v, w) tends to the continuous law of
+    :func:`unicycle_commands`.
+
+    In the robot's frame the displacement d = (d_x, d_y) is reached by turning alpha = 2 atan2(d_y, d_x + 2l)
+    and driving v dt = (d_x + l (1 - cos alpha)) alpha / sin alpha along the arc.
+    """
+    displacement = velocity * dt
+    cos, sin = np.cos(state.heading), np.sin(state.heading)
+    ahead = cos * displacement[:, 0] + sin * displacement[:, 1]
+    aside = -sin * displacement[:, 0] + cos * displacement[:, 1]
+    turn = 2.0 * np.arctan2(aside, ahead + 2.0 * offset)
+    straight = np.abs(turn) < 1e-9
+    safe = np.where(straight, 1.0, turn)
+    drive = np.where(straight, ahead, (ahead + offset * (1.0 - np.cos(turn))) * safe / np.sin(safe))
+    chord_ahead = np.where(straight, drive, drive * np.sin(safe) / safe)
+    chord_aside = np.where(straight, 0.0, drive * (1.0 - np.cos(safe)) / safe)
+    centre = state.points - offset * np.column_stack([cos, sin])
+    centre = centre + np.column_stack([cos * chord_ahead - sin * chord_aside, sin * chord_ahead + cos * chord_aside])
+    heading = state.heading + turn
+    points = centre + offset * np.column_stack([np.cos(heading), np.sin(heading)])
+    return PlantState(points=points, heading=np.mod(heading + np.pi, 2 * np.pi) - np.pi)
 
 
 def plant_step(

@@ -34,6 +34,7 @@ from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats
 from zenfdi.wire import Header
 
 TELEMETRY_EVERY = 20  # plant steps per telemetry batch
+HANDSHAKE_EVERY = 0.1  # s between repeats of the initial poses before the start
 
 
 def plant_rng(scenario: Scenario) -> np.random.Generator:
@@ -65,6 +66,7 @@ class PlantNode:
         positions = initial_positions(scenario.robots, scenario.seed)
         self.state = PlantState(points=positions, heading=np.full(count, scenario.robots.heading))
         self.commands = np.zeros((count, 2))  # m/s, last command held per robot
+        self.applied = np.zeros((count, 2))  # m, integral of the held commands since t = 0
         self._command_seq = np.full(count, -1)
         self._last_command_t = np.zeros(count)  # s run time of the last command received
         self.timed_out = np.zeros(count, bool)
@@ -87,9 +89,23 @@ class PlantNode:
         self._measurement_noise = NoiseSource(rng, scenario.plant.measurement_noise, count)
         self._model_uncertainty = NoiseSource(rng, scenario.plant.model_uncertainty, count)
         self._telemetry = PlantRows()
+        self._initial: list[tuple[str, bytes]] | None = None  # the poses of t = 0, as sent
+        self._last_handshake = -float("inf")
 
     def _header(self, t: float, wall: float, seq: int | None = None) -> Header:
         return Header(msg.PROCESS, self.seq if seq is None else seq, t, wall)
+
+    def publish_initial_poses(self, wall: float) -> None:
+        """Before the start: the poses of t = 0, measured once and repeated every ``HANDSHAKE_EVERY`` s
+        until the agents have them (the same messages each time)."""
+        if self._initial is None:
+            self.publish_poses(0.0, wall)
+            self._last_handshake = wall
+            return
+        if wall - self._last_handshake >= HANDSHAKE_EVERY:
+            self._last_handshake = wall
+            for key, payload in self._initial:
+                self.bus.publish(key, payload)
 
     def publish_poses(self, t: float, wall: float) -> None:
         """Noisy measurements ``x_{i,m} = x_i + nu_i`` (4), one message per robot."""
@@ -97,8 +113,13 @@ class PlantNode:
         measured, self._frozen_pose = measure(self.state.points, noise, self.measurement_faults, t, self._frozen_pose)
         self.seq += 1
         header = self._header(t, wall)
+        sent = []
         for i in range(self.count):
-            self.bus.publish(self.keys.pose(i + 1), msg.encode(msg.Pose(header, measured[i])))
+            payload = msg.encode(msg.Pose(header, measured[i], self.applied[i].copy()))
+            self.bus.publish(self.keys.pose(i + 1), payload)
+            sent.append((self.keys.pose(i + 1), payload))
+        if self._initial is None:
+            self._initial = sent
 
     def _receive(self, t: float, wall: float) -> None:
         for i, subscription in self._cmd_subs.items():
@@ -144,6 +165,7 @@ class PlantNode:
         rows.command.append(self.commands.copy())
         rows.faulty.append(self._faulty(t))
         self.state = plant_step(self.state, self.model, self.commands, self.actuator_faults, uncertainty, t, dt)
+        self.applied = self.applied + dt * self.commands
         self.steps += 1
         if publish:
             self.publish_poses(t + dt, wall)

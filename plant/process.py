@@ -27,8 +27,8 @@ def run_plant(bus: Bus, keys: Keys, stop: StopFlag, wait: float = 30.0) -> Plant
     controls = Controls(bus, keys, scenario.robots.count, watch, stop, node, node.drops)
     token = bus.declare_alive(keys.alive_plant)
     try:
-        start = controls.wait_for_start(wait)
-        node.publish_poses(0.0, time.time())  # the initial poses, before t = 0, for the agents' first tick
+        # the poses of t = 0, repeated until the start: the agents take their initial estimate from them
+        start = controls.wait_for_start(wait, between=lambda: node.publish_initial_poses(time.time()))
         # step m integrates [t_m, t_m+1]; it runs at the deadline t_m+1, so its pose is current when sent
         rate = FixedRate(start=start + scenario.plant_dt, period=scenario.plant_dt, stop=stop)
         done = [-1]  # last step integrated: a late step integrates the whole gap

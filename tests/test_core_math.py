@@ -12,8 +12,6 @@ from zenfdi.agents.alarms import decide_alarms, initial_alarm_state
 from zenfdi.agents.calibration import load_calibration
 from zenfdi.agents.observer import (
     ObserverState,
-    estimate,
-    hold_input,
     initial_observer_state,
     observer_step,
     residual,
@@ -107,14 +105,6 @@ def test_observer_step_makes_the_error_follow_the_euler_recursion_of_eq_7():
     for k in range(count):
         grounded = lap + np.outer(np.eye(count)[k], np.eye(count)[k])
         assert np.allclose(y[k] - stepped[:, k], (np.eye(count) - k_o * dt * grounded) @ (y[k] - estimates[:, k]))
-
-
-def test_hold_input_integrates_the_held_commands_and_leaves_y_alone():
-    state = ObserverState(y=np.ones((3, 2)), u_integral=np.zeros((3, 2)))
-    u_hat = np.array([[0.1, 0.0], [0.0, -0.2], [0.3, 0.3]])
-    held = hold_input(state, u_hat, 0.5)
-    assert np.array_equal(held.y, state.y)
-    assert np.allclose(estimate(held), state.y + 0.5 * u_hat)  # x_hat moved as the robots did under u_hat
 
 
 def test_lyapunov_constants_bound_the_matrix_exponential():

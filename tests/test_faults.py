@@ -71,9 +71,12 @@ def test_biased_y_from_one_robot_points_at_the_biased_block_not_at_the_sender(tm
     moved, per_target = moved_targets(tmp_path, fault, noise_free)
     assert moved == {4}, per_target
     summary = simulate(scenario_variant(faults=[fault], duration=30.0), tmp_path / "noisy", figures=False)
-    flagged = {a.target for a in summary.false_alarms}
-    assert flagged == {4}  # flagged robot 4 (no fault of its own): a false alarm on the wrong robot
-    assert not summary.faults[0].detected_by_any  # robot 1 itself is never flagged
+    # scored as a message fault: its alarms are attributed to it, blaming robot 4, never robot 1
+    assert summary.false_alarms == [] and summary.faults == [] and summary.missed_detections == []
+    scored = summary.message_faults[0]
+    assert scored.attributed_to == [4]
+    assert all(targets == [4] for targets in scored.alarms.values() if targets)
+    assert not scored.seen_as_communication_fault  # its messages keep coming, on time
 
 
 def test_frozen_and_silent_y_are_invisible_in_steady_state_but_blur_a_real_fault(tmp_path, noise_free):
@@ -91,3 +94,24 @@ def test_frozen_and_silent_y_are_invisible_in_steady_state_but_blur_a_real_fault
             tmp_path / f"{kind}-fault", {"robot": 5, "kind": kind, "start": 12.0}, noise_free, (real,)
         )
         assert per_target[2] > 0.05 and per_target[2] > 5 * np.delete(per_target, 2).max(), (kind, per_target)
+
+
+def test_a_silent_robot_raises_communication_alarms_at_its_receivers_and_they_clear(tmp_path):
+    # robot 5 stops publishing Y for 3 s: robot 1, which hears 5 (arc 5->1), holds an ever older Y_5;
+    # one tick past the age bound (one period in the lockstep runner) its communication alarm is raised,
+    # and it clears at the first fresh Y_5
+    fault = {"robot": 5, "kind": "silent", "start": 12.0, "end": 15.0}
+    summary = simulate(scenario_variant(faults=[fault], duration=20.0), tmp_path, figures=False)
+    scored = summary.message_faults[0]
+    assert scored.seen_as_communication_fault
+    assert {k for k, t in scored.link_alarmed_by.items() if t is not None} == {"1"}  # only 5's receiver
+    spans = [s for s in summary.link_alarms if s.source == 5]
+    assert len(spans) == 1 and spans[0].observer == 1
+    assert 12.0 < spans[0].start <= 12.0 + 2 * 0.02 and 15.0 <= (spans[0].end or 0.0) <= 15.0 + 2 * 0.02
+    assert summary.age_bound is not None and summary.age_bound.max_age == 0.02
+
+
+def test_a_frozen_y_keeps_arriving_on_time_so_no_communication_alarm_sees_it(tmp_path):
+    fault = {"robot": 5, "kind": "frozen_y", "start": 12.0, "end": 15.0}
+    summary = simulate(scenario_variant(faults=[fault], duration=20.0), tmp_path, figures=False)
+    assert summary.link_alarms == [] and not summary.message_faults[0].seen_as_communication_fault

@@ -46,7 +46,8 @@ def test_a_run_on_the_memory_bus_starts_records_and_scores(tmp_path):
 def test_the_start_waits_for_every_process_and_names_the_missing_one(tmp_path):
     orchestrator, _, _ = orchestrate(tmp_path, launcher_options={"skip": ("agent-4",)})
     orchestrator.wait = 1.0
-    with pytest.raises(RunError, match=r"but agent/4 did not"):
+    # 4 never shows up, and 2 and 5, which hear 4, never get its initial estimate: none of them is ready
+    with pytest.raises(RunError, match=r"within 1 s but agent/2, agent/4, agent/5 did not$"):
         orchestrator.run()
 
 

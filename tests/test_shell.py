@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from tests.conftest import scenario_variant
 from zenfdi import messages as msg
-from zenfdi.agents.calibration import thresholds_for
+from zenfdi.agents.age import admit
 from zenfdi.agents.node import AgentNode
+from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.injection import apply_change, parse_fault
 from zenfdi.keys import Keys
@@ -75,8 +78,8 @@ def test_injection_desk_refuses_bad_requests_and_queues_good_ones():
 def test_runtime_changes_reach_the_node_that_owns_them():
     scenario = scenario_variant(faults=[])
     bus, keys = MemoryBus(), Keys("apply")
-    table = thresholds_for(scenario, [1])
-    agent = AgentNode(bus, scenario, 2, table.row(1), keys)
+    age = admit(scenario, "lockstep")
+    agent = AgentNode(bus, scenario, 2, thresholds_for(scenario, [1], age).row(1), keys, age)
     plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
     silent = msg.FaultChange(action="add", fault=parse_fault({"robot": 2, "kind": "silent", "start": 1.0}, 5))
     stop = msg.FaultChange(action="add", fault=parse_fault({"robot": 2, "kind": "stop", "start": 1.0}, 5))
@@ -90,3 +93,27 @@ def test_runtime_changes_reach_the_node_that_owns_them():
     assert agent.link_models[1].settings.loss == 1.0 and agent.link_models[4].settings.loss == 0.0
     apply_change(msg.FaultChange(action="end", fault=stop.fault, end=3.0), plant)
     assert plant.actuator_faults[0].active(2.9) and not plant.actuator_faults[0].active(3.0)
+
+
+def test_missed_ticks_are_stepped_late_with_the_data_at_hand():
+    # an agent that missed ticks 1 and 2 steps them before tick 3, as an agent that ran them on time
+    # with no new message would have: the discrete observer's index never jumps
+    scenario = scenario_variant(faults=[])
+    age = admit(scenario, "lockstep")
+    table = thresholds_for(scenario, range(5), age)
+
+    def run(ticks: list[int]) -> AgentNode:
+        bus, keys = MemoryBus(), Keys("late")
+        plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
+        nodes = [AgentNode(bus, scenario, i + 1, table.row(i), keys, age) for i in range(5)]
+        plant.publish_poses(0.0, 0.0)
+        for node in nodes:
+            node.initialize(0.0)
+        for tick in ticks:
+            nodes[0].tick(tick, tick * scenario.agent_dt)
+        return nodes[0]
+
+    late, on_time = run([0, 3]), run([0, 1, 2, 3])
+    assert late.ticks == on_time.ticks == 4 and late.catch_up_ticks == 2 and on_time.catch_up_ticks == 0
+    assert late.state is not None and on_time.state is not None
+    assert np.allclose(late.state.observer.y, on_time.state.observer.y, rtol=0, atol=1e-12)

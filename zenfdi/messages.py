@@ -99,18 +99,26 @@ class Estimate:
 
 @dataclass(frozen=True)
 class Pose:
-    """``robot/<i>/pose``: the measured position x_{i,m} (2,) m, from the plant."""
+    """``robot/<i>/pose``: the measured position x_{i,m} (2,) m at run time ``header.t``, and
+    ``applied`` (2,) m, the integral of the command the robot's actuators held since t = 0 (what the
+    robot knows of its own input: ``x_m - applied`` is its measured y, whatever the command latency)."""
 
     KIND: ClassVar[str] = "pose"
     header: Header
     x: np.ndarray
+    applied: np.ndarray
 
     def fields(self) -> dict[str, Any]:
-        return {"x": self.x}
+        return {"x": self.x, "a": self.applied}
 
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> Pose:
-        return cls(header, body.array("x", (2,)))
+        return cls(header, body.array("x", (2,)), body.array("a", (2,)))
+
+    @property
+    def measured_y(self) -> np.ndarray:
+        """``Gamma_i y_m = x_{i,m} - int u_i`` (2,) m."""
+        return self.x - self.applied
 
 
 @dataclass(frozen=True)
@@ -152,6 +160,26 @@ class AlarmChange:
             residual=body.number("residual", low=0.0),
             threshold=body.number("threshold", low=0.0),
         )
+
+
+@dataclass(frozen=True)
+class LinkAlarmChange:
+    """``link_alarm/<i>``: observer i's data from ``source`` (a robot's Y, or 0 for its own pose)
+    became older than the age bound (raised) or fresh again (cleared); ``age`` s at that tick."""
+
+    KIND: ClassVar[str] = "link_alarm"
+    header: Header
+    source: int
+    raised: bool
+    age: float | None  # None: never heard
+
+    def fields(self) -> dict[str, Any]:
+        return {"source": self.source, "raised": self.raised, "age": self.age}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> LinkAlarmChange:
+        age = None if body.get("age") is None else body.number("age", low=0.0)
+        return cls(header, source=body.integer("source", 0, expect.count), raised=body.flag("raised"), age=age)
 
 
 @dataclass(frozen=True)

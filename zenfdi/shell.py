@@ -170,10 +170,13 @@ class Controls:
         self._subscription = bus.subscribe(keys.controls, depth=512)
         self._early: list[tuple[str, bytes]] = []  # fault/link messages that came before the start
 
-    def wait_for_start(self, wait: float) -> float:
-        """Block until the start message; returns the wall time of t = 0."""
+    def wait_for_start(self, wait: float, between: Callable[[], object] | None = None) -> float:
+        """Block until the start message, calling ``between()`` every few ms meanwhile (the handshake's
+        repeats); returns the wall time of t = 0."""
         deadline = time.monotonic() + wait
         while not self.flag:
+            if between is not None:
+                between()
             for key, payload, _ in self._subscription.drain():
                 if key != self.keys.start:
                     self._early.append((key, payload))

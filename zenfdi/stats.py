@@ -73,7 +73,7 @@ class LinkStats(Record):
     timed_out_ticks: int = Field(ge=0)  # ticks at which Y_j was older than network.neighbour_timeout
     latency_s: Percentiles  # publish -> receipt (transport only)
     delay_s: Percentiles  # publish -> release by the link model
-    age_s: Percentiles  # publish -> the tick that uses it
+    age_s: Percentiles  # on the tick grid: tick that uses it - tick that published it
 
 
 class LoopTiming(Record):
@@ -91,11 +91,11 @@ class LoopTiming(Record):
 class AgentStats(Record):
     robot: int = Field(ge=1)
     ticks: int = Field(ge=0)  # ticks stepped
-    waiting_ticks: int = Field(ge=0)  # ticks spent waiting for a first pose
-    caught_up_ticks: int = Field(ge=0)  # ticks skipped and integrated over afterwards
+    catch_up_ticks: int = Field(ge=0)  # ticks stepped late, after their deadline was missed
     published: int = Field(ge=0)  # Y messages sent
     dropped: Drops
     links: dict[str, LinkStats]  # by in-neighbour number
+    pose_age_s: Percentiles  # |tick time - pose time| of the own measurement used
     loop: LoopTiming | None = None
 
 

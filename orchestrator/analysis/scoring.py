@@ -4,8 +4,12 @@
   on k is active (a raise at or after start, or start itself if the alarm was already up);
 - clearing (temporary faults): the time after ``end`` from which the alarm on k stays clear to the end
   of the run (None while it is still up at the end);
-- false alarm: an alarm *raised* on a robot while that robot has no active fault (raised before a
-  fault's start, or after its end, counts; one raised during a fault and lasting past its end does not).
+- false alarm: an alarm *raised* on a robot while that robot has no active actuator or measurement
+  fault and no message fault is active (raised before a fault's start, or after its end, counts; one
+  raised during a fault and lasting past its end does not). Each says whether the age bound held;
+- message faults (frozen_y, biased_y, silent) are their own category: the alarms raised while one is
+  active are attributed to it (with the robots they blamed), not counted as false alarms, and it is
+  never a missed detection.
 """
 
 from __future__ import annotations
@@ -20,11 +24,14 @@ from zenfdi.orchestrator.results import (
     Delay,
     FalseAlarm,
     FaultScore,
+    LinkAlarmRecord,
+    LinkAlarmSpan,
+    MessageFaultScore,
     MissedDetection,
     Score,
     TimeToClear,
 )
-from zenfdi.scenario import Fault, LinkSettings, Network
+from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, Network
 
 INF = float("inf")
 Spans = dict[tuple[int, int], list[list[float]]]
@@ -43,8 +50,53 @@ def alarm_intervals(events: Iterable[AlarmRecord]) -> Spans:
     return intervals
 
 
-def _active_on(faults: Sequence[Fault], robot: int, t: float) -> bool:
-    return any(f.robot == robot and f.active(t) for f in faults)
+def link_alarm_spans(events: Iterable[LinkAlarmRecord]) -> list[LinkAlarmSpan]:
+    """Every raise of a communication alarm, with its clearing (None while still up at the end)."""
+    spans: list[LinkAlarmSpan] = []
+    open_at: dict[tuple[int, int], int] = {}
+    for event in sorted(events, key=lambda e: e.t):
+        pair = (event.observer, event.source)
+        if event.raised and pair not in open_at:
+            open_at[pair] = len(spans)
+            spans.append(
+                LinkAlarmSpan(
+                    observer=event.observer, source=event.source, start=event.t, end=None, worst_age=event.age
+                )
+            )
+        elif not event.raised and pair in open_at:
+            index = open_at.pop(pair)
+            spans[index] = spans[index].model_copy(update={"end": event.t})
+    return spans
+
+
+class AgeBoundHeld:
+    """Whether the age bound held at observer i at time t, and everywhere up to t."""
+
+    def __init__(self, spans: Sequence[LinkAlarmSpan]) -> None:
+        self.spans = spans
+        self.first = min((span.start for span in spans), default=INF)
+
+    def at(self, observer: int, t: float) -> bool:
+        return not any(
+            span.observer == observer and span.start <= t < (INF if span.end is None else span.end)
+            for span in self.spans
+        )
+
+    def everywhere_until(self, t: float) -> bool:
+        return t < self.first
+
+
+def _actuator_or_measurement_on(faults: Sequence[Fault], robot: int, t: float) -> bool:
+    return any(f.robot == robot and f.active(t) and not isinstance(f, MESSAGE_FAULT_TYPES) for f in faults)
+
+
+def _message_fault_at(faults: Sequence[Fault], t: float) -> bool:
+    return any(isinstance(f, MESSAGE_FAULT_TYPES) and f.active(t) for f in faults)
+
+
+def explained(faults: Sequence[Fault], event: AlarmRecord) -> bool:
+    """An alarm is no false alarm when its robot has a fault, or a message fault is corrupting estimates."""
+    return _actuator_or_measurement_on(faults, event.target, event.t) or _message_fault_at(faults, event.t)
 
 
 def _first_detection(spans: list[list[float]], start: float, stop: float) -> float | None:
@@ -71,15 +123,14 @@ def score_fault(
     impaired: Callable[[float], bool],
     injected: bool = False,
 ) -> FaultScore:
-    """Detections, clearings, delays and isolation of one fault."""
+    """Detections, clearings, delays and isolation of one actuator or measurement fault."""
     k, start, end, stop = fault.robot, fault.start, fault.end, fault.stop_time
-    detected_by = {str(i): _first_detection(intervals.get((i, k), []), start, stop) for i in range(1, count + 1)}
-    cleared_by = (
-        {str(i): _cleared_at(intervals.get((i, k), []), end) for i in range(1, count + 1)} if end is not None else None
-    )
+    observers = range(1, count + 1)
+    detected_by = {str(i): _first_detection(intervals.get((i, k), []), start, stop) for i in observers}
+    cleared_by = {str(i): _cleared_at(intervals.get((i, k), []), end) for i in observers} if end is not None else None
     delays = sorted(t - start for t in detected_by.values() if t is not None)
     wrongly_flagged = sorted(
-        {e.target for e in events if e.raised and start <= e.t < stop and not _active_on(faults, e.target, e.t)}
+        {e.target for e in events if e.raised and start <= e.t < stop and not explained(faults, e)}
     )
     clears = sorted(c - end for c in (cleared_by or {}).values() if c is not None) if end is not None else []
     return FaultScore(
@@ -112,14 +163,54 @@ def score_fault(
     )
 
 
+def score_message_fault(
+    index: int,
+    fault: Fault,
+    events: Sequence[AlarmRecord],
+    spans: Sequence[LinkAlarmSpan],
+    count: int,
+    recorded_until: float,
+    injected: bool = False,
+) -> MessageFaultScore:
+    """Who raised what during a message fault, whom it blamed, and whether a link alarm saw it."""
+    start, stop = fault.start, fault.stop_time
+    raised = [e for e in events if e.raised and start <= e.t < stop]
+    observers = range(1, count + 1)
+    link_alarmed_by: dict[str, float | None] = {}
+    for i in observers:
+        times = [s.start for s in spans if s.observer == i and s.source == fault.robot and start <= s.start < stop]
+        link_alarmed_by[str(i)] = min(times) if times else None
+    return MessageFaultScore(
+        index=index,
+        robot=fault.robot,
+        kind=fault.kind,
+        start=start,
+        end=fault.end,
+        injected=injected,
+        spec=fault.model_dump(mode="json"),
+        observed=recorded_until > start,
+        alarms={str(i): sorted({e.target for e in raised if e.observer == i}) for i in observers},
+        attributed_to=sorted({e.target for e in raised}),
+        link_alarmed_by=link_alarmed_by,
+        seen_as_communication_fault=any(t is not None for t in link_alarmed_by.values()),
+    )
+
+
 def false_alarms(
-    faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool]
+    faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool], held: AgeBoundHeld
 ) -> list[FalseAlarm]:
-    """Every alarm raised on a robot with no fault active at that moment."""
+    """Every alarm raised on a robot with no fault active at that moment (and no message fault)."""
     return [
-        FalseAlarm(observer=e.observer, target=e.target, t=e.t, network_impaired=impaired(e.t))
+        FalseAlarm(
+            observer=e.observer,
+            target=e.target,
+            t=e.t,
+            network_impaired=impaired(e.t),
+            age_bound_held=held.at(e.observer, e.t),
+            age_bound_held_everywhere=held.everywhere_until(e.t),
+        )
         for e in sorted(events, key=lambda e: e.t)
-        if e.raised and not _active_on(faults, e.target, e.t)
+        if e.raised and not explained(faults, e)
     ]
 
 
@@ -131,22 +222,29 @@ def score(
     impaired: Callable[[float], bool] | None = None,
     injected: frozenset[int] = frozenset(),
     recorded_until: float | None = None,
+    link_spans: Sequence[LinkAlarmSpan] = (),
 ) -> Score:
     """Score ``events`` against ``faults`` for a team of ``count`` robots over ``duration`` s;
     ``impaired(t)`` says whether the network was impaired at t; ``injected`` lists the indices of
-    faults added at run time.
+    faults added at run time; ``link_spans`` the communication alarms.
 
     Isolation is correct for a fault when some observer flags its robot during the fault and no
-    observer raises an alarm on a robot without an active fault during that time.
+    observer raises an unexplained alarm on another robot during that time.
     """
     impaired = impaired or (lambda t: False)
     recorded = duration if recorded_until is None else recorded_until
     intervals = alarm_intervals(events)
-    scored = [
-        score_fault(index, f, faults, events, intervals, count, recorded, impaired, index in injected)
-        for index, f in enumerate(faults)
-    ]
-    wrong = false_alarms(faults, events, impaired)
+    scored, message_faults = [], []
+    for index, fault in enumerate(faults):
+        if isinstance(fault, MESSAGE_FAULT_TYPES):
+            message_faults.append(
+                score_message_fault(index, fault, events, link_spans, count, recorded, index in injected)
+            )
+        else:
+            scored.append(
+                score_fault(index, fault, faults, events, intervals, count, recorded, impaired, index in injected)
+            )
+    wrong = false_alarms(faults, events, impaired, AgeBoundHeld(link_spans))
     missed = [
         MissedDetection(robot=f.robot, kind=f.kind, start=f.start, observer=int(i))
         for f in scored
@@ -157,6 +255,7 @@ def score(
     robot_hours = count * duration / 3600.0
     return Score(
         faults=scored,
+        message_faults=message_faults,
         false_alarms=wrong,
         false_alarm_rate_per_robot_hour=len(wrong) / robot_hours if robot_hours else 0.0,
         false_alarms_while_impaired=sum(a.network_impaired for a in wrong),

@@ -52,6 +52,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from zenfdi.agents.age import admit
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
     from zenfdi.orchestrator.children import NoLauncher, ProcessLauncher
     from zenfdi.orchestrator.run import Orchestrator, default_run_id
@@ -63,6 +64,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not listen and not connect:
         listen = [loopback_endpoint()]
     mode = "client" if connect else "router"  # with only a listen endpoint we are the router
+    age = admit(scenario, "emulator")  # refused here, as it would be at a real start
     if args.check:
         print(
             json.dumps(
@@ -73,6 +75,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                     "connect": connect,
                     "launch": args.launch,
                     "scenario": scenario.name,
+                    "max_age": age.max_age,
+                    "proven": age.proven,
                 }
             )
         )

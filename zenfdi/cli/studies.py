@@ -34,15 +34,31 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_thresholds(args: argparse.Namespace) -> int:
-    """Print the steady thresholds of the scenario's mode (what the README's finding quotes)."""
+    """The largest admissible max_age for the scenario's graph and gains, the age bound the scenario
+    asks for, and the steady thresholds of its mode at that bound (what the README quotes)."""
     import numpy as np
 
-    from zenfdi.agents.calibration import thresholds_for
+    from zenfdi.agents.age import admissible_lags, admit
+    from zenfdi.agents.tables import thresholds_for
 
     scenario = scenario_of(args)
+    runner = args.runner
+    largest = admissible_lags(scenario)
+    print(
+        f"{scenario.name}: largest admissible max_age {(largest + 1) * scenario.agent_dt:g} s "
+        f"({largest + 1} agent periods of {scenario.agent_dt:g} s; graph, k_o = {scenario.agents.k_o:g})"
+    )
+    age = admit(scenario, runner)
+    if age.max_age is None:
+        print(f"  max_age: off ({age.note})")
+    else:
+        print(f"  max_age on the {runner}: {age.max_age:g} s ({age.requested}: {age.reason}); proven: {age.proven}")
+        if age.note:
+            print(f"  {age.note}")
     count = scenario.robots.count
-    table = thresholds_for(scenario, range(count))
-    print(f"{scenario.name}: {table.mode} threshold at t={scenario.duration} s (row: observer i, column: target k), m")
+    table = thresholds_for(scenario, range(count), age)
+    kind = "discrete-time, age-aware" if age.proven else "instant communication"
+    print(f"{table.mode} threshold ({kind}) at t={scenario.duration} s (row: observer i, column: target k), m")
     for i in range(count):
         print(f"  {i + 1}: " + " ".join(f"{v:8.3f}" for v in table.values[-1, i]))
     print(f"  min {np.min(table.values[-1]):.3f}  max {np.max(table.values[-1]):.3f}")
@@ -89,8 +105,11 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.add_argument("results")
     p.set_defaults(func=cmd_plot, prefix="")
 
-    p = sub.add_parser("thresholds", help="print the steady thresholds of a scenario", parents=[parent])
+    p = sub.add_parser(
+        "thresholds", help="print the largest admissible max_age and the steady thresholds", parents=[parent]
+    )
     add_scenario_args(p)
+    p.add_argument("--runner", choices=("lockstep", "emulator"), default="lockstep", help="whose derived max_age")
     p.set_defaults(func=cmd_thresholds, prefix="")
 
     p = sub.add_parser("campaign", help="run a grid of scenario sweeps x seeds and report", parents=[parent])

@@ -185,6 +185,9 @@ class Task(Strict):
 
 class Thresholds(Strict):
     mode: Literal["paper", "exact", "calibrated"] = "exact"
+    # s, the bound on the age of any neighbour's Y an agent uses (docs/math.md, "message age"):
+    # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
+    max_age: Literal["auto", "off"] | PositiveFloat = "auto"
     initial_error_bound: PositiveFloat | None = None  # m, y_bar_0; None: from the placement
     calibration: str | None = None  # path of the calibration file (relative to the scenario file)
     clear_hold: NonNegativeFloat = 1.0  # s below the threshold before an alarm clears

@@ -1,0 +1,171 @@
+"""The age bound of a run: how old the data an agent uses may be for its thresholds to hold
+(docs/math.md, "message age").
+
+Ages are counted on the agents' common tick grid: a neighbour's Y published at its tick m and used at
+tick n has age ``(n - m) dt``, a whole number of agent periods of at least one (the synchronous update
+of the lockstep runner uses every Y_j one period after it was published). The own pose, stamped
+``t_p``, has age ``|t_n - t_p|``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+from zenfdi.errors import ScenarioError
+from zenfdi.scenario import LinkSettings, Scenario
+
+Runner = Literal["lockstep", "emulator"]
+TICK = 1e-9  # s: tolerance when counting whole periods
+TRANSPORT_ALLOWANCE = 0.010  # s
+
+
+@dataclass(frozen=True)
+class AgeBound:
+    """What the thresholds assume of message age, and why.
+
+    ``requested`` is ``off`` (instant communication), ``explicit`` (the scenario's
+    ``thresholds.max_age``) or ``derived`` (from the scenario's configured delays). ``proven`` says
+    whether the run's thresholds are the discrete-time bound that holds for every age up to
+    ``max_age``; when not, they are the instant-communication bound and ``note`` says why.
+    """
+
+    requested: Literal["off", "explicit", "derived"]
+    max_age: float | None  # s, bound on the age of a neighbour's Y at use (the communication alarm's)
+    pose_age: float  # s, bound on |t_tick - t_pose| of the own measurement
+    period: float  # s, the agent period
+    reason: str  # how max_age was chosen
+    unbounded: tuple[str, ...] = field(default=())  # what may make ages exceed it (the link alarms report it)
+    proven: bool = False
+    largest_admissible: float | None = None  # s, when computed
+    note: str = ""
+
+    @property
+    def lags(self) -> int:
+        """D: the most whole periods a used Y may be older than the synchronous one (0 for max_age = 1 period)."""
+        if self.max_age is None:
+            return 0
+        return max(0, math.floor(self.max_age / self.period + TICK) - 1)
+
+    def ages(self, lags: int) -> float:
+        """s: the age of a Y used with ``lags`` periods of lag."""
+        return (lags + 1) * self.period
+
+
+def jitter_bound(settings: LinkSettings) -> float | None:
+    """s: the largest jitter a message of the link can get, or None when unbounded."""
+    jitter = settings.jitter
+    if jitter.kind == "none" or jitter.scale == 0.0:
+        return 0.0
+    return jitter.scale if jitter.kind == "uniform" else None
+
+
+def transport_allowance(scenario: Scenario, runner: Runner) -> float:
+    """s added to derived ages on the emulator, for transport and scheduling (measured: p99 4 ms at
+    N = 5, 40 ms at N = 50 on 2 cores, where the period is 100 ms); nothing in the lockstep runner.
+    Ages are whole periods, so it changes the lags only when it crosses a period boundary."""
+    return TRANSPORT_ALLOWANCE if runner == "emulator" else 0.0
+
+
+def pose_age_bound(scenario: Scenario, runner: Runner) -> float:
+    """s: the lockstep runner's agents use the pose stamped at their tick; the emulator's the newest one
+    stamped at or before the tick: one plant period old, plus one agent period for a late plant step
+    (it only adds ``eta_bar`` times this to the measurement noise bound)."""
+    return scenario.plant_dt + scenario.agent_dt if runner == "emulator" else 0.0
+
+
+def derived_max_age(scenario: Scenario, runner: Runner) -> tuple[float, str, tuple[str, ...]]:
+    """One agent period, plus the largest configured delay, bounded jitter and reordering hold-back
+    over the links an agent listens to, plus the transport allowance; with what it does not cover."""
+    network = scenario.network
+    worst, worst_link, unbounded = 0.0, "", []
+    for j, i in scenario.listened_arcs():
+        settings = network.settings(j, i)
+        jitter = jitter_bound(settings)
+        if jitter is None:
+            unbounded.append(f"unbounded {settings.jitter.kind} jitter on {j}->{i}")
+            jitter = 0.0
+        extra = settings.delay + jitter + (settings.reorder_delay if settings.reorder else 0.0)
+        if extra > worst:
+            worst, worst_link = extra, f"{j}->{i}"
+        if settings.loss or settings.burst:
+            unbounded.append(f"loss on {j}->{i} (a lost message makes the held one older)")
+    if network.down or network.partitions:
+        unbounded.append("links cut by down windows or partitions")
+    allowance = transport_allowance(scenario, runner)
+    value = scenario.agent_dt + worst + allowance
+    parts = [f"one agent period {scenario.agent_dt:g} s"]
+    if worst:
+        parts.append(f"delay + bounded jitter + reordering {worst:g} s (link {worst_link})")
+    if allowance:
+        parts.append(f"transport allowance {allowance:g} s (emulator)")
+    return value, " + ".join(parts), tuple(dict.fromkeys(unbounded))
+
+
+def resolve_age_bound(scenario: Scenario, runner: Runner) -> AgeBound:
+    """The age bound the scenario asks for (before any admissibility check)."""
+    setting = scenario.thresholds.max_age
+    pose_age = pose_age_bound(scenario, runner)
+    if setting == "off":
+        return AgeBound("off", None, pose_age, scenario.agent_dt, "thresholds.max_age: off (instant communication)")
+    value, reason, unbounded = derived_max_age(scenario, runner)
+    if setting == "auto":
+        return AgeBound("derived", value, pose_age, scenario.agent_dt, reason, unbounded)
+    return AgeBound("explicit", float(setting), pose_age, scenario.agent_dt, "thresholds.max_age", unbounded)
+
+
+def obstacles(scenario: Scenario) -> list[str]:
+    """What puts a run outside the discrete-time analysis, whatever the ages."""
+    reasons = []
+    if scenario.thresholds.mode != "exact":
+        reasons.append(f"thresholds.mode is {scenario.thresholds.mode!r}: the age analysis is of the exact bound")
+    if any(tuple(s.arc) not in scenario.arcs() for s in scenario.network.switching):
+        reasons.append("switching arcs change the graph the thresholds are computed for")
+    if scenario.network.neighbour_timeout is not None:
+        reasons.append("network.neighbour_timeout leaves neighbours out of the residual")
+    return reasons
+
+
+def admissible_lags(scenario: Scenario) -> int:
+    """The largest lag D (whole agent periods) the bootstrapped bound admits on the scenario's graph
+    with its k_o and agent rate (docs/math.md, "small gain")."""
+    from zenfdi.agents.discrete import lag_gain, largest_admissible_lags, residual_kernels
+    from zenfdi.graph import laplacian
+
+    adjacency = scenario.adjacency()
+    kernels = residual_kernels(laplacian(adjacency), scenario.agents.k_o, scenario.agent_dt)
+    return largest_admissible_lags(lag_gain(kernels, adjacency, scenario.agents.k_o, scenario.agent_dt))
+
+
+def admit(scenario: Scenario, runner: Runner) -> AgeBound:
+    """The age bound of the run, checked: an explicit ``max_age`` the analysis cannot prove is refused
+    (:class:`ScenarioError` naming the largest admissible one); a derived one falls back to the
+    instant-communication bound, recorded as not proven."""
+    age = resolve_age_bound(scenario, runner)
+    if age.requested == "off" or age.max_age is None:
+        return replace(age, proven=False, note="thresholds.max_age is off: instant communication is assumed")
+    if age.max_age < age.period - TICK:
+        raise ScenarioError(
+            f"thresholds.max_age: expected at least one agent period ({age.period:g} s: a neighbour's Y is one period "
+            f"old when used at the next tick) but found {age.max_age:g}"
+        )
+    blocked = obstacles(scenario)
+    if blocked:
+        return replace(age, proven=False, note="; ".join(blocked))
+    if age.lags == 0:
+        return replace(age, proven=True)
+    largest = admissible_lags(scenario)
+    admissible = age.ages(largest)
+    if age.lags <= largest:
+        return replace(age, proven=True, largest_admissible=admissible)
+    if age.requested == "explicit":
+        raise ScenarioError(
+            f"thresholds.max_age: expected at most {admissible:g} s ({largest + 1} agent periods, the largest age the "
+            f"small-gain condition admits on this graph with k_o = {scenario.agents.k_o:g}) but found {age.max_age:g}"
+        )
+    note = (
+        f"the derived max_age {age.max_age:g} s is above the largest admissible {admissible:g} s: the thresholds fall "
+        "back to the instant-communication bound, with no proven guarantee"
+    )
+    return replace(age, proven=False, largest_admissible=admissible, note=note)
