@@ -153,7 +153,7 @@ def admit(scenario: Scenario, runner: Runner) -> AgeBound:
     blocked = obstacles(scenario)
     if blocked:
         return replace(age, proven=False, note="; ".join(blocked))
-    if age.lags == 0:
+    if age.lags == 0 or scenario.agents.reception == "fixed_lag":  # the exact bound holds for any constant lag
         return replace(age, proven=True)
     largest = admissible_lags(scenario)
     admissible = age.ages(largest)

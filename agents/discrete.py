@@ -9,14 +9,15 @@ observer i, ...) unless said otherwise; times are ticks n (run time n dt).
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from zenfdi.agents.thresholds import ExactTerms, grounded_laplacians
-
-DECAYED = 1e-13  # relative size below which a kernel row counts as decayed (its tail is then bounded)
+from zenfdi.graph import laplacian
 
 
 def one_tick_maps(laplacian: np.ndarray, k_o: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -25,71 +26,59 @@ def one_tick_maps(laplacian: np.ndarray, k_o: float, dt: float) -> tuple[np.ndar
     return grounded, np.eye(laplacian.shape[0])[None] - (k_o * dt) * grounded
 
 
-def norm_bound(matrix: np.ndarray) -> float:
-    """An upper bound on the spectral norm: ``sqrt(||X||_1 ||X||_inf)`` (cheap, no decomposition)."""
-    absolute = np.abs(matrix)
-    return math.sqrt(float(absolute.sum(axis=0).max()) * float(absolute.sum(axis=1).max()))
-
-
-@dataclass(frozen=True)
-class PowerBounds:
-    """For a P whose powers decay: ``||v P^r|| <= peak ||v||`` for every r, and
-    ``sum_{r >= 0} ||v P^r|| <= total ||v||`` (2-norms, every row vector v)."""
-
-    peak: float
-    total: float
-
-
-def power_bounds(step: np.ndarray) -> PowerBounds:
-    """From the powers up to Q with ``||P^Q|| <= 1/2``: every later power is a product of P^Q's and one
-    earlier power (submultiplicativity), so the sum is a geometric series."""
-    power = np.eye(step.shape[0])
-    partial, peak = 0.0, 0.0
-    for _ in range(10_000_000):
-        norm = norm_bound(power)
-        if norm <= 0.5 and partial > 0.0:
-            return PowerBounds(peak=peak, total=partial / (1.0 - norm))
-        partial += norm
-        peak = max(peak, norm)
-        power = power @ step
-    raise ValueError("the one-tick map's powers do not decay: is the graph strongly connected and k_o dt small?")
-
-
-def discrete_exact_terms(
-    laplacian: np.ndarray, k_o: float, dt: float, ticks: int, observers: Sequence[int]
+def lagged_terms(
+    adjacency: np.ndarray, k_o: float, dt: float, lags: int, ticks: int, observers: Sequence[int]
 ) -> ExactTerms:
-    """The three functions of n in the instant-communication bound of the Euler observer:
+    """The three functions of n in the exact bound of the observer whose every neighbour value is
+    exactly ``lags`` ticks older than the synchronous one (0: the lockstep runner's synchronous update;
+    docs/math.md, "fixed-lag reception"), each (T, O, K) for the 0-based ``observers``.
 
-    initial ``||(M P^n)_i||``, eta ``dt sum_{s<n} |(M P^s 1)_i|``, nu ``dt sum_{s<n} |(M P^s)_ik|``,
-    each (T, O, N) for ``observers`` (0-based). Sums are exact (no quadrature); once a row has decayed
-    below ``DECAYED`` of its start, the rest of each sum is bounded with :func:`power_sum_bound` and
-    added, so the limits are upper bounds.
+    With a constant lag the residuals on block k follow a positive delayed recursion,
+    ``rho^{n+1} = alpha o rho^n + k_o dt A rho^{n-lags} + e_k (dt w^n + nu^{n+1} - nu^n)``, whose
+    fundamental matrix Phi >= 0 gives every term exactly: the response to e_k, ``Gamma = Phi e_k``, for
+    the noises and the rows of ``Phi(n) M_k`` for the initial error. In the form of
+    :func:`thresholds.exact_threshold`: initial ``||(Phi(n) M_k)_i||``, eta ``dt sum_{s<n} Gamma_i(s)``,
+    nu ``sum_{1<=s<=n} |Gamma_i(s) - Gamma_i(s-1)| / k_o`` (the s = 0 term is its delta_ik nu_bar).
     """
     observers = list(observers)
-    grounded, steps = one_tick_maps(laplacian, k_o, dt)
-    count = laplacian.shape[0]
+    count = adjacency.shape[0]
+    arcs = sparse.csr_matrix(adjacency)
+    lap = sparse.csr_matrix(laplacian(adjacency))
+    degree = adjacency.sum(axis=1)
+    alpha = 1.0 - k_o * dt * (degree[:, None] + np.eye(count))  # (N, K): alpha_i for target k
+    if (alpha < 0).any():
+        raise ValueError(f"k_o dt = {k_o * dt:g} is too large for this graph: an Euler step overshoots")
+    gain = k_o * dt
+    # noise terms: Gamma (N, K), column k the response of every observer to e_k
+    gamma_history = deque([np.zeros((count, count))] * lags, maxlen=max(lags, 1))
+    gamma, previous = np.eye(count), np.zeros((count, count))
+    eta = np.zeros((ticks, len(observers), count))
+    nu = np.zeros_like(eta)
+    eta_sum, nu_sum = np.zeros((count, count)), np.zeros((count, count))
+    # initial term: rows r_{o,k}(n) = e_o^T Phi_k(n), (O, K, N), and the alpha of each target as (K, N)
+    rows = np.zeros((len(observers), count, count))
+    rows[np.arange(len(observers)), :, observers] = 1.0
+    alpha_rows = alpha.T
+    row_history = deque([np.zeros_like(rows)] * lags, maxlen=max(lags, 1))
+    initial = np.zeros_like(eta)
     targets = np.arange(count)
-    rho = grounded[:, observers, :].copy()  # (K, O, N): row i of M_k P_k^n
-    initial = np.empty((ticks, len(observers), count))
-    eta = np.zeros_like(initial)
-    nu = np.zeros_like(initial)
-    eta_acc = np.zeros((count, len(observers)))
-    nu_acc = np.zeros_like(eta_acc)
-    scale = float(np.linalg.norm(rho)) or 1.0
     for n in range(ticks):
-        norms = np.linalg.norm(rho, axis=2)  # (K, O)
-        initial[n], eta[n], nu[n] = norms.T, eta_acc.T, nu_acc.T
-        if float(np.linalg.norm(rho)) < DECAYED * scale:
-            bounds = [power_bounds(steps[k]) for k in range(count)]
-            peaks = np.array([b.peak for b in bounds])[:, None]
-            tails = dt * norms * np.array([b.total for b in bounds])[:, None]
-            initial[n + 1 :] = (norms * peaks).T[None]
-            eta[n + 1 :] = (eta_acc + math.sqrt(count) * tails).T[None]
-            nu[n + 1 :] = (nu_acc + tails).T[None]
-            break
-        eta_acc += dt * np.abs(rho.sum(axis=2))
-        nu_acc += dt * np.abs(rho[targets, :, targets])
-        rho = np.matmul(rho, steps)
+        if n >= 1:
+            nu_sum += np.abs(gamma - previous)
+        eta[n], nu[n] = eta_sum[observers], nu_sum[observers] / k_o
+        with_m = rows.reshape(-1, count) @ lap  # r L, then + r_k e_k^T for M_k = L + e_k e_k^T
+        with_m = np.asarray(with_m).reshape(rows.shape)
+        with_m[:, targets, targets] += rows[:, targets, targets]
+        initial[n] = np.linalg.norm(with_m, axis=2)
+        eta_sum += dt * gamma
+        late_gamma = gamma_history[0] if lags else gamma
+        late_rows = row_history[0] if lags else rows
+        previous, gamma_next = gamma, alpha * gamma + gain * (arcs @ late_gamma)
+        rows_next = alpha_rows[None] * rows + gain * np.asarray(late_rows.reshape(-1, count) @ arcs).reshape(rows.shape)
+        if lags:
+            gamma_history.append(gamma)
+            row_history.append(rows)
+        gamma, rows = gamma_next, rows_next
     return ExactTerms(initial=initial, eta_integral=eta, nu_integral=nu)
 
 

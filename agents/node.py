@@ -88,6 +88,9 @@ class AgentNode:
         self.robot = robot  # 1-based
         self.index = robot - 1
         self.dt = scenario.agent_dt
+        # a Y is used once it is this old: one period (the newest), or the age bound itself (fixed lag)
+        fixed = scenario.agents.reception == "fixed_lag"
+        self.usable_lag = age.ages(age.lags) if fixed else self.dt
         self.params = AgentParams.from_scenario(scenario, self.index, thresholds)
         self.count = scenario.robots.count
         self.neighbours = scenario.in_neighbours(robot)
@@ -226,7 +229,7 @@ class AgentNode:
         heard = []
         timeout = self.scenario.network.neighbour_timeout
         for j, link in self.links.items():
-            newest = link.newest_usable(t - self.dt)
+            newest = link.newest_usable(t - self.usable_lag)
             if newest is not None:
                 link.used = newest
             age = None if link.used is None else t - link.used.header.t

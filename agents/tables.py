@@ -9,7 +9,7 @@ import numpy as np
 from zenfdi.agents import thresholds as th
 from zenfdi.agents.age import AgeBound
 from zenfdi.agents.calibration import load_calibration
-from zenfdi.agents.discrete import bootstrapped_threshold, discrete_exact_terms, residual_kernels
+from zenfdi.agents.discrete import bootstrapped_threshold, lagged_terms, residual_kernels
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import laplacian
 from zenfdi.placement import placement_diameter
@@ -50,16 +50,26 @@ def threshold_table(
     elif not age.proven:
         values = th.exact_threshold(th.exact_terms(lap, k_o, dt, ticks, observers), observers, k_o, nu, eta, y0)
     else:
-        nu_used = nu + eta * age.pose_age  # the own pose may be up to pose_age s off its tick
-        solved = observers if age.lags == 0 else tuple(range(scenario.robots.count))
-        terms = discrete_exact_terms(lap, k_o, dt, ticks, solved)
-        values = th.exact_threshold(terms, solved, k_o, nu_used, eta, y0)
-        if age.lags:
-            kernels = residual_kernels(lap, k_o, dt)
-            values = bootstrapped_threshold(values, kernels, scenario.adjacency(), k_o, dt, age.lags)[
-                :, list(observers)
-            ]
+        values = age_aware_threshold(scenario, observers, age, y0)
     return th.ThresholdTable(mode=mode, values=values, observers=observers)
+
+
+def age_aware_threshold(scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float) -> np.ndarray:
+    """The exact bound of the observer as it runs (docs/math.md, "message age"): with fixed-lag
+    reception, or no lag, the exact bound of the constant-lag observer; with the newest-message
+    reception and lags, that of the synchronous observer bootstrapped over the lags."""
+    adjacency = scenario.adjacency()
+    k_o, dt = scenario.agents.k_o, scenario.agent_dt
+    nu = scenario.plant.measurement_noise + scenario.plant.model_uncertainty * age.pose_age  # the pose's own age
+    eta = scenario.plant.model_uncertainty
+    ticks = scenario.ticks + 1
+    if age.lags == 0 or scenario.agents.reception == "fixed_lag":
+        terms = lagged_terms(adjacency, k_o, dt, age.lags, ticks, observers)
+        return th.exact_threshold(terms, observers, k_o, nu, eta, y0)
+    everyone = tuple(range(scenario.robots.count))  # the bootstrap couples every observer
+    synchronous = th.exact_threshold(lagged_terms(adjacency, k_o, dt, 0, ticks, everyone), everyone, k_o, nu, eta, y0)
+    kernels = residual_kernels(laplacian(adjacency), k_o, dt)
+    return bootstrapped_threshold(synchronous, kernels, adjacency, k_o, dt, age.lags)[:, list(observers)]
 
 
 def thresholds_for(scenario: Scenario, observers: Sequence[int], age: AgeBound) -> th.ThresholdTable:

@@ -86,6 +86,10 @@ class Agents(Strict):
     rate: PositiveFloat = 50.0  # Hz
     k_o: PositiveFloat = 2.0  # observer gain (7)
     k_c: PositiveFloat = 1.3  # control gain (14)
+    # newest: use each neighbour's newest Y (the paper's observer); fixed_lag: use the Y published exactly
+    # max_age before, holding fresher ones back, so that every delay becomes the same constant lag
+    # (docs/math.md, "fixed-lag reception")
+    reception: Literal["newest", "fixed_lag"] = "newest"
 
 
 # --- task -----------------------------------------------------------------------------------------
