@@ -51,10 +51,12 @@ class NeighbourLink:
     alarm: bool = False  # communication alarm active
 
     def newest_usable(self, latest_t: float) -> msg.Estimate | None:
-        """The newest Y_j published at run time <= ``latest_t``; older ones are forgotten."""
+        """The newest Y_j published at run time <= ``latest_t``; older ones are forgotten. The initial
+        estimate (published before t = 0) is always usable: it stands for Y_j at every time before 0."""
         best = None
         for estimate in self.held:
-            if estimate.header.t <= latest_t + TICK and (best is None or estimate.header.seq > best.header.seq):
+            usable = estimate.header.t <= latest_t + TICK or estimate.header.t < 0.0
+            if usable and (best is None or estimate.header.seq > best.header.seq):
                 best = estimate
         if best is not None:
             self.held = deque((e for e in self.held if e.header.seq >= best.header.seq), maxlen=HELD)
@@ -232,7 +234,7 @@ class AgentNode:
             newest = link.newest_usable(t - self.usable_lag)
             if newest is not None:
                 link.used = newest
-            age = None if link.used is None else t - link.used.header.t
+            age = None if link.used is None else self._age(t, link.used)
             self._link_alarm(j, link.alarm, age, t)
             link.alarm = self._late(age)
             if link.used is None:
@@ -250,6 +252,13 @@ class AgentNode:
             self._publish_link_alarm(POSE, late_pose, pose_age, t)
         self.pose_alarm = late_pose and self.age.max_age is not None
         return heard
+
+    def _age(self, t: float, estimate: msg.Estimate) -> float:
+        """Age at use on the tick grid. Y_j(0), published before the start, stands for Y_j at every
+        index up to 0: used at a tick before the reception's own lag has passed it counts as exactly
+        that lag (fixed lag: ``Y_j^(n - D) = Y_j^0`` for n <= D), afterwards as old as it is."""
+        age = t - estimate.header.t
+        return max(age, self.usable_lag) if estimate.header.t < 0.0 else age
 
     def _late(self, age: float | None) -> bool:
         if self.age.max_age is None:

@@ -147,3 +147,18 @@ def test_the_same_adversary_breaks_a_bound_that_ignores_message_age():
     assert aware.lags == 4
     held = adversary.run(aware_scenario, attack, adversary.aligned(aware_scenario, 0, 1, 900), 1000, aware)
     assert held.worst <= 1.0
+
+
+def test_fixed_lag_reception_at_half_a_second_flags_both_paper_faults_everywhere(tmp_path):
+    # the paper simulation with 0.48 s of delay on every link: max_age 0.5 s, proven, and every
+    # observer flags both faulty robots with no false alarm; every Y was used exactly 0.5 s old
+    from zenfdi.orchestrator.lockstep import simulate
+
+    summary = simulate(
+        scenario_variant(network__default__delay=0.48, agents__reception="fixed_lag"), tmp_path, figures=False
+    )
+    assert summary.age_bound is not None and summary.age_bound.proven and summary.age_bound.lags == 24
+    assert summary.false_alarms == [] and summary.link_alarms == []
+    assert all(fault.detected_by_all for fault in summary.faults), [f.detected_by for f in summary.faults]
+    ages = [link.age_s for agent in summary.agents.values() for link in agent.links.values()]
+    assert all(a.p50 == pytest.approx(0.5) and a.max == pytest.approx(0.5) for a in ages)
