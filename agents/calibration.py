@@ -30,6 +30,7 @@ def fingerprint(scenario: Scenario) -> dict[str, Any]:
         "plant_model": scenario.plant.model,
         "k_o": scenario.agents.k_o,
         "k_c": scenario.agents.k_c,
+        "reception": scenario.agents.reception,
         "measurement_noise": scenario.plant.measurement_noise,
         "model_uncertainty": scenario.plant.model_uncertainty,
     }

@@ -41,6 +41,7 @@ class CampaignSpec(Strict):
     runner: Literal["emulator", "lockstep"] = "lockstep"
     seeds: list[int] = Field(default=[0], min_length=1)
     sweep: dict[str, list[Any]] = {}  # dotted scenario field -> values; the grid is their product
+    variants: dict[str, dict[str, Any]] = {}  # name -> dotted overrides: one more axis of the grid, "variant"
     set: dict[str, Any] = {}  # fixed overrides of the base scenario
     margins: list[float] = [0.5, 0.75, 1.0, 1.25, 1.5, 2.0]  # threshold multipliers for the margin sweep
 
@@ -81,13 +82,16 @@ def load_campaign(path: Path) -> tuple[CampaignSpec, list[Run]]:
     for dotted, values in spec.sweep.items():
         if not values:
             raise ScenarioError(f"sweep.{dotted}: expected a non-empty list of values but found []")
-    fields = list(spec.sweep)
+    axes = {**({"variant": list(spec.variants)} if spec.variants else {}), **spec.sweep}
+    fields = list(axes)
     runs: list[Run] = []
-    for point, combination in enumerate(itertools.product(*(spec.sweep[f] for f in fields))):
+    for point, combination in enumerate(itertools.product(*(axes[f] for f in fields))):
         params = dict(zip(fields, combination, strict=True))
         data_point = base
         for dotted, value in params.items():
-            data_point = set_dotted(data_point, dotted, value)
+            overrides = spec.variants[value].items() if dotted == "variant" else [(dotted, value)]
+            for field, setting in overrides:
+                data_point = set_dotted(data_point, field, setting)
         for seed in spec.seeds:
             try:
                 scenario = scenario_from_dict(set_dotted(data_point, "seed", seed), base_dir=base_path.parent)

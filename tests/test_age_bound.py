@@ -162,3 +162,21 @@ def test_fixed_lag_reception_at_half_a_second_flags_both_paper_faults_everywhere
     assert all(fault.detected_by_all for fault in summary.faults), [f.detected_by for f in summary.faults]
     ages = [link.age_s for agent in summary.agents.values() for link in agent.links.values()]
     assert all(a.p50 == pytest.approx(0.5) and a.max == pytest.approx(0.5) for a in ages)
+
+
+@pytest.mark.parametrize("lags", [0, 3, 12])
+def test_the_fixed_lag_bound_equals_the_worst_case_of_the_update_rule_run_backwards(lags):
+    # two derivations of the same number: the forward positive recursion of the residuals (lagged_terms)
+    # and the l1 norm of the observer's own update rule with every link exactly `lags` ticks stale,
+    # differentiated backwards (agents/age_limits.py)
+    from zenfdi.agents.age_limits import worst_response
+
+    scenario = paper()
+    adjacency, ticks = scenario.adjacency(), 400
+    stale = {(j, i): ticks for i in range(5) for j in range(5) if adjacency[i, j]}
+    for target in range(5):
+        backwards = worst_response(adjacency, target, stale, lags, ticks, 2.0, 0.02, 0.05, 0.05)
+        forward = exact_threshold(
+            lagged_terms(adjacency, 2.0, 0.02, lags, ticks, range(5)), range(5), 2.0, 0.05, 0.05, 0.0
+        )
+        assert np.allclose(backwards, forward[ticks - 1, :, target], rtol=1e-12, atol=1e-15)

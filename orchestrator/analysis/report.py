@@ -48,7 +48,11 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             "seed": run.seed,
             "runner": summary.runner,
             "threshold": summary.threshold,
+            "max_age_s": summary.age_bound.max_age if summary.age_bound else None,
+            "age_proven": summary.age_bound.proven if summary.age_bound else None,
             "false_alarms": len(summary.false_alarms),
+            "false_alarms_age_held": sum(a.age_bound_held_everywhere for a in summary.false_alarms),
+            "link_alarms": len(summary.link_alarms),
             "false_alarm_rate_per_robot_hour": summary.false_alarm_rate_per_robot_hour,
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
             "missed_tick_fraction": summary.timing.missed_tick_fraction if summary.timing else None,
@@ -210,21 +214,97 @@ def axis_pairs(fields: Sequence[str]) -> list[tuple[str, str | None]]:
     return [(fields[0], fields[1]), (fields[1], fields[0])]
 
 
+def facet_field(spec: CampaignSpec) -> str:
+    """What the report's figures and tables are split by: the variants, else the threshold mode."""
+    return "variant" if spec.variants else "threshold"
+
+
+def facet_of(spec: CampaignSpec, run: Run) -> str:
+    return str(run.params["variant"]) if spec.variants else run.scenario.thresholds.mode
+
+
 def render_figures(
-    spec: CampaignSpec, rows: Sequence[Row], figures: Path, sweeps: dict[str, list[MarginPoint]]
+    spec: CampaignSpec,
+    rows: Sequence[Row],
+    figures: Path,
+    sweeps: dict[str, list[MarginPoint]],
+    inflation: dict[str, dict[Any, tuple[float, float, float]]],
 ) -> list[str]:
     figures.mkdir(exist_ok=True)
     fields = [f for f in spec.sweep if f != "thresholds.mode"]  # the mode is a facet, not an axis
-    modes = sorted({r["threshold"] for r in rows})
+    facet = facet_field(spec)
+    facets = sorted({r[facet] for r in rows})
     images = []
-    for mode in modes:
+    for value in facets:
         for x, series in axis_pairs(fields):
-            name = f"detection-vs-{x.rsplit('.', 1)[-1]}" + (f"-{mode}" if len(modes) > 1 else "") + ".png"
-            detection_figure([r for r in rows if r["threshold"] == mode], x, series, mode, figures / name)
+            name = f"detection-vs-{x.rsplit('.', 1)[-1]}" + (f"-{value}" if len(facets) > 1 else "") + ".png"
+            detection_figure([r for r in rows if r[facet] == value], x, series, value, figures / name)
             images.append(name)
     false_alarm_figure(rows, figures / "false-alarms.png")
     margin_figure(sweeps, figures / "margin-sweep.png")
-    return [*images, "false-alarms.png", "margin-sweep.png"]
+    images += ["false-alarms.png", "margin-sweep.png"]
+    if inflation:
+        inflation_figure(inflation, fields[0], figures / "threshold-inflation.png")
+        images.append("threshold-inflation.png")
+    return images
+
+
+def steady_thresholds(folder: Path, count: int) -> np.ndarray | None:
+    """(observer, target) m: each observer's thresholds at the run's last tick, from its trace."""
+    rows = []
+    for i in range(1, count + 1):
+        path = folder / "traces" / f"observer-{i}.npz"
+        if not path.exists():
+            return None
+        with np.load(path) as trace:
+            rows.append(trace["threshold"][-1])
+    return np.stack(rows)
+
+
+def threshold_inflation(
+    spec: CampaignSpec, runs: Sequence[Run], folders: Sequence[Path]
+) -> dict[str, dict[Any, tuple[float, float, float]]]:
+    """facet -> first swept value -> (min, median, max) over observers and targets of the run's last
+    thresholds divided by those at the facet's first value (the other axes at their first values, seed
+    the first one): how much a threshold grows with what is swept (e.g. mu(tau)/mu(0) against delay)."""
+    fields = [f for f in spec.sweep if f != "thresholds.mode"]
+    if not fields:
+        return {}
+    first = {f: spec.sweep[f][0] for f in fields[1:]}
+    chosen: dict[str, dict[Any, np.ndarray]] = {}
+    for run, folder in zip(runs, folders, strict=True):
+        if run.seed != spec.seeds[0] or any(run.params.get(f) != v for f, v in first.items()):
+            continue
+        values = steady_thresholds(folder, run.scenario.robots.count)
+        if values is not None:
+            chosen.setdefault(facet_of(spec, run), {})[run.params[fields[0]]] = values
+    out: dict[str, dict[Any, tuple[float, float, float]]] = {}
+    for facet, by_x in chosen.items():
+        base = by_x.get(spec.sweep[fields[0]][0])
+        if base is None:
+            continue
+        out[facet] = {}
+        for x, values in sorted(by_x.items()):
+            ratio = values / base
+            out[facet][x] = (float(ratio.min()), float(np.median(ratio)), float(ratio.max()))
+    return out
+
+
+def inflation_figure(inflation: dict[str, dict[Any, tuple[float, float, float]]], x: str, path: Path) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for index, (facet, points) in enumerate(sorted(inflation.items())):
+        xs = list(points)
+        low, mid, high = (np.array([points[v][n] for v in xs]) for n in range(3))
+        ax.plot(xs, mid, "o-", color=f"C{index}", label=f"{facet} (median)")
+        ax.fill_between(xs, low, high, color=f"C{index}", alpha=0.15)
+    ax.set_xlabel(x)
+    ax.set_ylabel("steady threshold / threshold at the first value")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def point_table(rows: Sequence[Row]) -> list[str]:
@@ -232,8 +312,9 @@ def point_table(rows: Sequence[Row]) -> list[str]:
     lines = [
         "| point | "
         + " | ".join(f"robot {r} detected by all | robot {r} median delay s" for r in robots)
-        + " | false alarms / robot-hour | measured loss | measured delay p50 ms | y age p99 ms |",
-        "|---|" + "---|---|" * len(robots) + "---|---|---|---|",
+        + " | false alarms (age bound held) | link alarms | proven | measured loss | measured delay p50 ms "
+        "| y age p99 ms |",
+        "|---|" + "---|---|" * len(robots) + "---|---|---|---|---|---|",
     ]
     per_point: dict[str, list[Row]] = {}
     for row in rows:
@@ -245,11 +326,32 @@ def point_table(rows: Sequence[Row]) -> list[str]:
             delays = [r["delay_median_s"] for r in mine if r["delay_median_s"] is not None]
             cells += [f"{rate([r['detected_by_all'] for r in mine]):.2f}", f"{median(delays):.2f}"]
         unique = list({r["seed"]: r for r in point_rows}.values())
-        lines.append(
-            f"| {point} | " + " | ".join(cells) + f" | {mean_of(unique, 'false_alarm_rate_per_robot_hour'):.1f} | "
+        false = sum(r["false_alarms"] for r in unique)
+        held = sum(r.get("false_alarms_age_held") or 0 for r in unique)
+        proven = rate([r.get("age_proven") for r in unique])
+        links = sum(r.get("link_alarms") or 0 for r in unique)
+        measured = (
             f"{mean_of(unique, 'measured_loss'):.3f} | {mean_of(unique, 'measured_delay_p50_s', 1e3):.1f} | "
-            f"{mean_of(unique, 'y_age_p99_s', 1e3):.1f} |"
+            f"{mean_of(unique, 'y_age_p99_s', 1e3):.1f}"
         )
+        lines.append(
+            f"| {point} | " + " | ".join(cells) + f" | {false} ({held}) | {links} | {proven:.0%} | {measured} |"
+        )
+    return lines
+
+
+def inflation_table(inflation: dict[str, dict[Any, tuple[float, float, float]]], x: str) -> list[str]:
+    values = sorted({v for points in inflation.values() for v in points})
+    lines = [
+        f"Steady thresholds (last tick) over those at the first `{x}`, min–max over observers and targets"
+        " (first seed; the other axes at their first values).",
+        "",
+        "| variant | " + " | ".join(f"{v}" for v in values) + " |",
+        "|---|" + "---|" * len(values),
+    ]
+    for facet, points in sorted(inflation.items()):
+        cells = [f"{points[v][0]:.2f}–{points[v][2]:.2f}" if v in points else "-" for v in values]
+        lines.append(f"| {facet} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -274,12 +376,13 @@ def report(
     spec: CampaignSpec, runs: Sequence[Run], folders: Sequence[Path], rows: Sequence[Row], out: Path, runner: str
 ) -> Path:
     """``out/report.md`` and its figures; ``folders[i]`` holds the results of ``runs[i]``."""
-    modes = sorted({r["threshold"] for r in rows})
+    facets = sorted({facet_of(spec, r) for r in runs})
     sweeps = {}
-    for mode in modes:
-        mine = [(r, f) for r, f in zip(runs, folders, strict=True) if r.scenario.thresholds.mode == mode]
-        sweeps[mode] = margin_sweep([r.scenario for r, _ in mine], [f for _, f in mine], spec.margins)
-    images = render_figures(spec, rows, out / "figures", sweeps)
+    for facet in facets:
+        mine = [(r, f) for r, f in zip(runs, folders, strict=True) if facet_of(spec, r) == facet]
+        sweeps[facet] = margin_sweep([r.scenario for r, _ in mine], [f for _, f in mine], spec.margins)
+    inflation = threshold_inflation(spec, runs, folders)
+    images = render_figures(spec, rows, out / "figures", sweeps, inflation)
     finished = len({(r["point"], r["seed"]) for r in rows})
     lines = [
         f"# Campaign `{spec.name}`",
@@ -288,9 +391,19 @@ def report(
         f"{len(runs)} runs ({finished} with results).",
         "",
     ]
+    if spec.variants:
+        lines += ["Variants: " + "; ".join(f"**{k}** `{v}`" for k, v in spec.variants.items()), ""]
     if spec.sweep:
         lines += ["Sweep: " + "; ".join(f"`{k}` ∈ {v}" for k, v in spec.sweep.items()), ""]
     lines += ["## Per grid point (means over seeds)", "", *point_table(rows)]
+    lines += [
+        "",
+        "False alarms: in all seeds of the point; in brackets those raised while the age bound had held at every"
+        " observer so far (a proven threshold promises none of those). Link alarms: communication alarms raised."
+        " Proven: the share of runs whose thresholds are proven for their age bound.",
+    ]
+    if inflation:
+        lines += ["", "## Threshold inflation", "", *inflation_table(inflation, next(iter(spec.sweep)))]
     lines += ["", "## Threshold margin against false alarms", "", *margin_table(sweeps)]
     lines += ["", "## Figures", ""] + [f"![{name}](figures/{name})" for name in images]
     lines += ["", "Per-run results: `runs/<point>/seed-<s>/`; every run and fault as a row: `campaign.csv`.", ""]
