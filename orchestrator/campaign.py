@@ -121,9 +121,10 @@ class RunPool:
             return None
         final = run_dir(self.out, run)
         temporary = final.parent / f".tmp-seed-{run.seed}"
-        shutil.rmtree(temporary, ignore_errors=True)
-        temporary.mkdir(parents=True)
-        source = temporary / "input.yaml"
+        for leftover in final.parent.glob(f".tmp-seed-{run.seed}*"):  # what an interrupted attempt left
+            shutil.rmtree(leftover, ignore_errors=True)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        source = final.parent / f".input-seed-{run.seed}.yaml"
         source.write_text(yaml.safe_dump(run.scenario.model_dump(mode="json"), sort_keys=False))
         command = "run" if self.runner == "emulator" else "simulate"
         process = subprocess.Popen(

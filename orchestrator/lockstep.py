@@ -27,10 +27,19 @@ POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps ever
 log = logging.getLogger(__name__)
 
 
-def warn_unproven(age: AgeBound) -> None:
-    """One line when a derived age bound fell back to the instant-communication thresholds."""
+def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
+    """One line for each thing a user should know before a run: a derived age bound that fell back to
+    the instant-communication thresholds, a fault that cannot be observed."""
     if age.requested == "derived" and not age.proven:
         log.warning("no proven threshold: %s", age.note)
+    for index, fault in enumerate(scenario.faults):
+        if fault.start >= scenario.duration:
+            log.warning(
+                "faults.%d starts at %g s, at or after the end of the run (%g s): it will be reported as not observed",
+                index,
+                fault.start,
+                scenario.duration,
+            )
 
 
 def simulate(
@@ -49,7 +58,7 @@ def simulate(
     keys = Keys("lockstep")
     count = scenario.robots.count
     age = admit(scenario, "lockstep")
-    warn_unproven(age)
+    warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(count), age)
     recorder = Recorder(bus, scenario, keys, out)
     agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys, age) for i in range(count)]

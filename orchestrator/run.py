@@ -19,10 +19,10 @@ from zenfdi import messages as msg
 from zenfdi.agents.age import admit
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys, check_run_id, robot_of
+from zenfdi.keys import Keys, check_run_id, robot_of, run_id_from
 from zenfdi.orchestrator.children import Launcher
 from zenfdi.orchestrator.inject import InjectionDesk
-from zenfdi.orchestrator.lockstep import warn_unproven
+from zenfdi.orchestrator.lockstep import warn_at_start
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import CpuSeconds, LostAgent, Summary, Timing
 from zenfdi.scenario import Scenario, scenario_to_yaml
@@ -38,7 +38,7 @@ START_REPEATS = 3  # the start is published this many times, 50 ms apart: one lo
 
 def default_run_id(scenario: Scenario) -> str:
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return check_run_id(f"{scenario.name[:40]}-{stamp}-{secrets.token_hex(2)}")
+    return check_run_id(f"{run_id_from(scenario.name)[:40]}-{stamp}-{secrets.token_hex(2)}")
 
 
 class Orchestrator:
@@ -75,7 +75,7 @@ class Orchestrator:
 
     def _run(self, started: float) -> Summary:
         scenario, keys, bus = self.scenario, self.keys, self.bus
-        warn_unproven(self.age)
+        warn_at_start(scenario, self.age)
         served = msg.encode(msg.ScenarioAnswer(yaml=scenario_to_yaml(scenario)))
         bus.answer(keys.scenario, lambda _request: served)
         bus.answer(keys.inject, self.desk.handle)
@@ -124,7 +124,7 @@ class Orchestrator:
             from zenfdi.orchestrator.analysis.figures import render_figures
 
             render_figures(self.out)
-        log.info("results in %s%s", self.out, f" (interrupted: {interrupted})" if interrupted else "")
+        log.info("results recorded%s", f" (interrupted: {interrupted})" if interrupted else "")
         return summary
 
     def _await_processes(self, watch: AliveWatch) -> None:

@@ -9,15 +9,25 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-_RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+from zenfdi.errors import RunError
+
+_RUN_ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 
 
 def check_run_id(run: str) -> str:
-    from zenfdi.errors import RunError
-
+    """A run id is a single key chunk that no shell or argument parser misreads."""
     if not _RUN_ID.match(run):
-        raise RunError(f"run id: expected 1-64 of letters, digits, '_', '.', '-' but found {run!r}")
+        raise RunError(
+            f"run id: expected 1-64 of letters, digits, '_', '.', '-', starting with a letter, digit or '_', "
+            f"but found {run!r}"
+        )
     return run
+
+
+def run_id_from(name: str) -> str:
+    """A valid run id made from a scenario name (any other character becomes '-')."""
+    safe = re.sub(r"[^A-Za-z0-9_.-]", "-", name).lstrip("-.") or "run"
+    return safe[:64]
 
 
 @dataclass(frozen=True)

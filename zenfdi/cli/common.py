@@ -12,6 +12,7 @@ from zenfdi.endpoints import check_endpoint
 from zenfdi.errors import RunError, ZenfdiError
 from zenfdi.logs import LEVELS
 from zenfdi.scenario import Scenario, load_scenario, parse_yaml
+from zenfdi.scenario.io import yaml_error
 
 THRESHOLD_MODES = ("paper", "exact", "calibrated")
 
@@ -52,8 +53,7 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
         try:
             out[dotted] = parse_yaml(raw)
         except yaml.YAMLError as exc:
-            first = str(exc).splitlines()[0]
-            raise ZenfdiError(f"--set {dotted}: expected a YAML value but the parser said: {first}") from None
+            raise ZenfdiError(f"--set {dotted}: expected a YAML value but the parser said: {yaml_error(exc)}") from None
     return out
 
 

@@ -21,7 +21,7 @@ from zenfdi.cli.common import (
     scenario_of,
 )
 from zenfdi.errors import RunError, WireError
-from zenfdi.keys import Keys, check_run_id
+from zenfdi.keys import Keys, check_run_id, run_id_from
 from zenfdi.shell import StopFlag, install_stop_signals
 
 if TYPE_CHECKING:
@@ -29,8 +29,13 @@ if TYPE_CHECKING:
 
 
 def print_table(summary: Summary) -> None:
-    print(f"threshold={summary.threshold} seed={summary.seed} runner={summary.runner}")
+    age = summary.age_bound
+    bound = "" if age is None else f" max_age={age.max_age if age.max_age is not None else 'off'} proven={age.proven}"
+    print(f"threshold={summary.threshold} seed={summary.seed} runner={summary.runner}{bound}")
     for fault in summary.faults:
+        if not fault.observed:
+            print(f"  robot {fault.robot} {fault.kind} from {fault.start} s: not observed (the run ended before)")
+            continue
         detected = ", ".join(
             f"{i}:{format_number(t)}" if t is not None else f"{i}:-" for i, t in fault.detected_by.items()
         )
@@ -38,14 +43,23 @@ def print_table(summary: Summary) -> None:
         print(
             f"  robot {fault.robot} {fault.kind} from {fault.start} s: detected by [{detected}], median delay {median}"
         )
-    print(f"  false alarms: {len(summary.false_alarms)}")
+    for message_fault in summary.message_faults:
+        blamed = ", ".join(str(r) for r in message_fault.attributed_to) or "nobody"
+        seen = "a communication fault" if message_fault.seen_as_communication_fault else "no communication alarm"
+        print(
+            f"  robot {message_fault.robot} {message_fault.kind} from {message_fault.start} s (message fault): "
+            f"robots blamed: {blamed}; {seen}"
+        )
+    print(f"  false alarms: {len(summary.false_alarms)}, communication alarms: {len(summary.link_alarms)}")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.folders import ResultsFolder
     from zenfdi.orchestrator.lockstep import simulate
 
     scenario = scenario_of(args)
-    summary = simulate(scenario, Path(args.out), figures=not args.no_figures)
+    with ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)]) as work:
+        summary = simulate(scenario, work, figures=not args.no_figures)
     print_table(summary)
     print(f"results in {args.out}")
     return 0
@@ -55,6 +69,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from zenfdi.agents.age import admit
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
     from zenfdi.orchestrator.children import NoLauncher, ProcessLauncher
+    from zenfdi.orchestrator.folders import ResultsFolder
     from zenfdi.orchestrator.run import Orchestrator, default_run_id
 
     check_endpoint_args(args)
@@ -65,6 +80,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         listen = [loopback_endpoint()]
     mode = "client" if connect else "router"  # with only a listen endpoint we are the router
     age = admit(scenario, "emulator")  # refused here, as it would be at a real start
+    folder = ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)])
     if args.check:
         print(
             json.dumps(
@@ -91,10 +107,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     stop = StopFlag()
     install_stop_signals(stop)
-    with ZenohBus.open(zenoh_config(mode, listen, connect), args.wait, "for the orchestrator ") as bus:
+    with folder as work, ZenohBus.open(zenoh_config(mode, listen, connect), args.wait, "for the orchestrator ") as bus:
         orchestrator = Orchestrator(
             scenario,
-            Path(args.out),
+            work,
             bus,
             launcher,
             run_id,
@@ -105,7 +121,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         summary = orchestrator.run()
     print_table(summary)
-    return 130 if summary.interrupted in ("SIGINT", "SIGTERM") else 0
+    print(f"results in {args.out}")
+    return exit_code(summary)
+
+
+ENDED_EARLY = 3  # exit code of a run that ended before its duration without being asked to (a process lost)
+
+
+def exit_code(summary: Summary) -> int:
+    """0: ran to its end; 130: interrupted by Ctrl-C or SIGTERM; 3: ended early (the plant, or an agent
+    with ``emulator.on_agent_loss: stop``, was lost), so that campaigns and scripts notice."""
+    if summary.interrupted in ("SIGINT", "SIGTERM"):
+        return 130
+    return ENDED_EARLY if summary.interrupted else 0
 
 
 def cmd_inject(args: argparse.Namespace) -> int:
@@ -150,7 +178,7 @@ def cmd_compose(args: argparse.Namespace) -> int:
     from zenfdi.orchestrator.compose import compose_yaml
 
     scenario = scenario_of(args)
-    run_id = check_run_id(args.run_id or scenario.name)
+    run_id = check_run_id(args.run_id or run_id_from(scenario.name))
     text = compose_yaml(scenario, args.scenario, run_id, image=args.image)
     if args.output == "-":
         sys.stdout.write(text)
@@ -163,13 +191,15 @@ def cmd_compose(args: argparse.Namespace) -> int:
 def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p = sub.add_parser("simulate", help="deterministic lockstep run on the in-memory bus", parents=[parent])
     add_scenario_args(p)
-    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument("--out", required=True, help="results folder (new or empty; see --force)")
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out once the new results are complete")
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=cmd_simulate, prefix="")
 
     p = sub.add_parser("run", help="the emulator: one process per robot over Zenoh (the main job)", parents=[parent])
     add_scenario_args(p)
-    p.add_argument("--out", required=True, help="results folder")
+    p.add_argument("--out", required=True, help="results folder (new or empty; see --force)")
+    p.add_argument("--force", action="store_true", help="replace a non-empty --out once the new results are complete")
     p.add_argument("--run-id", help="run id used in every key (default: scenario name and time)")
     p.add_argument(
         "--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere"

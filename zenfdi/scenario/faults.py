@@ -12,15 +12,15 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, NonNegativeFloat, PositiveFloat, model_validator
+from pydantic import Field, model_validator
 
-from zenfdi.scenario.base import Strict, Vector
+from zenfdi.scenario.base import MAX_DURATION, Strict, Vector
 
 
 class FaultWindow(Strict):
     robot: int  # 1-based
-    start: NonNegativeFloat  # s
-    end: PositiveFloat | None = None  # s; None: lasts to the end of the run
+    start: float = Field(ge=0.0, le=MAX_DURATION)  # s
+    end: float | None = Field(default=None, gt=0.0, le=MAX_DURATION)  # s; None: lasts to the end of the run
 
     @model_validator(mode="after")
     def _window(self) -> FaultWindow:
@@ -63,8 +63,8 @@ class IntermittentFault(FaultWindow):
 
     kind: Literal["intermittent"]
     vector: Vector
-    period: PositiveFloat
-    on: PositiveFloat
+    period: float = Field(gt=0.0, le=MAX_DURATION)
+    on: float = Field(gt=0.0, le=MAX_DURATION)
 
     @model_validator(mode="after")
     def _duty(self) -> IntermittentFault:

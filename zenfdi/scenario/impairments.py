@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import ConfigDict, Field, NonNegativeFloat, PositiveFloat
+from pydantic import ConfigDict, Field
 
-from zenfdi.scenario.base import Strict
+from zenfdi.scenario.base import MAX_DELAY, MAX_DURATION, Strict
+
+Delay = Annotated[float, Field(ge=0.0, le=MAX_DELAY)]  # s: a message older than a minute is a lost message
+Time = Annotated[float, Field(ge=0.0, le=MAX_DURATION)]  # s
 
 
 class Jitter(Strict):
@@ -14,7 +17,7 @@ class Jitter(Strict):
     ``normal`` |N(0, scale)| (half-normal)."""
 
     kind: Literal["none", "uniform", "exponential", "normal"] = "none"
-    scale: NonNegativeFloat = 0.0  # s
+    scale: Delay = 0.0  # s
 
 
 class BurstLoss(Strict):
@@ -29,13 +32,13 @@ class BurstLoss(Strict):
 class LinkSettings(Strict):
     """Impairment of one directed link j -> i, applied at the receiver i."""
 
-    delay: NonNegativeFloat = 0.0  # s, fixed
+    delay: Delay = 0.0  # s, fixed
     jitter: Jitter = Jitter()
     loss: float = Field(default=0.0, ge=0.0, le=1.0)  # Bernoulli, per message
     burst: BurstLoss | None = None  # Gilbert-Elliott, on top of loss
     duplicate: float = Field(default=0.0, ge=0.0, le=1.0)  # probability a message is delivered twice
     reorder: float = Field(default=0.0, ge=0.0, le=1.0)  # probability a message is held back...
-    reorder_delay: NonNegativeFloat = 0.05  # s ...by this much more, so that later ones overtake it
+    reorder_delay: Delay = 0.05  # s ...by this much more, so that later ones overtake it
 
     def impaired(self) -> bool:
         return bool(self.delay or self.jitter.scale or self.loss or self.burst or self.duplicate or self.reorder)
@@ -44,23 +47,23 @@ class LinkSettings(Strict):
 class LinkOverride(LinkSettings):
     source: int = Field(alias="from")
     target: int = Field(alias="to")
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
 
 class LinkDown(Strict):
     source: int = Field(alias="from")
     target: int = Field(alias="to")
-    start: NonNegativeFloat
-    end: PositiveFloat | None = None
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    start: Time
+    end: Time | None = None
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
 
 class Partition(Strict):
     """Robots in different groups cannot hear each other between start and end (both ways)."""
 
     groups: list[list[int]]
-    start: NonNegativeFloat
-    end: PositiveFloat | None = None
+    start: Time
+    end: Time | None = None
 
 
 class SwitchingArc(Strict):
@@ -76,7 +79,7 @@ class Network(Strict):
     down: list[LinkDown] = []
     partitions: list[Partition] = []
     switching: list[SwitchingArc] = []
-    neighbour_timeout: PositiveFloat | None = None  # s: leave out of r_i a Y_j older than this
+    neighbour_timeout: Annotated[float, Field(gt=0.0, le=MAX_DELAY)] | None = None  # s: leave out Y_j older than this
 
     def settings(self, source: int, target: int) -> LinkSettings:
         for override in self.links:

@@ -37,13 +37,23 @@ def parse_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
 
+def yaml_error(exc: yaml.YAMLError) -> str:
+    """PyYAML's complaint in one line, with the line and column it points at."""
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    return f"{problem} at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else problem
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
     try:
-        data = parse_yaml(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+        data = parse_yaml(text)
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read the file ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: expected a UTF-8 YAML file but found binary data (byte {exc.start})") from None
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: expected YAML but the parser said: {str(exc).splitlines()[0]}") from exc
+        raise ScenarioError(f"{path}: expected YAML but the parser said: {yaml_error(exc)}") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: expected a mapping at the top level but found {type(data).__name__}")
     return data

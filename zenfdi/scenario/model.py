@@ -13,12 +13,25 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, NonNegativeFloat, PositiveFloat, model_validator
+from pydantic import Field, model_validator
 
 from zenfdi import graph as graphs
-from zenfdi.scenario.base import Strict, Vector
+from zenfdi.scenario.base import (
+    MAX_AGENT_RATE,
+    MAX_DELAY,
+    MAX_DURATION,
+    MAX_LENGTH,
+    MAX_PLANT_RATE,
+    MAX_ROBOTS,
+    MAX_TICKS,
+    Strict,
+    Vector,
+)
 from zenfdi.scenario.faults import BiasedYFault, Fault
 from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
+
+Length = Annotated[float, Field(gt=0.0, le=MAX_LENGTH)]  # m (or m/s): positive and of a robot team's size
+Time = Annotated[float, Field(ge=0.0, le=MAX_DURATION)]  # s
 
 # --- robots and placement -------------------------------------------------------------------------
 
@@ -46,7 +59,7 @@ Placement = Annotated[UniformBox | ExplicitPositions, Field(discriminator="kind"
 
 
 class Robots(Strict):
-    count: int = Field(ge=2, le=500)
+    count: int = Field(ge=2, le=MAX_ROBOTS)
     placement: Placement
     heading: float = 0.0  # rad, initial heading of every unicycle
 
@@ -75,17 +88,17 @@ class Graph(Strict):
 
 class Plant(Strict):
     model: Literal["single_integrator", "unicycle"] = "single_integrator"
-    offset: PositiveFloat = 0.05  # m, near-identity point ahead of a unicycle's axle
-    rate: PositiveFloat = 200.0  # Hz, integration and pose publication
-    measurement_noise: NonNegativeFloat = 0.05  # m, bound nu_bar on ||nu_i||
-    model_uncertainty: NonNegativeFloat = 0.05  # m/s, bound eta_bar on ||eta_i||
-    command_timeout: PositiveFloat = 0.5  # s without a command before the plant stops a robot
+    offset: Length = 0.05  # m, near-identity point ahead of a unicycle's axle
+    rate: float = Field(default=200.0, gt=0.0, le=MAX_PLANT_RATE)  # Hz, integration and pose publication
+    measurement_noise: float = Field(default=0.05, ge=0.0, le=MAX_LENGTH)  # m, bound nu_bar on ||nu_i||
+    model_uncertainty: float = Field(default=0.05, ge=0.0, le=MAX_LENGTH)  # m/s, bound eta_bar on ||eta_i||
+    command_timeout: float = Field(default=0.5, gt=0.0, le=MAX_DURATION)  # s without a command: the robot stops
 
 
 class Agents(Strict):
-    rate: PositiveFloat = 50.0  # Hz
-    k_o: PositiveFloat = 2.0  # observer gain (7)
-    k_c: PositiveFloat = 1.3  # control gain (14)
+    rate: float = Field(default=50.0, gt=0.0, le=MAX_AGENT_RATE)  # Hz
+    k_o: float = Field(default=2.0, gt=0.0, le=1.0e4)  # observer gain (7), 1/s
+    k_c: float = Field(default=1.3, gt=0.0, le=1.0e4)  # control gain (14), 1/s
     # newest: use each neighbour's newest Y (the paper's observer); fixed_lag: use the Y published exactly
     # max_age before, holding fresher ones back, so that every delay becomes the same constant lag
     # (docs/math.md, "fixed-lag reception")
@@ -117,9 +130,9 @@ class TrapezoidCentroid(Strict):
     kind: Literal["trapezoid"]
     start: Vector
     end: Vector
-    t_start: NonNegativeFloat = 0.0
-    duration: PositiveFloat
-    ramp: PositiveFloat  # s of constant acceleration at each end
+    t_start: Time = 0.0
+    duration: float = Field(gt=0.0, le=MAX_DURATION)
+    ramp: float = Field(gt=0.0, le=MAX_DURATION)  # s of constant acceleration at each end
 
     @model_validator(mode="after")
     def _ramps_fit(self) -> TrapezoidCentroid:
@@ -150,22 +163,22 @@ Centroid = Annotated[
 
 class LineFormation(Strict):
     kind: Literal["line"]
-    t: NonNegativeFloat = 0.0  # s, time from which this formation is commanded
-    spacing: PositiveFloat  # m between consecutive robots
+    t: Time = 0.0  # s, time from which this formation is commanded
+    spacing: Length  # m between consecutive robots
     direction: Vector = (1.0, 0.0)
 
 
 class CircleFormation(Strict):
     kind: Literal["circle"]
-    t: NonNegativeFloat = 0.0
-    radius: PositiveFloat  # m
+    t: Time = 0.0
+    radius: Length  # m
 
 
 class OffsetFormation(Strict):
     """Explicit positions relative to the centroid, one per robot."""
 
     kind: Literal["offsets"]
-    t: NonNegativeFloat = 0.0
+    t: Time = 0.0
     offsets: list[Vector]
 
 
@@ -191,16 +204,16 @@ class Thresholds(Strict):
     mode: Literal["paper", "exact", "calibrated"] = "exact"
     # s, the bound on the age of any neighbour's Y an agent uses (docs/math.md, "message age"):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
-    max_age: Literal["auto", "off"] | PositiveFloat = "auto"
-    initial_error_bound: PositiveFloat | None = None  # m, y_bar_0; None: from the placement
+    max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
+    initial_error_bound: Length | None = None  # m, y_bar_0; None: from the placement
     calibration: str | None = None  # path of the calibration file (relative to the scenario file)
-    clear_hold: NonNegativeFloat = 1.0  # s below the threshold before an alarm clears
+    clear_hold: Time = 1.0  # s below the threshold before an alarm clears
 
 
 class Emulator(Strict):
     on_agent_loss: Literal["continue", "stop"] = "continue"
-    telemetry_every: int = Field(default=5, ge=1)  # ticks per telemetry batch
-    start_delay: PositiveFloat = 0.5  # s between the start message and t = 0
+    telemetry_every: int = Field(default=5, ge=1, le=10_000)  # ticks per telemetry batch
+    start_delay: float = Field(default=0.5, gt=0.0, le=MAX_DELAY)  # s between the start message and t = 0
     # aligned: every agent ticks at t = n dt; staggered: robot i at n dt + (i-1) dt / N, so that N
     # processes on few cores do not all wake at once (robots' clocks are never aligned anyway)
     tick_phase: Literal["aligned", "staggered"] = "aligned"
@@ -210,9 +223,9 @@ class Emulator(Strict):
 
 
 class Scenario(Strict):
-    name: str
-    seed: int = Field(default=0, ge=0)
-    duration: PositiveFloat
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f/\\]+$")  # printable, no path separator
+    seed: int = Field(default=0, ge=0, le=2**63 - 1)
+    duration: float = Field(gt=0.0, le=MAX_DURATION)  # s
     robots: Robots
     graph: Graph
     plant: Plant = Plant()
@@ -227,6 +240,7 @@ class Scenario(Strict):
     def _consistent(self) -> Scenario:
         _check_team_sizes(self)
         _check_robot_references(self)
+        _check_rates(self)
         ratio = self.plant.rate / self.agents.rate
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(
@@ -281,6 +295,26 @@ class Scenario(Strict):
 
     def calibration_path(self) -> Path | None:
         return Path(self.thresholds.calibration) if self.thresholds.calibration else None
+
+
+def _check_rates(scenario: Scenario) -> None:
+    """The tick count stays countable, and the Euler step of the observer stays stable and positive
+    (``k_o dt (d_max + 1) <= 1``, which the thresholds' analysis assumes: docs/math.md)."""
+    if scenario.ticks > MAX_TICKS:
+        raise ValueError(
+            f"duration: expected at most {MAX_TICKS} agent ticks (duration x agents.rate) but found {scenario.ticks}"
+        )
+    if scenario.ticks < 1:
+        raise ValueError(
+            f"duration: expected at least one agent period ({scenario.agent_dt:g} s) but found {scenario.duration}"
+        )
+    degree = int(scenario.adjacency().sum(axis=1).max())
+    slowest = scenario.agents.k_o * (degree + 1)
+    if scenario.agents.rate < slowest - 1e-9:
+        raise ValueError(
+            f"agents.rate: expected at least k_o (largest in-degree + 1) = {slowest:g} Hz, for the observer's Euler "
+            f"step to stay stable, but found {scenario.agents.rate:g}"
+        )
 
 
 def _check_team_sizes(scenario: Scenario) -> None:
