@@ -28,7 +28,7 @@ from zenfdi.errors import WireError
 from zenfdi.keys import Keys
 from zenfdi.network import LinkModel
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
-from zenfdi.stats import AgentStats, DropCounter, LinkStats, LoopTiming, percentiles
+from zenfdi.stats import AgentStats, DropCounter, LinkStats, LoopTiming, Quantiles
 from zenfdi.wire import Header
 
 POSE = 0  # source number of a communication alarm on the own pose
@@ -44,9 +44,9 @@ class NeighbourLink:
     used: msg.Estimate | None = None  # the Y_j of the last tick
     received: int = 0
     stale: int = 0  # arrived with a sequence number not newer than one already held (reordered, duplicated)
-    latency: list[float] = field(default_factory=list)  # s, publish -> receipt (transport only)
-    delay: list[float] = field(default_factory=list)  # s, publish -> release by the link model
-    age: list[float] = field(default_factory=list)  # s, age at use on the tick grid
+    latency: Quantiles = field(default_factory=Quantiles)  # s, publish -> receipt (transport only)
+    delay: Quantiles = field(default_factory=Quantiles)  # s, publish -> release by the link model
+    age: Quantiles = field(default_factory=Quantiles)  # s, age at use on the tick grid
     timed_out: int = 0  # ticks at which Y_j was older than network.neighbour_timeout
     alarm: bool = False  # communication alarm active
 
@@ -110,7 +110,7 @@ class AgentNode:
         self.pose: msg.Pose | None = None  # the pose of the last tick
         self._poses: deque[msg.Pose] = deque(maxlen=16)  # newest valid poses received
         self.pose_alarm = False
-        self.pose_age: list[float] = []
+        self.pose_age = Quantiles()
         self.state: AgentState | None = None
         self.seq = 0
         self.drops = DropCounter()
@@ -155,11 +155,11 @@ class AgentNode:
                 if estimate.header.t < 0.0:  # the initial estimate: before the run, outside the link model
                     self._hold(link, estimate, counted=False)
                     continue
-                link.latency.append(received - estimate.header.wall)
+                link.latency.add(received - estimate.header.wall)
                 model.offer(estimate, received - self.start_wall)
             for released, estimate in model.release(self._now):
                 link.received += 1
-                link.delay.append(released - (estimate.header.wall - self.start_wall))
+                link.delay.add(released - (estimate.header.wall - self.start_wall))
                 self._hold(link, estimate, counted=True)
 
     @staticmethod
@@ -243,10 +243,10 @@ class AgentNode:
                 link.timed_out += 1
                 continue
             heard.append(link.used.y)
-            link.age.append(age or 0.0)
+            link.age.add(age or 0.0)
         pose_age = abs(t - self.pose.header.t) if self.pose is not None else None
         if pose_age is not None:
-            self.pose_age.append(pose_age)
+            self.pose_age.add(pose_age)
         late_pose = pose_age is None or pose_age > self.age.pose_age + TICK
         if self.age.max_age is not None and late_pose != self.pose_alarm:
             self._publish_link_alarm(POSE, late_pose, pose_age, t)
@@ -306,6 +306,7 @@ class AgentNode:
             residual=np.stack(rows.residual),
             threshold=np.stack(rows.threshold),
             x_hat=np.stack(rows.x_hat),
+            late_ticks=self.catch_up_ticks,
         )
         self.bus.publish(self.keys.telemetry(self.robot), msg.encode(batch))
 
@@ -337,9 +338,9 @@ class AgentNode:
             dropped_loss=counters.dropped_loss,
             duplicated=counters.duplicated,
             timed_out_ticks=link.timed_out,
-            latency_s=percentiles(link.latency),
-            delay_s=percentiles(link.delay),
-            age_s=percentiles(link.age),
+            latency_s=link.latency.summary(),
+            delay_s=link.delay.summary(),
+            age_s=link.age.summary(),
         )
 
     def stats(self, loop: LoopTiming | None = None) -> AgentStats:
@@ -350,7 +351,7 @@ class AgentNode:
             published=self.published_y,
             dropped=self.drops.summary(),
             links={str(j): self._link_stats(j) for j in self.links},
-            pose_age_s=percentiles(self.pose_age),
+            pose_age_s=self.pose_age.summary(),
             loop=loop,
         )
 

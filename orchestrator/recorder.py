@@ -63,6 +63,9 @@ class Recorder:
         self._process = msg.Expect.process(count)
         self.alarm_events: list[AlarmRecord] = []
         self.link_alarm_events: list[LinkAlarmRecord] = []
+        self.flagged: dict[tuple[int, int], bool] = {}  # (observer, target) -> alarm up now
+        self.link_alarms_up: dict[tuple[int, int], bool] = {}  # (observer, source) -> communication alarm up
+        self.late_ticks: dict[int, int] = {}  # agent -> ticks it stepped late so far (from its telemetry)
         self.plant_events: list[PlantEventRecord] = []
         self.agent_stats: dict[int, AgentStats] = {}
         self.plant_stats: PlantStats | None = None
@@ -96,6 +99,7 @@ class Recorder:
                 threshold=change.threshold,
             )
             self.alarm_events.append(record)
+            self.flagged[(record.observer, record.target)] = record.raised
             self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
 
@@ -114,6 +118,7 @@ class Recorder:
                 age=change.age,
             )
             self.link_alarm_events.append(record)
+            self.link_alarms_up[(record.observer, record.source)] = record.raised
             self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
 
@@ -126,6 +131,7 @@ class Recorder:
             except WireError as exc:
                 self.drops.drop("telemetry", str(exc))
                 continue
+            self.late_ticks[batch.header.sender] = batch.late_ticks
             self._observer_rows[batch.header.sender].append(
                 {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
             )
@@ -178,6 +184,13 @@ class Recorder:
                 save_npz(self.out / "traces" / f"observer-{robot}.npz", merge_batches(batches))
         if self._plant_rows:
             save_npz(self.out / "traces" / "plant.npz", merge_batches(self._plant_rows))
+
+    def flagged_by_robot(self) -> dict[int, int]:
+        """robot -> how many observers have their alarm on it up now."""
+        counts: dict[int, int] = {}
+        for (_observer, target), up in self.flagged.items():
+            counts[target] = counts.get(target, 0) + up
+        return counts
 
     def recorded_until(self) -> float:
         ends = [float(b[-1]["t"][-1]) for b in self._observer_rows.values() if b]

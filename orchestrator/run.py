@@ -25,6 +25,7 @@ from zenfdi.orchestrator.inject import InjectionDesk
 from zenfdi.orchestrator.lockstep import warn_at_start
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import CpuSeconds, LostAgent, Summary, Timing
+from zenfdi.orchestrator.status import StatusLine, status_text
 from zenfdi.scenario import Scenario, scenario_to_yaml
 from zenfdi.shell import StopFlag
 from zenfdi.stats import AgentStats
@@ -59,6 +60,7 @@ class Orchestrator:
         self.stop, self.wait, self.figures, self.where = stop, wait, figures, where
         self.age = admit(scenario, "emulator")  # an explicit max_age the analysis cannot prove is refused here
         self.lost: list[LostAgent] = []
+        self.plant_lost = 0
         self.rejoined: list[LostAgent] = []
         self.start_wall: float | None = None
         self.desk = InjectionDesk(scenario, self.keys, self.run_time)
@@ -160,15 +162,34 @@ class Orchestrator:
         checkpoint the traces."""
         end_wall = start_wall + self.scenario.duration
         next_checkpoint = start_wall + CHECKPOINT_EVERY
-        while time.time() < end_wall + 0.2 and not self.stop:
-            recorder.poll()
-            for key, payload in self.desk.take_outbox():
-                self.bus.publish(key, payload)
-            self._watch_liveliness(watch, end_wall)
-            if time.time() > next_checkpoint:
-                recorder.write_traces()
-                next_checkpoint += CHECKPOINT_EVERY
-            self.stop.wait(POLL_PERIOD)
+        status = StatusLine()
+        expected = self.scenario.robots.count + 1
+        try:
+            while time.time() < end_wall + 0.2 and not self.stop:
+                recorder.poll()
+                for key, payload in self.desk.take_outbox():
+                    self.bus.publish(key, payload)
+                self._watch_liveliness(watch, end_wall)
+                now = time.time()
+                if now > next_checkpoint:
+                    recorder.write_traces()
+                    next_checkpoint += CHECKPOINT_EVERY
+                if status.due(now):
+                    alive = expected - len({e.robot for e in self.lost} - {e.robot for e in self.rejoined})
+                    alive -= self.plant_lost
+                    text = status_text(
+                        min(now - start_wall, self.scenario.duration),
+                        self.scenario.duration,
+                        recorder.flagged_by_robot(),
+                        sum(recorder.late_ticks.values()),
+                        sum(recorder.link_alarms_up.values()),
+                        alive,
+                        expected,
+                    )
+                    status.show(text, now)
+                self.stop.wait(POLL_PERIOD)
+        finally:
+            status.close()
 
     def _watch_liveliness(self, watch: AliveWatch, end_wall: float) -> None:
         for key, alive in watch.drain():
@@ -188,6 +209,7 @@ class Orchestrator:
                     self.stop.set(f"agent {robot} lost")
             elif key == self.keys.alive_plant:
                 log.warning("plant lost at t = %s s", now)
+                self.plant_lost = 1
                 self.stop.set("plant lost")
 
     def _loss_timeline(self) -> list[dict[str, Any]]:

@@ -161,7 +161,7 @@ def test_fixed_lag_reception_at_half_a_second_flags_both_paper_faults_everywhere
     assert summary.false_alarms == [] and summary.link_alarms == []
     assert all(fault.detected_by_all for fault in summary.faults), [f.detected_by for f in summary.faults]
     ages = [link.age_s for agent in summary.agents.values() for link in agent.links.values()]
-    assert all(a.p50 == pytest.approx(0.5) and a.max == pytest.approx(0.5) for a in ages)
+    assert all(a.p50 == pytest.approx(0.5, rel=2e-3) and a.max == pytest.approx(0.5) for a in ages)
 
 
 @pytest.mark.parametrize("lags", [0, 3, 12])

@@ -40,7 +40,7 @@ def test_fixed_rate_keeps_deadlines_and_counts_ticks_that_start_a_whole_period_l
     clock = FakeTime()
     rate = FixedRate(start=100.0, period=0.1, stop=clock, clock=clock)  # type: ignore[arg-type]
     assert [rate.next_tick() for _ in range(3)] == [0, 1, 2]
-    assert rate.missed == 0 and max(rate.lateness) < 1e-9
+    assert rate.missed == 0 and rate.lateness.largest < 1e-9
     clock.late = 0.35  # the process stalls: the next tick starts 3.5 periods after its deadline
     assert rate.next_tick() == 6
     assert rate.missed == 3 and rate.skips == [(6, 3)]

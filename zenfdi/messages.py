@@ -193,9 +193,11 @@ class AgentTelemetry:
     residual: np.ndarray
     threshold: np.ndarray
     x_hat: np.ndarray
+    late_ticks: int = 0  # ticks the agent has stepped late so far (after missing their deadline)
 
     def fields(self) -> dict[str, Any]:
         return {
+            "late": self.late_ticks,
             "rows": len(self.time),
             "time": self.time,
             "residual": self.residual,
@@ -212,6 +214,7 @@ class AgentTelemetry:
             residual=body.array("residual", (rows, count)),
             threshold=body.array("threshold", (rows, count)),
             x_hat=body.array("x_hat", (rows, count, 2)),
+            late_ticks=body.integer("late", low=0),
         )
 
 

@@ -24,7 +24,7 @@ from zenfdi.injection import Injectable, apply_change
 from zenfdi.keys import Keys
 from zenfdi.messages import Expect, FaultChange, LinkChange, ScenarioAnswer, Start, Stop, decode
 from zenfdi.scenario import Scenario, scenario_from_yaml
-from zenfdi.stats import DropCounter, LoopTiming, percentiles
+from zenfdi.stats import DropCounter, LoopTiming, Quantiles
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ class FixedRate:
     clock: Callable[[], float] = time.time
     tick: int = -1
     missed: int = 0  # ticks skipped because they started a whole period late
-    lateness: list[float] = field(default_factory=list)  # s between a deadline and its tick's start
+    lateness: Quantiles = field(default_factory=Quantiles)  # s between a deadline and its tick's start
     skips: list[tuple[int, int]] = field(default_factory=list)  # (tick run, ticks skipped before it)
 
     def next_tick(self) -> int | None:
@@ -83,36 +83,34 @@ class FixedRate:
             self.missed += behind
             target += behind
             self.skips.append((target, behind))
-        self.lateness.append(now - (self.start + target * self.period))
+        self.lateness.add(now - (self.start + target * self.period))
         self.tick = target
         return target
 
 
-def fixed_rate_loop(
-    rate: FixedRate, last: int, step: Callable[[int], None], between: Callable[[], None]
-) -> list[float]:
+def fixed_rate_loop(rate: FixedRate, last: int, step: Callable[[int], None], between: Callable[[], None]) -> Quantiles:
     """The shell loop: wait for the next deadline, ``step(tick)``, then ``between()`` (control
-    messages, stop checks), until tick ``last`` or the stop flag. Returns each step's CPU time in s."""
-    cpu: list[float] = []
+    messages, stop checks), until tick ``last`` or the stop flag. Returns the steps' CPU times in s."""
+    cpu = Quantiles()
     while not rate.stop:
         tick = rate.next_tick()
         if tick is None or tick >= last:
             break
         begin = time.thread_time()
         step(tick)
-        cpu.append(time.thread_time() - begin)
+        cpu.add(time.thread_time() - begin)
         between()
     return cpu
 
 
-def loop_timing(rate: FixedRate, cpu: list[float], stop: StopFlag) -> LoopTiming:
+def loop_timing(rate: FixedRate, cpu: Quantiles, stop: StopFlag) -> LoopTiming:
     """The figures of a finished fixed-rate loop, for the final statistics."""
     return LoopTiming(
         scheduled=rate.tick + 1,
         missed=rate.missed,
         skips=[list(skip) for skip in rate.skips[:50]],
-        lateness_s=percentiles(rate.lateness),
-        cpu_per_step_s=percentiles(cpu),
+        lateness_s=rate.lateness.summary(),
+        cpu_per_step_s=cpu.summary(),
         cpu_process_s=time.process_time(),
         stopped_by=stop.reason or "end of run",
     )

@@ -7,10 +7,11 @@ for an int, no NaN), so a forged or truncated statistics message is dropped, nev
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
-import numpy as np
+from ddsketch import DDSketch
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -27,13 +28,32 @@ class Percentiles(Record):
     max: float | None = None
 
 
-def percentiles(values: list[float] | np.ndarray, scale: float = 1.0) -> Percentiles:
-    """Count, median, 99th percentile and maximum of ``values`` times ``scale`` (None when empty)."""
-    array = np.asarray(values, dtype=float)
-    if array.size == 0:
-        return Percentiles(count=0)
-    p50, p99 = np.percentile(array, [50, 99]) * scale
-    return Percentiles(count=int(array.size), p50=float(p50), p99=float(p99), max=float(array.max() * scale))
+class Quantiles:
+    """A stream of values kept in constant memory: exact count and maximum, median and 99th percentile
+    within 0.1 % (a DDSketch), whatever the length of the run."""
+
+    RELATIVE_ACCURACY = 0.001
+
+    def __init__(self) -> None:
+        self._sketch = DDSketch(relative_accuracy=self.RELATIVE_ACCURACY)
+        self.count = 0
+        self.largest = -math.inf
+
+    def add(self, value: float) -> None:
+        self._sketch.add(value)
+        self.count += 1
+        self.largest = max(self.largest, value)
+
+    def summary(self) -> Percentiles:
+        if not self.count:
+            return Percentiles(count=0)
+        p50, p99 = self._sketch.get_quantile_value(0.5), self._sketch.get_quantile_value(0.99)
+        return Percentiles(
+            count=self.count,
+            p50=float(min(p50, self.largest)) if p50 is not None else None,
+            p99=float(min(p99, self.largest)) if p99 is not None else None,
+            max=float(self.largest),
+        )
 
 
 class Drops(Record):
