@@ -4,7 +4,8 @@ Every grid point and seed is validated before the first run starts. Each run goe
 ``DIR/runs/<point>/seed-<s>`` through a temporary folder renamed when the run has finished, so a
 killed campaign loses nothing finished and a rerun skips what is done. Then ``DIR/campaign.csv``
 (one row per run and fault) and ``DIR/report.md`` with ``DIR/figures/*.png``
-(:mod:`zenfdi.orchestrator.analysis.report`).
+(:mod:`zenfdi.orchestrator.analysis.report`). The runs go to a local pool of subprocesses
+(:class:`RunPool`) or, with a scheduler address, to a Dask cluster (:mod:`zenfdi.orchestrator.cluster`).
 """
 
 from __future__ import annotations
@@ -102,6 +103,18 @@ def run_dir(out: Path, run: Run) -> Path:
     return out / "runs" / run.name / f"seed-{run.seed}"
 
 
+def temporary_run_dir(out: Path, run: Run) -> Path:
+    """Where a run is written until it is complete, then renamed to :func:`run_dir`."""
+    return out / "runs" / run.name / f".tmp-seed-{run.seed}"
+
+
+def interruption(runs: list[Run], out: Path) -> CampaignInterrupted:
+    done = sum((run_dir(out, r) / "summary.json").exists() for r in runs)
+    return CampaignInterrupted(
+        f"interrupted: {done} of {len(runs)} runs are finished and kept; rerun the same command to resume"
+    )
+
+
 class RunPool:
     """Runs in subprocesses, ``jobs`` at a time; Ctrl-C interrupts the ones in flight."""
 
@@ -116,7 +129,7 @@ class RunPool:
         if self.interrupted.is_set():
             return None
         final = run_dir(self.out, run)
-        temporary = final.parent / f".tmp-seed-{run.seed}"
+        temporary = temporary_run_dir(self.out, run)
         shutil.rmtree(temporary, ignore_errors=True)
         temporary.mkdir(parents=True)
         source = temporary / "input.yaml"
@@ -153,8 +166,16 @@ class RunPool:
 
 
 def run_campaign(
-    path: Path, out: Path, runner: str | None = None, jobs: int = 1, progress: bool = True
+    path: Path,
+    out: Path,
+    runner: str | None = None,
+    jobs: int = 1,
+    progress: bool = True,
+    scheduler: str | None = None,
+    traces: bool = True,
 ) -> CampaignResult:
+    """The campaign at ``path`` into ``out``: ``jobs`` local runs at once, or on the Dask ``scheduler``
+    (``tcp://HOST:PORT``), there without the traces unless ``traces``."""
     from zenfdi.orchestrator.analysis.report import report, table_rows, write_csv
 
     spec, runs = load_campaign(path)
@@ -162,7 +183,14 @@ def run_campaign(
     out.mkdir(parents=True, exist_ok=True)
     (out / "campaign.yaml").write_text(yaml.safe_dump({**spec.model_dump(), "runner": runner}, sort_keys=False))
     todo = [r for r in runs if not (run_dir(out, r) / "summary.json").exists()]
-    failures = _run_all(spec, runs, todo, RunPool(runner, out), jobs, progress) if todo else []
+    if not todo:
+        failures = []
+    elif scheduler:
+        from zenfdi.orchestrator.cluster import run_on_cluster
+
+        failures = run_on_cluster(scheduler, spec, runs, todo, runner, out, traces=traces, progress=progress)
+    else:
+        failures = _run_all(spec, runs, todo, RunPool(runner, out), jobs, progress)
     folders = [run_dir(out, r) for r in runs]
     rows = table_rows(runs, folders)
     write_csv(rows, out / "campaign.csv")
@@ -192,10 +220,7 @@ def _run_all(
         pool.interrupt()
         executor.shutdown(wait=True)
         bar.close()
-        done = sum((run_dir(pool.out, r) / "summary.json").exists() for r in runs)
-        raise CampaignInterrupted(
-            f"interrupted: {done} of {len(runs)} runs are finished and kept; rerun the same command to resume"
-        ) from None
+        raise interruption(runs, pool.out) from None
     executor.shutdown(wait=True)
     bar.close()
     return failures

@@ -52,8 +52,12 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
 def cmd_campaign(args: argparse.Namespace) -> int:
     from zenfdi.orchestrator.campaign import CampaignInterrupted, load_campaign, run_campaign
 
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         raise RunError(f"--jobs: expected at least 1 but found {args.jobs}")
+    if args.scheduler and args.jobs is not None:
+        raise RunError("--jobs: expected no --jobs with --scheduler (the workers' resources set how many run at once)")
+    if not args.scheduler and not args.traces:
+        raise RunError("--no-traces: expected with --scheduler (it keeps the traces on the workers) but found none")
     if args.check:
         spec, runs = load_campaign(Path(args.campaign))
         print(f"campaign {spec.name}: {len(runs)} runs valid")
@@ -62,7 +66,14 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise RunError("--out: expected the campaign folder but found none")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops a campaign like Ctrl-C
     try:
-        result = run_campaign(Path(args.campaign), Path(args.out), runner=args.runner, jobs=args.jobs)
+        result = run_campaign(
+            Path(args.campaign),
+            Path(args.out),
+            runner=args.runner,
+            jobs=args.jobs or 1,
+            scheduler=args.scheduler,
+            traces=args.traces,
+        )
     except CampaignInterrupted as exc:
         print(f"zenfdi campaign: {exc}", file=sys.stderr)
         return 130
@@ -97,6 +108,15 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.add_argument("campaign", help="campaign YAML file")
     p.add_argument("--out", help="campaign folder (rerun to resume); required unless --check")
     p.add_argument("--runner", choices=("emulator", "lockstep"), help="override the campaign's runner")
-    p.add_argument("--jobs", type=int, default=1, help="runs at once")
+    p.add_argument("--jobs", type=int, help="local runs at once (default 1)")
+    p.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler's workers instead of locally"
+    )
+    p.add_argument(
+        "--no-traces",
+        dest="traces",
+        action="store_false",
+        help="with --scheduler: bring back only summary and alarms (the report's margin sweep needs traces)",
+    )
     p.add_argument("--check", action="store_true", help="validate every run and exit")
     p.set_defaults(func=cmd_campaign, prefix="")
