@@ -2,7 +2,7 @@
 
 - the shared modules (``zenfdi.*`` but the CLI) import no role package;
 - agents and plant never import each other, the orchestrator or the CLI; the orchestrator not the CLI;
-- only ``zenfdi.bus.zenoh_bus`` imports ``zenoh``;
+- only ``zenfdi.bus.zenoh_bus`` imports ``zenoh``; only the Dask campaign modules import ``distributed``;
 - nothing imports a private name (``_x``) from another package.
 
 ``__main__`` modules are entry points (``python -m zenfdi.agents``) and may import the CLI.
@@ -96,3 +96,17 @@ def test_imports_follow_the_layers(module):
 def test_only_the_zenoh_bus_imports_zenoh():
     importers = {m for m, path in ALL.items() for imported, _ in imports(path) if imported.split(".")[0] == "zenoh"}
     assert importers == {"zenfdi.bus.zenoh_bus"}
+
+
+def test_only_the_cluster_modules_import_dask():
+    importers = {
+        m
+        for m, path in ALL.items()
+        for imported, _ in imports(path)
+        if imported.split(".")[0] in ("dask", "distributed")
+    }
+    assert importers == {
+        "zenfdi.orchestrator.cluster",
+        "zenfdi.orchestrator.worker_task",
+        "zenfdi.orchestrator.loopback",
+    }
