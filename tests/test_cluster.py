@@ -109,6 +109,25 @@ def test_a_lockstep_campaign_on_the_cluster_gives_the_local_results(cluster, loc
     assert "4 runs (0 run now)" in capsys.readouterr().out
 
 
+def test_a_run_that_fails_on_a_worker_is_tried_twice_then_listed_with_its_error(cluster, tmp_path, capsys):
+    calibrated_at_50_hz_run_at_25 = {
+        "duration": 6.0,
+        "thresholds.mode": "calibrated",
+        "thresholds.calibration": "paper-simulation.calibration.json",
+        "agents.rate": 25.0,
+    }
+    campaign = write_campaign(tmp_path, "mismatched", runner="lockstep", set=calibrated_at_50_hz_run_at_25)
+    out = tmp_path / "out"
+    assert main(["campaign", campaign, "--out", str(out), "--scheduler", cluster.address]) == 1
+    captured = capsys.readouterr()
+    assert "1 runs (1 run now), 1 failed" in captured.out
+    failed = [line for line in (captured.out + captured.err).splitlines() if line.startswith("failed: ")]
+    assert len(failed) == 1 and "exit 2" in failed[0] and "(after 2 attempts)" in failed[0], failed
+    assert "was made for agent_rate=50.0 but the scenario has 25.0" in failed[0]
+    assert captured.err.count("running it once more") == 1
+    assert not list((out / "runs").glob("*/seed-*"))
+
+
 def test_an_emulator_campaign_on_the_cluster_detects_the_paper_faults(cluster, tmp_path, capsys):
     campaign = write_campaign(
         tmp_path,
