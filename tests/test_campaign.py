@@ -39,7 +39,7 @@ def test_campaign_runs_resumes_and_reports(tmp_path, capsys):
         ("0.1", "2"),
     }
     delayed = next(r for r in rows if r["network.default.delay"] == "0.1" and r["fault_robot"] == "3")
-    assert abs(float(delayed["measured_delay_p50_s"]) - 0.1) < 1e-6
+    assert abs(float(delayed["measured_delay_p50_s"]) - 0.1) < 2e-4  # a quantile sketch: within 0.1 %
     report = (out / "report.md").read_text()
     assert "Threshold margin against false alarms" in report and (out / "figures" / "margin-sweep.png").exists()
     # resumable: nothing to do again; a lost (or half-written) run is the only one run again

@@ -76,6 +76,8 @@ def margin_sweep(scenarios: Sequence[Scenario], folders: Sequence[Path], margins
         if not (folder / "summary.json").exists():
             continue
         traces = load_traces(folder, scenario.robots.count)
+        if not traces:  # a run kept without traces (campaign --no-traces) has nothing to replay
+            continue
         for margin in margins:
             scored = score(scenario.faults, replay(scenario, traces, margin), scenario.robots.count, scenario.duration)
             total = totals[margin]
