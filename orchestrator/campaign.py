@@ -26,6 +26,7 @@ import yaml
 from pydantic import Field, ValidationError
 
 from zenfdi.errors import ScenarioError, ZenfdiError
+from zenfdi.orchestrator.preflight import preflight
 from zenfdi.scenario import Scenario, Strict, read_yaml, scenario_from_dict, set_dotted
 from zenfdi.validation import describe_validation_error
 
@@ -69,8 +70,11 @@ class CampaignResult:
     rows: int  # in campaign.csv
 
 
-def load_campaign(path: Path) -> tuple[CampaignSpec, list[Run]]:
-    """Read the campaign and build (and validate) every run before anything runs."""
+def load_campaign(path: Path, runner: str | None = None) -> tuple[CampaignSpec, list[Run]]:
+    """Read the campaign and build (and validate) every run before anything runs, for ``runner``
+    (default: the campaign's own), with the checks of a real start (:func:`preflight`)."""
+    if runner not in (None, "emulator", "lockstep"):
+        raise ScenarioError(f"runner: expected emulator or lockstep but found {runner!r}")
     data = read_yaml(path)
     try:
         spec = CampaignSpec.model_validate(data)
@@ -96,7 +100,8 @@ def load_campaign(path: Path) -> tuple[CampaignSpec, list[Run]]:
         for seed in spec.seeds:
             try:
                 scenario = scenario_from_dict(set_dotted(data_point, "seed", seed), base_dir=base_path.parent)
-            except ScenarioError as exc:
+                preflight(scenario, "emulator" if (runner or spec.runner) == "emulator" else "lockstep")
+            except ZenfdiError as exc:
                 where = ", ".join(f"{k}={v!r}" for k, v in params.items()) or "the base scenario"
                 raise ScenarioError(f"sweep ({where}): {exc}") from None
             runs.append(Run(point=point, params=params, seed=seed, scenario=scenario))
@@ -183,7 +188,7 @@ def run_campaign(
     (``tcp://HOST:PORT``), there without the traces unless ``traces``."""
     from zenfdi.orchestrator.analysis.report import report, table_rows, write_csv
 
-    spec, runs = load_campaign(path)
+    spec, runs = load_campaign(path, runner)
     runner = runner or spec.runner
     out.mkdir(parents=True, exist_ok=True)
     (out / "campaign.yaml").write_text(yaml.safe_dump({**spec.model_dump(), "runner": runner}, sort_keys=False))

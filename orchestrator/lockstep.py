@@ -12,12 +12,13 @@ import logging
 from collections.abc import Callable
 from pathlib import Path
 
-from zenfdi.agents.age import AgeBound, admit
+from zenfdi.agents.age import AgeBound
 from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.node import AgentNode
 from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
+from zenfdi.orchestrator.preflight import preflight
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import Summary
 from zenfdi.plant.node import PlantNode, plant_rng
@@ -57,7 +58,7 @@ def simulate(
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
     count = scenario.robots.count
-    age = admit(scenario, "lockstep")
+    age = preflight(scenario, "lockstep")
     warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(count), age)
     recorder = Recorder(bus, scenario, keys, out)

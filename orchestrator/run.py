@@ -13,16 +13,16 @@ import resource
 import secrets
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from zenfdi import messages as msg
-from zenfdi.agents.age import admit
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id, robot_of, run_id_from
 from zenfdi.orchestrator.children import Launcher
 from zenfdi.orchestrator.inject import InjectionDesk
 from zenfdi.orchestrator.lockstep import warn_at_start
+from zenfdi.orchestrator.preflight import preflight
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import CpuSeconds, LostAgent, Summary, Timing
 from zenfdi.orchestrator.status import StatusLine, status_text
@@ -54,11 +54,13 @@ class Orchestrator:
         wait: float = 30.0,
         figures: bool = True,
         where: str = "",
+        status_stream: TextIO | None = None,
     ) -> None:
         self.scenario, self.out, self.bus, self.launcher = scenario, Path(out), bus, launcher
         self.run_id, self.keys = check_run_id(run_id), Keys(run_id)
         self.stop, self.wait, self.figures, self.where = stop, wait, figures, where
-        self.age = admit(scenario, "emulator")  # an explicit max_age the analysis cannot prove is refused here
+        self.status_stream = status_stream  # the live status line's terminal (default stderr)
+        self.age = preflight(scenario, "emulator")  # refused here what the agents would refuse at their start
         self.lost: list[LostAgent] = []
         self.plant_lost = 0
         self.rejoined: list[LostAgent] = []
@@ -162,7 +164,7 @@ class Orchestrator:
         checkpoint the traces."""
         end_wall = start_wall + self.scenario.duration
         next_checkpoint = start_wall + CHECKPOINT_EVERY
-        status = StatusLine()
+        status = StatusLine(self.status_stream)
         expected = self.scenario.robots.count + 1
         try:
             while time.time() < end_wall + 0.2 and not self.stop:

@@ -3,6 +3,7 @@ start, stop, loss of an agent, injection and scoring — without Zenoh or child 
 
 from __future__ import annotations
 
+import io
 import threading
 import time
 
@@ -15,6 +16,7 @@ from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.results import read_summary
 from zenfdi.orchestrator.run import Orchestrator
+from zenfdi.orchestrator.status import StatusLine, status_text
 from zenfdi.shell import StopFlag
 
 # a small box (small initial error bound, so thresholds settle within a second) and a big fault
@@ -116,3 +118,25 @@ def _kill_after_first_second(launcher: ThreadLauncher, subscription, name: str) 
 def _stop_after_first_second(stop: StopFlag, subscription) -> None:
     _first_telemetry_after(subscription, 1.0)
     stop.set("SIGINT")
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_the_status_line_shows_run_time_flagged_robots_and_processes_on_a_terminal_only(tmp_path):
+    terminal = Terminal()
+    orchestrator, _, _ = orchestrate(tmp_path, faults=BIG_FAULT)
+    orchestrator.status_stream = terminal
+    orchestrator.run()
+    lines = [line for line in terminal.getvalue().split("\r\x1b[2K") if line]
+    assert lines and all("/3.0 s" in line and "alive 6/6" in line for line in lines), lines
+    assert any("flagged: 3 by" in line for line in lines), lines  # the fault from t = 1 s is seen live
+    assert lines[0].split("|")[1].strip() == "flagged: none"
+
+    quiet = io.StringIO()  # not a terminal: campaigns and scripts see nothing
+    status = StatusLine(quiet)
+    status.show(status_text(1.0, 3.0, {3: 5}, 0, 0, 6, 6), now=1.0)
+    status.close()
+    assert quiet.getvalue() == ""

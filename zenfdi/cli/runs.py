@@ -56,9 +56,19 @@ def print_table(summary: Summary) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from zenfdi.orchestrator.folders import ResultsFolder
     from zenfdi.orchestrator.lockstep import simulate
+    from zenfdi.orchestrator.preflight import preflight
 
     scenario = scenario_of(args)
-    with ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)]) as work:
+    age = preflight(scenario, "lockstep")
+    folder = ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)])
+    if args.check:
+        print(
+            json.dumps(
+                {"scenario": scenario.name, "ticks": scenario.ticks, "max_age": age.max_age, "proven": age.proven}
+            )
+        )
+        return 0
+    with folder as work:
         summary = simulate(scenario, work, figures=not args.no_figures)
     print_table(summary)
     print(f"results in {args.out}")
@@ -66,10 +76,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from zenfdi.agents.age import admit
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
     from zenfdi.orchestrator.children import NoLauncher, ProcessLauncher
     from zenfdi.orchestrator.folders import ResultsFolder
+    from zenfdi.orchestrator.preflight import preflight
     from zenfdi.orchestrator.run import Orchestrator, default_run_id
 
     check_endpoint_args(args)
@@ -79,7 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not listen and not connect:
         listen = [loopback_endpoint()]
     mode = "client" if connect else "router"  # with only a listen endpoint we are the router
-    age = admit(scenario, "emulator")  # refused here, as it would be at a real start
+    age = preflight(scenario, "emulator")  # refused here, as it would be at a real start
     folder = ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)])
     if args.check:
         print(
@@ -194,6 +204,9 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.add_argument("--out", required=True, help="results folder (new or empty; see --force)")
     p.add_argument("--force", action="store_true", help="replace a non-empty --out once the new results are complete")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument(
+        "--check", action="store_true", help="validate the scenario and --out, print what would run, and exit"
+    )
     p.set_defaults(func=cmd_simulate, prefix="")
 
     p = sub.add_parser("run", help="the emulator: one process per robot over Zenoh (the main job)", parents=[parent])

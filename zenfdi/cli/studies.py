@@ -75,7 +75,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if not args.scheduler and not args.traces:
         raise RunError("--no-traces: expected with --scheduler (it keeps the traces on the workers) but found none")
     if args.check:
-        spec, runs = load_campaign(Path(args.campaign))
+        spec, runs = load_campaign(Path(args.campaign), args.runner)
         print(f"campaign {spec.name}: {len(runs)} runs valid")
         return 0
     if not args.out:
