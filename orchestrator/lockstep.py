@@ -31,7 +31,7 @@ log = logging.getLogger(__name__)
 def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
     """One line for each thing a user should know before a run: a derived age bound that fell back to
     the instant-communication thresholds, a fault that cannot be observed."""
-    if age.requested == "derived" and not age.proven:
+    if scenario.thresholds.mode == "exact" and age.requested == "derived" and not age.proven:
         log.warning("no proven threshold: %s", age.note)
     for index, fault in enumerate(scenario.faults):
         if fault.start >= scenario.duration:
