@@ -77,7 +77,7 @@ class Orchestrator:
         bus.answer(keys.inject, self.desk.handle)
         token = bus.declare_alive(keys.alive_orchestrator)
         recorder = Recorder(bus, scenario, keys, self.out)
-        watch = bus.watch_alive(f"{keys.root}/@alive/**")
+        watch = bus.watch_alive(keys.alive_any)
         log.info(
             "run %s: %s, %d agents at %g Hz, plant at %g Hz",
             self.run_id,

@@ -122,6 +122,16 @@ class Keys:
     def alive_orchestrator(self) -> str:
         return f"{self.root}/@alive/orchestrator"
 
+    @property
+    def alive_any(self) -> str:
+        """Every liveliness token of the run (the orchestrator watches them all)."""
+        return f"{self.root}/@alive/**"
+
+    @property
+    def everything(self) -> tuple[str, ...]:
+        """Key expressions that together cover every key of the run: ``**`` never matches an ``@`` chunk."""
+        return (f"{self.root}/**", f"{self.root}/@ctl/**", f"{self.root}/@alive/**")
+
 
 def robot_of(key: str) -> int | None:
     """The robot number that ends a key such as ``.../alarm/3``; None when it is not a number."""

@@ -1,8 +1,9 @@
 """The Zenoh bus: the one module that imports ``zenoh``.
 
-Topology everywhere (embedded default, docker-compose, multi-host): one router, every process a
-client of it. Since Zenoh 1.9 a router does not relay between peers, and only clients can be
-policed by the router's access control, so robots are clients.
+Topology everywhere (embedded default, docker-compose): one router, every process a client of it;
+across hosts, one router per host, the others connected to the orchestrator's. Since Zenoh 1.9 a
+router does not relay between peers, and only clients can be policed by the router's access
+control, so robots are clients.
 """
 
 from __future__ import annotations
@@ -12,9 +13,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 
 import zenoh
 
+from zenfdi.access import Login
+from zenfdi.deployment import Tls
 from zenfdi.errors import RunError
 
 
@@ -24,20 +28,32 @@ def zenoh_config(
     connect: list[str] | None = None,
     lease_ms: int | None = 3000,
     namespace: str | None = None,
+    *,
+    base: Path | None = None,
+    users_file: Path | None = None,
+    login: Login | None = None,
+    tls: Tls | None = None,
 ) -> zenoh.Config:
-    """The one place that builds Zenoh configs: multicast scouting off, explicit endpoints.
+    """The one place that builds Zenoh configs: scouting off, explicit endpoints.
 
     ``lease_ms`` set on a process makes a frozen process visible to others after about that long (the
     lease must be set on the process that may freeze, see docs/zenoh.md). A killed process is seen at
     once whatever the lease (its socket closes); 1 s leases expired spuriously with 51 processes on
     2 cores, hence 3 s. Shared memory is off: first used by a message over 3 KB, it stalled every
-    process of a 50-robot run for about 0.9 s.
+    process of a 50-robot run for about 0.9 s. Multicast and gossip scouting are off, so that no
+    process discovers another behind its router's back (where no access control sees their traffic).
+
+    Security (all optional): ``base`` is a router config written by ``zenfdi acl`` (access control,
+    the router's id) to start from, ``users_file`` the usrpwd dictionary a router checks its clients
+    against, ``login`` the user and password this process presents (a client, or a router that
+    connects to another), ``tls`` the CA and this process's certificate.
     """
     if mode not in ("client", "peer", "router"):
         raise RunError(f"zenoh mode: expected client, peer or router but found {mode!r}")
-    conf = zenoh.Config()
+    conf = _load(base) if base is not None else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("scouting/delay", "0")
     conf.insert_json5("transport/shared_memory/enabled", "false")
     if listen:
@@ -48,7 +64,39 @@ def zenoh_config(
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     if namespace:
         conf.insert_json5("namespace", json.dumps(namespace))
+    if users_file is not None:
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users_file)))
+    if login is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(login.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(login.password))
+    if tls is not None:
+        _insert_tls(conf, mode, tls)
     return conf
+
+
+def _load(path: Path) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        raise RunError(
+            f"{path}: expected a Zenoh config (JSON5) but Zenoh said: {str(exc).splitlines()[0][:200]}"
+        ) from None
+
+
+def _insert_tls(conf: zenoh.Config, mode: str, tls: Tls) -> None:
+    """A router listens with its certificate and presents it when it connects; a client with a
+    certificate presents it (``enable_mtls``). Whether a router requires its clients' certificates
+    is in its ``base`` config."""
+    conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(tls.ca)))
+    if tls.cert is None or tls.key is None:
+        return
+    if mode == "router":
+        conf.insert_json5("transport/link/tls/listen_certificate", json.dumps(str(tls.cert)))
+        conf.insert_json5("transport/link/tls/listen_private_key", json.dumps(str(tls.key)))
+    else:
+        conf.insert_json5("transport/link/tls/enable_mtls", "true")
+    conf.insert_json5("transport/link/tls/connect_certificate", json.dumps(str(tls.cert)))
+    conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(str(tls.key)))
 
 
 def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> zenoh.Session:
@@ -59,8 +107,11 @@ def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> 
             return zenoh.open(conf)
         except zenoh.ZError as exc:
             if time.monotonic() >= deadline:
-                first = str(exc).splitlines()[0][:160]
-                raise RunError(f"zenoh: could not open a session {describe}within {wait:.0f} s: {first}") from None
+                first = str(exc).splitlines()[0].split(" at /", 1)[0][:160]
+                hint = "is the router up, and does it know these credentials and certificates?"
+                raise RunError(
+                    f"zenoh: could not open a session {describe}within {wait:.0f} s: {first} ({hint})"
+                ) from None
             time.sleep(0.1)
 
 
