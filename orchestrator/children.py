@@ -4,7 +4,9 @@ processes docker-compose style (:class:`ProcessLauncher`: prefixed output, tidy 
 
 Children are started with ``subprocess`` (never fork after a Zenoh session is open) and, on Linux,
 with a parent-death signal so that they get SIGTERM if the orchestrator dies; they also watch the
-orchestrator's liveliness token, which covers processes on other hosts.
+orchestrator's liveliness token, which covers processes on other hosts. With access control on,
+each child gets its own ``user:password`` in its environment (``ZENFDI_CREDENTIALS``), never on
+its command line, which ``ps`` shows to every user.
 """
 
 from __future__ import annotations
@@ -18,8 +20,12 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
+
+from zenfdi.access import PLANT, Login, robot_user
+from zenfdi.deployment import child_environment
 
 PR_SET_PDEATHSIG = 1
 
@@ -79,10 +85,19 @@ class Child:
 
 
 class ProcessLauncher:
-    """The plant and agents as ``python -m zenfdi plant|agent`` children connecting to ``endpoints``."""
+    """The plant and agents as ``python -m zenfdi plant|agent`` children connecting to ``endpoints``;
+    ``logins``: each child's credentials by user name (none: the router does not ask)."""
 
-    def __init__(self, endpoints: list[str], wait: float, echo: bool = True, extra_args: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        endpoints: list[str],
+        wait: float,
+        echo: bool = True,
+        extra_args: tuple[str, ...] = (),
+        logins: Mapping[str, Login] | None = None,
+    ) -> None:
         self.endpoints, self.wait, self.echo, self.extra_args = endpoints, wait, echo, extra_args
+        self.logins: Mapping[str, Login] = logins or {}
         self.children: list[Child] = []
         self._print_lock = threading.Lock()
         self.width = 0
@@ -91,13 +106,14 @@ class ProcessLauncher:
         base = [sys.executable, "-m", "zenfdi"]
         connect = [arg for endpoint in self.endpoints for arg in ("--connect", endpoint)]
         common = ["--run", run_id, *connect, "--wait", str(self.wait), *self.extra_args]
-        children = [self.spawn("plant", [*base, "plant", *common])]
+        children = [self.spawn("plant", [*base, "plant", *common], self.logins.get(PLANT))]
         for robot in range(1, robots + 1):
-            children.append(self.spawn(f"agent-{robot}", [*base, "agent", "--robot", str(robot), *common]))
+            argv = [*base, "agent", "--robot", str(robot), *common]
+            children.append(self.spawn(f"agent-{robot}", argv, self.logins.get(robot_user(robot))))
         return {child.name: child.pid for child in children}
 
-    def spawn(self, name: str, argv: list[str]) -> Child:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    def spawn(self, name: str, argv: list[str], login: Login | None = None) -> Child:
+        env = {**child_environment(os.environ, login), "PYTHONUNBUFFERED": "1"}
         process = subprocess.Popen(
             argv,
             stdin=subprocess.DEVNULL,

@@ -1,6 +1,11 @@
 """``zenfdi compose``: a docker-compose file for any scenario, with the same topology as the embedded
 default: one router service, the plant, the orchestrator and one service per robot, all clients of
 the router. Every service runs the ``zenfdi`` CLI of the image built by the ``Dockerfile``.
+
+With access control (the default), the router polices its clients with the rules of the folder
+``zenfdi acl`` wrote (mounted read-only into the router only), and every other service gets its own
+credentials file as a compose secret (``/run/secrets/<user>``): no password is in the compose file,
+and no service sees another's.
 """
 
 from __future__ import annotations
@@ -11,17 +16,33 @@ from typing import Any
 
 import yaml
 
+from zenfdi.access import DEFAULT_ROUTER, ORCHESTRATOR, PLANT, robot_user
 from zenfdi.endpoints import DEFAULT_PORT
 from zenfdi.scenario import Scenario
 
 ROUTER = f"tcp/router:{DEFAULT_PORT}"
+ACL_MOUNT = "/etc/zenfdi/acl"  # the access-control folder, inside the router service
+SECRETS = PurePosixPath("/run/secrets")  # where compose mounts a service's secrets
 
 
-def service_commands(scenario: Scenario, scenario_path: str, run_id: str) -> dict[str, list[str]]:
+def service_users(scenario: Scenario) -> dict[str, str]:
+    """The user each client service authenticates as."""
+    out = {"orchestrator": ORCHESTRATOR, "plant": PLANT}
+    out.update({f"agent-{robot}": robot_user(robot) for robot in range(1, scenario.robots.count + 1)})
+    return out
+
+
+def service_commands(scenario: Scenario, scenario_path: str, run_id: str, acl: bool = True) -> dict[str, list[str]]:
     """The ``zenfdi`` argv (without the program name) of every service."""
+    users = service_users(scenario)
+
+    def credentials(service: str) -> list[str]:
+        return ["--credentials", str(SECRETS / users[service])] if acl else []
+
     common = ["--run", run_id, "--connect", ROUTER, "--wait", "120"]
+    router = ["router", "--listen", f"tcp/0.0.0.0:{DEFAULT_PORT}"]
     commands = {
-        "router": ["router", "--listen", f"tcp/0.0.0.0:{DEFAULT_PORT}"],
+        "router": [*router, "--acl", ACL_MOUNT, "--name", DEFAULT_ROUTER] if acl else router,
         "orchestrator": [
             "run",
             scenario_path,
@@ -35,20 +56,23 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str) -> dic
             ROUTER,
             "--wait",
             "120",
+            *credentials("orchestrator"),
         ],
-        "plant": ["plant", *common],
+        "plant": ["plant", *common, *credentials("plant")],
     }
     for robot in range(1, scenario.robots.count + 1):
-        commands[f"agent-{robot}"] = ["agent", "--robot", str(robot), *common]
+        commands[f"agent-{robot}"] = ["agent", "--robot", str(robot), *common, *credentials(f"agent-{robot}")]
     return commands
 
 
 def compose_document(
-    scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest"
+    scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest", acl: str | None = "acl"
 ) -> dict[str, Any]:
+    """``acl``: the folder ``zenfdi acl`` wrote, relative to the compose file (None: no access control)."""
     inside = str(PurePosixPath("/app/configs") / PurePosixPath(scenario_file).name)
+    users = service_users(scenario)
     services: dict[str, dict[str, Any]] = {}
-    for name, argv in service_commands(scenario, inside, run_id).items():
+    for name, argv in service_commands(scenario, inside, run_id, acl is not None).items():
         # every service names the same image and can build it, so `docker compose up --build` never pulls
         service: dict[str, Any] = {
             "image": image,
@@ -59,19 +83,43 @@ def compose_document(
         }
         if name == "router":
             service["ports"] = [f"{DEFAULT_PORT}:{DEFAULT_PORT}"]
+            if acl is not None:
+                service["volumes"] = [f"{host_path(acl)}:{ACL_MOUNT}:ro"]
         else:
             service["depends_on"] = ["router"]
+            if acl is not None:
+                service["secrets"] = [users[name]]
         if name == "orchestrator":
             service["volumes"] = ["./results:/results", "./configs:/app/configs:ro"]
         services[name] = service
-    return {"name": f"zenfdi-{run_id}".lower(), "services": services}
+    document: dict[str, Any] = {"name": f"zenfdi-{run_id}".lower(), "services": services}
+    if acl is not None:
+        folder = host_path(acl)
+        document["secrets"] = {user: {"file": f"{folder}/credentials/{user}"} for user in users.values()}
+    return document
 
 
-def compose_yaml(scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest") -> str:
+def host_path(folder: str) -> str:
+    """A host folder as compose wants it: relative paths start with ``./`` (else it is a volume name)."""
+    path = PurePosixPath(folder)
+    return str(path) if path.is_absolute() else f"./{path}"
+
+
+def compose_yaml(
+    scenario: Scenario, scenario_file: str, run_id: str, image: str = "zenfdi:latest", acl: str | None = "acl"
+) -> str:
+    flags = " --no-acl" if acl is None else "" if acl == "acl" else f" --acl {shlex.quote(acl)}"
     header = (
         f"# docker-compose for scenario {scenario.name!r}: made by\n"
-        f"#   zenfdi compose {shlex.quote(scenario_file)} --run-id {run_id}\n"
+        f"#   zenfdi compose {shlex.quote(scenario_file)} --run-id {run_id}{flags}\n"
         "# One Zenoh router, the plant, the orchestrator and one service per robot, all clients of the router.\n"
-        "#   docker compose up --build        (results land in ./results/<run id>)\n"
     )
-    return header + yaml.safe_dump(compose_document(scenario, scenario_file, run_id, image), sort_keys=False)
+    if acl is not None:
+        header += (
+            f"# The router enforces the access control in {host_path(acl)}, made (with every password, so\n"
+            "# keep it private and out of version control) by\n"
+            f"#   zenfdi acl {shlex.quote(scenario_file)} --run-id {run_id} --out {shlex.quote(acl)}\n"
+        )
+    header += "#   docker compose up --build        (results land in ./results/<run id>)\n"
+    document = compose_document(scenario, scenario_file, run_id, image, acl)
+    return header + yaml.safe_dump(document, sort_keys=False)

@@ -42,13 +42,14 @@ def wait_until(condition, timeout: float, interval: float = 0.02) -> bool:
 
 
 class Zenfdi:
-    """One ``python -m zenfdi ...`` process whose output lines can be waited for."""
+    """One ``python -m zenfdi ...`` process whose output lines can be waited for; ``prefix`` runs it
+    through another command (``ip netns exec NS``, which execs: the PID is still zenfdi's)."""
 
-    def __init__(self, *args: str, registry: list[int] | None = None) -> None:
+    def __init__(self, *args: str, registry: list[int] | None = None, prefix: list[str] | None = None) -> None:
         self.lines: list[str] = []
         self._queue: queue.Queue[str | None] = queue.Queue()
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "zenfdi", *args],
+            [*(prefix or []), sys.executable, "-m", "zenfdi", *args],
             cwd=ROOT,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,

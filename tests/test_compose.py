@@ -14,18 +14,31 @@ from zenfdi.cli import main
 
 def test_compose_file_parses_and_every_service_command_is_accepted(tmp_path, capsys):
     out = tmp_path / "compose.yml"
-    assert main(["compose", str(CONFIGS / "paper-experiment.yaml"), "--output", str(out), "--run-id", "exp"]) == 0
-    services = yaml.safe_load(out.read_text())["services"]
+    scenario = str(CONFIGS / "paper-experiment.yaml")
+    assert main(["acl", scenario, "--run-id", "exp", "--out", str(tmp_path / "acl")]) == 0
+    assert main(["compose", scenario, "--output", str(out), "--run-id", "exp"]) == 0
+    document = yaml.safe_load(out.read_text())
+    services, secrets = document["services"], document["secrets"]
     assert set(services) == {"router", "orchestrator", "plant", "agent-1", "agent-2", "agent-3", "agent-4"}
     capsys.readouterr()
     for name, service in services.items():
-        argv = [a.replace("/app/configs", str(CONFIGS)) for a in service["command"]]
+        # what the mounts put in the container, put back where it is on this machine
+        mounts = {"/app/configs": str(CONFIGS), "/etc/zenfdi/acl": str(tmp_path / "acl")}
+        mounts |= {f"/run/secrets/{s}": str(tmp_path / secrets[s]["file"]) for s in service.get("secrets", [])}
+        argv = list(service["command"])
+        for inside, outside in mounts.items():
+            argv = [arg.replace(inside, outside) for arg in argv]
         assert main([*argv, "--check"]) == 0, name
         checked = json.loads(capsys.readouterr().out)
         if name != "router":
             assert checked["connect"] == ["tcp/router:7447"], name
             assert service["depends_on"] == ["router"]
+            assert len(service["secrets"]) == 1, name  # its own credentials, no one else's
+        if name.startswith("agent-"):
+            assert checked["user"] == f"robot-{name.split('-')[1]}"
     assert services["orchestrator"]["command"][services["orchestrator"]["command"].index("--launch") + 1] == "none"
+    passwords = [line.split(":", 1)[1] for line in (tmp_path / "acl" / "users.txt").read_text().splitlines()]
+    assert not any(password in out.read_text() for password in passwords)
 
 
 def test_shipped_compose_file_is_current(tmp_path):

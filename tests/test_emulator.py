@@ -68,7 +68,8 @@ def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, pr
 
 
 def live_run(tmp_path, processes, *settings: str, run_id: str = "live") -> tuple[Zenfdi, dict[str, int], RunProbe]:
-    """``zenfdi run`` on a known endpoint and run id, its children's PIDs, and a probe of its telemetry."""
+    """``zenfdi run`` on a known endpoint and run id, its children's PIDs, and a probe of its telemetry
+    (without access control: the probe is a client no role of the run allows to read telemetry)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sets = [arg for setting in settings for arg in ("--set", setting)]
     run = Zenfdi(
@@ -81,6 +82,7 @@ def live_run(tmp_path, processes, *settings: str, run_id: str = "live") -> tuple
         run_id,
         "--listen",
         endpoint,
+        "--no-acl",
         *sets,
         registry=processes,
     )
@@ -183,6 +185,7 @@ def test_malformed_bytes_on_every_key_are_dropped_counted_and_harmless(tmp_path,
         "malformed",
         "--listen",
         f"tcp/127.0.0.1:{port}",
+        "--no-acl",  # junk from a client that may publish on every key: what access control is there to stop
         "--set",
         "duration=12",
         "--set",

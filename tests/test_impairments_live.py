@@ -67,6 +67,7 @@ def test_inject_adds_and_ends_a_fault_and_changes_a_link_in_a_live_run(tmp_path,
         "live",
         "--listen",
         endpoint,
+        "--no-acl",  # the probe and the injector are clients without credentials
         "--set",
         "duration=20",
         "--set",

@@ -74,6 +74,17 @@ def add_endpoint_args(p: argparse.ArgumentParser, wait: float = 30.0) -> None:
     p.add_argument("--check", action="store_true", help="validate the arguments, print what would run, and exit")
 
 
+def add_security_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--credentials",
+        metavar="FILE",
+        help="this process's user:password file (from zenfdi acl); default: the ZENFDI_CREDENTIALS variable",
+    )
+    p.add_argument(
+        "--tls", metavar="DIR", help="folder with ca.pem and this process's <user>.pem/.key (tls/ endpoints)"
+    )
+
+
 def check_endpoint_args(args: argparse.Namespace) -> None:
     for endpoint in [*args.connect, *args.listen]:
         check_endpoint(endpoint)

@@ -4,9 +4,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections.abc import Callable
+from pathlib import Path
 
-from zenfdi.cli.common import OneLineParser, Subcommands, add_endpoint_args, check_endpoint_args
+from zenfdi.access import DEFAULT_ROUTER, PLANT, robot_user, router_user
+from zenfdi.cli.common import (
+    OneLineParser,
+    Subcommands,
+    add_endpoint_args,
+    add_security_args,
+    check_endpoint_args,
+)
+from zenfdi.deployment import login_for, read_acl, tls_files
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id
 from zenfdi.shell import StopFlag, install_stop_signals
@@ -16,47 +26,76 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from zenfdi.agents.process import run_agent
 
     return _run_role(
-        args, f"agent {args.robot}", lambda bus, keys, stop: run_agent(bus, args.robot, keys, stop, args.wait)
+        args,
+        f"agent {args.robot}",
+        robot_user(args.robot),
+        lambda bus, keys, stop: run_agent(bus, args.robot, keys, stop, args.wait),
     )
 
 
 def cmd_plant(args: argparse.Namespace) -> int:
     from zenfdi.plant.process import run_plant
 
-    return _run_role(args, "the plant", lambda bus, keys, stop: run_plant(bus, keys, stop, args.wait))
+    return _run_role(args, "the plant", PLANT, lambda bus, keys, stop: run_plant(bus, keys, stop, args.wait))
 
 
-def _run_role(args: argparse.Namespace, who: str, body: Callable[..., object]) -> int:
+def _run_role(args: argparse.Namespace, who: str, user: str, body: Callable[..., object]) -> int:
     check_endpoint_args(args)
     keys = Keys(check_run_id(args.run))
     if getattr(args, "robot", 1) < 1:
         raise RunError(f"--robot: expected a robot number from 1 but found {args.robot}")
     if not args.connect and not args.listen:
         raise RunError("--connect: expected the endpoint of the run's router but found none")
+    login = login_for(user, args.credentials, os.environ)
+    tls = tls_files(args.tls, user)
     if args.check:
-        print(json.dumps({"role": who, "run": args.run, "connect": args.connect, "mode": args.mode}))
+        described = {"role": who, "run": args.run, "connect": args.connect, "mode": args.mode}
+        print(json.dumps({**described, "user": login.user if login else None, "tls": tls is not None}))
         return 0
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 
     stop = StopFlag()
     install_stop_signals(stop)
-    with ZenohBus.open(zenoh_config(args.mode, args.listen, args.connect), args.wait, describe=f"for {who} ") as bus:
+    conf = zenoh_config(args.mode, args.listen, args.connect, login=login, tls=tls)
+    with ZenohBus.open(conf, args.wait, describe=f"for {who} ") as bus:
         body(bus, keys, stop)
     return 0
 
 
 def cmd_router(args: argparse.Namespace) -> int:
+    """A router on its own: with ``--acl DIR`` it polices its clients with router ``--name``'s rules;
+    with ``--connect`` it joins the router there (the hub) as user ``router-<name>``."""
     check_endpoint_args(args)
     listen = args.listen or ["tcp/0.0.0.0:7447"]
+    acl = read_acl(Path(args.acl)) if args.acl else None
+    name = acl.mesh.check_router(args.name or acl.mesh.hub) if acl else (args.name or DEFAULT_ROUTER)
+    if acl and args.connect and name == acl.mesh.hub:
+        raise RunError(f"--name: expected an edge router of the deployment with --connect but found the hub {name!r}")
+    login = None
+    if args.connect:
+        login = login_for(router_user(name), args.credentials, os.environ)
+        if login is None and acl is not None:
+            login = acl.login(router_user(name))
+    tls = tls_files(args.tls, router_user(name))
     if args.check:
-        print(json.dumps({"router": True, "listen": listen}))
+        print(json.dumps({"router": name, "listen": listen, "connect": args.connect, "acl": acl is not None}))
         return 0
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 
     stop = StopFlag()
     install_stop_signals(stop)
-    with ZenohBus.open(zenoh_config("router", listen, args.connect, lease_ms=None), args.wait, "for the router "):
-        print(f"router | listening on {', '.join(listen)}", flush=True)
+    conf = zenoh_config(
+        "router",
+        listen,
+        args.connect,
+        base=acl.router_config(name) if acl else None,
+        users_file=acl.users_file if acl else None,
+        login=login,
+        tls=tls,
+    )
+    with ZenohBus.open(conf, args.wait, "for the router "):
+        policed = f", access control of run {acl.run}" if acl else ""
+        print(f"router | listening on {', '.join(listen)} as router {name}{policed}", flush=True)
         while not stop.wait(1.0):
             pass
     return 0
@@ -73,8 +112,14 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         p.add_argument("--run", required=True, help="run id of the orchestrator to join")
         p.add_argument("--mode", choices=("client", "peer"), default="client")
         add_endpoint_args(p)
+        add_security_args(p)
         p.set_defaults(func=func, prefix="")
 
     p = sub.add_parser("router", help="a Zenoh router (a Python session in router mode)", parents=[parent])
     add_endpoint_args(p)
+    add_security_args(p)
+    p.add_argument("--acl", metavar="DIR", help="access-control folder from zenfdi acl: police the clients")
+    p.add_argument(
+        "--name", help=f"this router's name in the deployment (default: its hub; {DEFAULT_ROUTER} without --acl)"
+    )
     p.set_defaults(func=cmd_router, prefix="router")

@@ -1,31 +1,41 @@
 """Commands that run a scenario: ``simulate`` (lockstep), ``run`` (the emulator), ``inject`` (change a
-live run) and ``compose`` (a docker-compose file for it)."""
+live run), ``compose`` (a docker-compose file for it) and ``acl`` (its access control)."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
+import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import yaml
 
+from zenfdi.access import DEFAULT_ROUTER, INJECT, ORCHESTRATOR, TLS_MODES, Mesh, process_users, router_user
 from zenfdi.cli.common import (
     OneLineParser,
     Subcommands,
     add_endpoint_args,
     add_scenario_args,
+    add_security_args,
     check_endpoint_args,
     format_number,
     scenario_of,
 )
+from zenfdi.deployment import AclFolder, login_for, read_acl, tls_files, write_acl
 from zenfdi.errors import RunError, WireError
 from zenfdi.keys import Keys, check_run_id
+from zenfdi.scenario import Scenario
 from zenfdi.shell import StopFlag, install_stop_signals
 
 if TYPE_CHECKING:
     from zenfdi.orchestrator.results import Summary
+
+log = logging.getLogger(__name__)
 
 
 def print_table(summary: Summary) -> None:
@@ -52,56 +62,109 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """The emulator. As the router (the default), it polices its clients with rules from the graph:
+    fresh credentials for this run unless ``--acl DIR`` gives a deployment's, none with ``--no-acl``.
+    As a client (``--connect``), policing is its router's business; it presents its credentials."""
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
     from zenfdi.orchestrator.children import NoLauncher, ProcessLauncher
     from zenfdi.orchestrator.run import Orchestrator, default_run_id
 
     check_endpoint_args(args)
     scenario = scenario_of(args)
-    run_id = check_run_id(args.run_id) if args.run_id else default_run_id(scenario)
+    if args.no_acl and args.acl:
+        raise RunError("--no-acl: expected either --no-acl or --acl DIR but found both")
+    acl = _given_acl(args, scenario)
+    run_id = check_run_id(args.run_id) if args.run_id else acl.run if acl else default_run_id(scenario)
+    if acl:
+        acl.check_run(run_id)
     listen, connect = list(args.listen), list(args.connect)
     if not listen and not connect:
         listen = [loopback_endpoint()]
     mode = "client" if connect else "router"  # with only a listen endpoint we are the router
+    router = mode == "router"
+    login = None if router else login_for(ORCHESTRATOR, args.credentials, os.environ)
+    if login is None and not router and acl is not None:
+        login = acl.login(ORCHESTRATOR)
+    tls = tls_files(args.tls, router_user(acl.mesh.hub if acl else DEFAULT_ROUTER) if router else ORCHESTRATOR)
     if args.check:
-        print(
-            json.dumps(
-                {
-                    "run_id": run_id,
-                    "mode": mode,
-                    "listen": listen,
-                    "connect": connect,
-                    "launch": args.launch,
-                    "scenario": scenario.name,
-                }
-            )
-        )
+        described = {"run_id": run_id, "mode": mode, "listen": listen, "connect": connect, "launch": args.launch}
+        policed = (router and not args.no_acl) or login is not None
+        print(json.dumps({**described, "scenario": scenario.name, "acl": policed, "user": login and login.user}))
         return 0
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 
-    children = connect or reachable_from_here(listen)
-    launcher = (
-        ProcessLauncher(children, args.wait, extra_args=("--log-level", args.log_level))
-        if args.launch == "all"
-        else NoLauncher()
-    )
-    stop = StopFlag()
-    install_stop_signals(stop)
-    with ZenohBus.open(zenoh_config(mode, listen, connect), args.wait, "for the orchestrator ") as bus:
-        orchestrator = Orchestrator(
-            scenario,
-            Path(args.out),
-            bus,
-            launcher,
-            run_id,
-            stop,
-            wait=args.wait,
-            figures=not args.no_figures,
-            where=f"{mode} on {', '.join(listen or connect)}",
+    with contextlib.ExitStack() as stack:
+        if acl is None and router and not args.no_acl:
+            acl = _private_acl(stack, scenario, run_id)
+        conf = zenoh_config(
+            mode,
+            listen,
+            connect,
+            base=acl.router_config(acl.mesh.hub) if acl and router else None,
+            users_file=acl.users_file if acl and router else None,
+            login=login,
+            tls=tls,
         )
-        summary = orchestrator.run()
+        extra = ("--log-level", args.log_level, *(("--tls", args.tls) if args.tls else ()))
+        logins = {user: acl.login(user) for user in process_users(scenario)} if acl else None
+        launcher = (
+            ProcessLauncher(connect or reachable_from_here(listen), args.wait, extra_args=extra, logins=logins)
+            if args.launch == "all"
+            else NoLauncher()
+        )
+        stop = StopFlag()
+        install_stop_signals(stop)
+        where = f"{mode} on {', '.join(listen or connect)}"
+        if router:
+            where += ", access control from the graph" if acl else ", no access control"
+        with ZenohBus.open(conf, args.wait, "for the orchestrator ") as bus:
+            orchestrator = Orchestrator(
+                scenario,
+                Path(args.out),
+                bus,
+                launcher,
+                run_id,
+                stop,
+                wait=args.wait,
+                figures=not args.no_figures,
+                where=where,
+            )
+            summary = orchestrator.run()
     print_table(summary)
     return 130 if summary.interrupted in ("SIGINT", "SIGTERM") else 0
+
+
+def _private_acl(stack: contextlib.ExitStack, scenario: Scenario, run_id: str) -> AclFolder:
+    """The embedded default's access control: fresh passwords, in a private folder gone with the run."""
+    folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="zenfdi-acl-")))
+    acl = write_acl(folder, scenario, run_id, Mesh())
+    log.info(
+        "access control on (--no-acl turns it off); zenfdi inject needs --credentials %s "
+        "(removed at the end of the run)",
+        acl.credentials(INJECT),
+    )
+    return acl
+
+
+def _given_acl(args: argparse.Namespace, scenario: Scenario) -> AclFolder | None:
+    if not args.acl:
+        return None
+    acl = read_acl(Path(args.acl))
+    if acl.robots != scenario.robots.count:
+        raise RunError(f"--acl: expected a folder made for {scenario.robots.count} robots but found {acl.robots}")
+    return acl
+
+
+def cmd_acl(args: argparse.Namespace) -> int:
+    """Write the access-control folder of a deployment (router configs, dictionary, credentials)."""
+    scenario = scenario_of(args)
+    run_id = check_run_id(args.run_id or scenario.name)
+    acl = write_acl(Path(args.out), scenario, run_id, Mesh(tuple(args.routers), args.tls_mode))
+    routers = ", ".join(str(acl.router_config(name)) for name in acl.mesh.routers)
+    print(f"access control of run {run_id} ({scenario.robots.count} robots) written to {args.out}: routers {routers}")
+    if acl.mesh.edges and acl.mesh.tls == "none":
+        print("note: without TLS the edge routers know the hub by its Zenoh id, which is not authenticated")
+    return 0
 
 
 def cmd_inject(args: argparse.Namespace) -> int:
@@ -128,10 +191,13 @@ def cmd_inject(args: argparse.Namespace) -> int:
         if not isinstance(data, dict):
             raise RunError(f"{args.what}: expected a YAML mapping such as {example} but found {args.value!r}")
         request = msg.InjectRequest(action=args.what, entry=data)
-    with ZenohBus.open(zenoh_config("client", args.listen, args.connect), args.wait, "for inject ") as bus:
+    login = login_for(INJECT, args.credentials, os.environ)
+    conf = zenoh_config("client", args.listen, args.connect, login=login, tls=tls_files(args.tls, INJECT))
+    with ZenohBus.open(conf, args.wait, "for inject ") as bus:
         answer = bus.fetch(keys.inject, timeout=args.wait, payload=msg.encode(request))
     if answer is None:
-        raise RunError(f"no run {args.run!r} answered on {keys.inject} within {args.wait:.0f} s")
+        refused = " (or its router does not let these credentials inject)" if login else ""
+        raise RunError(f"no run {args.run!r} answered on {keys.inject} within {args.wait:.0f} s{refused}")
     try:
         reply = msg.decode(msg.InjectAnswer, answer, msg.Expect.process(0))
     except WireError as exc:
@@ -147,7 +213,14 @@ def cmd_compose(args: argparse.Namespace) -> int:
 
     scenario = scenario_of(args)
     run_id = check_run_id(args.run_id or scenario.name)
-    text = compose_yaml(scenario, args.scenario, run_id, image=args.image)
+    acl = None if args.no_acl else args.acl
+    if acl is not None:
+        folder = Path(acl) if Path(acl).is_absolute() else Path(args.output).parent / acl
+        if (folder / "deployment.json").exists():  # made already: it must be this run's
+            read_acl(folder).check_run(run_id)
+        else:
+            log.info("write %s with: zenfdi acl %s --run-id %s --out %s", folder, args.scenario, run_id, folder)
+    text = compose_yaml(scenario, args.scenario, run_id, image=args.image, acl=acl)
     if args.output == "-":
         sys.stdout.write(text)
     else:
@@ -171,7 +244,12 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         "--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere"
     )
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument(
+        "--acl", metavar="DIR", help="access control from zenfdi acl (default: fresh credentials for this run)"
+    )
+    p.add_argument("--no-acl", action="store_true", help="no access control: any client of the router may do anything")
     add_endpoint_args(p)
+    add_security_args(p)
     p.set_defaults(func=cmd_run, prefix="orchestrator")
 
     p = sub.add_parser("inject", help="add or end a fault, or change a link, in a live run", parents=[parent])
@@ -183,6 +261,7 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         "link: YAML {from: j, to: i, <link settings>}",
     )
     add_endpoint_args(p, wait=5.0)
+    add_security_args(p)
     p.set_defaults(func=cmd_inject, prefix="")
 
     p = sub.add_parser("compose", help="write a docker-compose file for a scenario", parents=[parent])
@@ -190,4 +269,29 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.add_argument("--output", default="docker-compose.yml", help="file to write, or - for stdout")
     p.add_argument("--run-id", help="run id (default: the scenario name)")
     p.add_argument("--image", default="zenfdi:latest")
+    p.add_argument("--acl", default="acl", metavar="DIR", help="the zenfdi acl folder, relative to the compose file")
+    p.add_argument("--no-acl", action="store_true", help="a router without access control")
     p.set_defaults(func=cmd_compose, prefix="")
+
+    p = sub.add_parser(
+        "acl", help="write the access control of a deployment (router configs, credentials)", parents=[parent]
+    )
+    add_scenario_args(p)
+    p.add_argument("--out", required=True, help="folder to write (made private: it holds every password)")
+    p.add_argument("--run-id", help="run id the rules are for (default: the scenario name)")
+    p.add_argument(
+        "--routers",
+        nargs="+",
+        default=[DEFAULT_ROUTER],
+        metavar="NAME",
+        help="router names, the hub (orchestrator side) first; the others connect to it",
+    )
+    p.add_argument(
+        "--tls",
+        dest="tls_mode",
+        choices=TLS_MODES,
+        default="none",
+        help="link: router links over TLS (edges know the hub by its certificate); "
+        "mutual: every process also presents a certificate named after its user",
+    )
+    p.set_defaults(func=cmd_acl, prefix="")
