@@ -8,6 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from zenfdi.agents.process import run_agent
+from zenfdi.bus import Bus
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
 from zenfdi.orchestrator.children import Exited
@@ -29,20 +30,30 @@ class ThreadLauncher:
     """A :class:`zenfdi.orchestrator.children.Launcher` whose processes are threads on ``bus``.
 
     ``skip`` names roles not to start (a process that never shows up); ``kill(name)`` ends one as if
-    it died (its liveliness token goes away).
+    it died (its liveliness token goes away); ``bus_for(name)``, if given, is the bus role ``name``
+    uses (a view of ``bus``).
     """
 
-    def __init__(self, bus: MemoryBus, wait: float = 10.0, skip: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        bus: MemoryBus,
+        wait: float = 10.0,
+        skip: tuple[str, ...] = (),
+        bus_for: Callable[[str], Bus] | None = None,
+    ) -> None:
         self.bus, self.wait, self.skip = bus, wait, skip
+        self.bus_for = bus_for or (lambda _name: bus)
         self.roles: dict[str, Role] = {}
 
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
         keys = Keys(run_id)
+        bus_for = self.bus_for
         bodies: dict[str, Callable[[StopFlag], object]] = {
-            "plant": lambda stop: run_plant(self.bus, keys, stop, self.wait)
+            "plant": lambda stop: run_plant(bus_for("plant"), keys, stop, self.wait)
         }
         for robot in range(1, robots + 1):
-            bodies[f"agent-{robot}"] = lambda stop, robot=robot: run_agent(self.bus, robot, keys, stop, self.wait)
+            name = f"agent-{robot}"
+            bodies[name] = lambda stop, robot=robot, name=name: run_agent(bus_for(name), robot, keys, stop, self.wait)
         for name, body in bodies.items():
             if name in self.skip:
                 continue
