@@ -237,6 +237,11 @@ def test_the_acl_folder_is_private_fresh_and_loads_in_zenoh(tmp_path):
         zenoh.Config.from_file(str(first.router_config(name)))  # Zenoh's own parser accepts what we write
     with pytest.raises(RunError, match="expected the credentials of robot-2 but found those of robot-1"):
         read_login(first.credentials(robot_user(1)), robot_user(2))
+    with pytest.raises(RunError, match="uses mutual TLS"):
+        first.check_tls(None)  # a router of a mutual deployment without its certificate would deny everyone
+    assert {p.name for p in write_acl(first.path, scenario, "r1", Mesh()).path.glob("credentials/*")} == names - {
+        router_user("b")
+    }  # made again for one router: the other router's credentials are gone
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
     with pytest.raises(RunError, match="expected an empty folder"):

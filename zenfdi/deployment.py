@@ -80,6 +80,11 @@ class AclFolder:
     def login(self, user: str) -> Login:
         return read_login(self.credentials(user), user)
 
+    def check_tls(self, tls: str | None) -> None:
+        """A deployment with mutual TLS needs its routers' certificates."""
+        if self.mesh.tls == "mutual" and tls is None:
+            raise RunError(f"--tls: expected the certificates folder ({self.path} uses mutual TLS) but found none")
+
     def check_run(self, run: str) -> None:
         if run != self.run:
             raise RunError(f"run id: expected {self.run!r} (the run {self.path} was made for) but found {run!r}")
@@ -92,6 +97,8 @@ def write_acl(folder: Path, scenario: Scenario, run: str, mesh: Mesh) -> AclFold
         raise RunError(f"--out: expected an empty folder or one made by zenfdi acl but found other files in {folder}")
     if mesh.edges and mesh.tls == "none" and mesh.hub_zid is None:
         mesh = Mesh(mesh.routers, mesh.tls, new_zid())
+    for stale in (*folder.glob("credentials/*"), *folder.glob("routers/*.json5")):  # of an earlier zenfdi acl
+        stale.unlink()
     folder.mkdir(parents=True, exist_ok=True)
     folder.chmod(0o700)
     logins = new_logins(users(scenario, mesh))

@@ -9,6 +9,7 @@ control, so robots are clients.
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections import deque
@@ -100,7 +101,13 @@ def _insert_tls(conf: zenoh.Config, mode: str, tls: Tls) -> None:
 
 
 def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> zenoh.Session:
-    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once)."""
+    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once).
+
+    Zenoh's own logs stay off unless ``RUST_LOG`` asks for them (they go to stdout); e.g.
+    ``RUST_LOG=warn,zenoh::net::routing::interceptor=trace`` on a router shows every message its
+    access control denies, which it otherwise drops without a word."""
+    if "RUST_LOG" in os.environ:
+        zenoh.init_log_from_env_or("error")
     deadline = time.monotonic() + wait
     while True:
         try:

@@ -69,6 +69,8 @@ def cmd_router(args: argparse.Namespace) -> int:
     listen = args.listen or ["tcp/0.0.0.0:7447"]
     acl = read_acl(Path(args.acl)) if args.acl else None
     name = acl.mesh.check_router(args.name or acl.mesh.hub) if acl else (args.name or DEFAULT_ROUTER)
+    if acl:
+        acl.check_tls(args.tls)
     if acl and args.connect and name == acl.mesh.hub:
         raise RunError(f"--name: expected an edge router of the deployment with --connect but found the hub {name!r}")
     login = None

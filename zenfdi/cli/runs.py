@@ -77,6 +77,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     run_id = check_run_id(args.run_id) if args.run_id else acl.run if acl else default_run_id(scenario)
     if acl:
         acl.check_run(run_id)
+        acl.check_tls(args.tls)
     listen, connect = list(args.listen), list(args.connect)
     if not listen and not connect:
         listen = [loopback_endpoint()]
