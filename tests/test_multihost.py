@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -19,9 +21,10 @@ import yaml
 from tests.certs import make_team
 from tests.conftest import scenario_variant
 from tests.netns import Lan, unavailable
-from tests.processes import Zenfdi, pid_alive, wait_until
+from tests.processes import ROOT, Zenfdi, pid_alive, wait_until
 from tests.test_acl_live import SCENARIO, SHORT, assert_detects_like_lockstep
 from zenfdi.access import ORCHESTRATOR, PLANT, robot_user
+from zenfdi.keys import Keys
 from zenfdi.scenario import scenario_to_yaml
 
 pytestmark = [pytest.mark.integration, pytest.mark.skipif(bool(reason := unavailable()), reason=reason)]
@@ -85,6 +88,20 @@ def test_two_hosts_over_mutual_tls_detect_as_one_host(tmp_path, processes):
     make_team(tmp_path / "certs", users, {"router-a": ("router-a", "host-a"), "router-b": ("router-b", "host-b")})
     with Lan(["host-a", "host-b"], {"host-a": ["router-a"], "host-b": ["router-b"]}) as lan:
         orchestrator, a_side, router_b, b_side = two_hosts(lan, tmp_path, processes, "tls", "two-hosts", *SHORT)
+        orchestrator.expect(r"t = 0 at ", 90)
+        # robot 3's credentials and certificate on B: robot 2's y (its in-neighbour, on A) comes across
+        # the link; robot 1's does not, whatever it subscribes to: B polices its own clients
+        keys = Keys("two-hosts")
+        spy = subprocess.run(
+            [
+                *lan.exec("host-b"), sys.executable, "-m", "tests.spy", f"tls/localhost:{PORT}", str(tmp_path / "acl"),
+                robot_user(3), "3", "--tls", str(tmp_path / "certs"),
+                "--expr", keys.y(2), "--expr", keys.y(1), "--expr", f"{keys.root}/**", "--expr", keys.alarms,
+            ],
+            cwd=ROOT, capture_output=True, text=True, timeout=60, check=True,
+        )  # fmt: skip
+        heard = json.loads(spy.stdout.splitlines()[-1])
+        assert heard.pop(keys.y(2)) > 50 and set(heard.values()) == {0}, spy.stdout
         assert orchestrator.wait(timeout=150) == 0, "\n".join(orchestrator.lines[-30:])
         for process in a_side + b_side:
             assert process.wait(timeout=15) == 0, process.lines[-5:]

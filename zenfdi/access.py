@@ -192,11 +192,13 @@ def dictionary(logins: dict[str, Login]) -> str:
     return "".join(f"{login.line()}\n" for login in logins.values())
 
 
-def _rule(rule_id: str, messages: tuple[str, ...], flow: str, key_exprs: tuple[str, ...] | list[str]) -> dict[str, Any]:
+def _rule(
+    rule_id: str, messages: tuple[str, ...], flows: tuple[str, ...], key_exprs: tuple[str, ...] | list[str]
+) -> dict[str, Any]:
     return {
         "id": rule_id,
         "messages": list(messages),
-        "flows": [flow],
+        "flows": list(flows),
         "permission": "allow",
         "key_exprs": sorted(set(key_exprs)),
     }
@@ -218,7 +220,7 @@ def process_rules(user: str, grants: Grants, others: list[Grants]) -> list[dict[
         ("watch", ("declare_liveliness_subscriber", "liveliness_query"), "ingress", grants.watches),
         ("see-tokens", ("liveliness_token",), "egress", grants.watches),
     ]
-    return [_rule(f"{user}:{name}", messages, flow, exprs) for name, messages, flow, exprs in table if exprs]
+    return [_rule(f"{user}:{name}", messages, (flow,), exprs) for name, messages, flow, exprs in table if exprs]
 
 
 def router_access(scenario: Scenario, keys: Keys, mesh: Mesh, router: str) -> dict[str, Any]:
@@ -238,9 +240,7 @@ def router_access(scenario: Scenario, keys: Keys, mesh: Mesh, router: str) -> di
         policies.append({"id": user, "rules": [r["id"] for r in own], "subjects": [user]})
     links = _link_subjects(mesh, router)
     if links:
-        rules.append(
-            {**_rule("router-link", LINK_MESSAGES, "ingress", keys.everything), "flows": ["ingress", "egress"]}
-        )
+        rules.append(_rule("router-link", LINK_MESSAGES, ("ingress", "egress"), keys.everything))
         subjects += links
         policies.append({"id": "router-link", "rules": ["router-link"], "subjects": [s["id"] for s in links]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
