@@ -18,6 +18,7 @@ import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
 from tests.processes import RunProbe, Zenfdi, free_port, pid_alive, wait_until
+from zenfdi.cli.runs import ENDED_EARLY
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep import simulate
 from zenfdi.orchestrator.results import AlarmRecord
@@ -68,7 +69,8 @@ def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, pr
 
 
 def live_run(tmp_path, processes, *settings: str, run_id: str = "live") -> tuple[Zenfdi, dict[str, int], RunProbe]:
-    """``zenfdi run`` on a known endpoint and run id, its children's PIDs, and a probe of its telemetry."""
+    """``zenfdi run`` on a known endpoint and run id, its children's PIDs, and a probe of its telemetry
+    (without access control: the probe is a client no role of the run allows to read telemetry)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sets = [arg for setting in settings for arg in ("--set", setting)]
     run = Zenfdi(
@@ -81,6 +83,7 @@ def live_run(tmp_path, processes, *settings: str, run_id: str = "live") -> tuple
         run_id,
         "--listen",
         endpoint,
+        "--no-acl",
         *sets,
         registry=processes,
     )
@@ -112,7 +115,7 @@ def test_losing_an_agent_ends_the_run_when_the_scenario_says_so(tmp_path, proces
     with probe:
         probe.wait_run_time(1.0)
     os.kill(pids["agent-2"], signal.SIGKILL)
-    assert run.wait(timeout=30) == 0
+    assert run.wait(timeout=30) == ENDED_EARLY
     summary = summary_of(tmp_path)
     assert summary["interrupted"] == "agent 2 lost"
     assert summary["recorded_until"] < 10.0 and [e["robot"] for e in summary["lost_agents"]] == [2]
@@ -149,9 +152,11 @@ def test_children_exit_by_themselves_when_the_orchestrator_dies(tmp_path, proces
     run.signal(signal.SIGKILL)
     assert wait_until(lambda: not any(pid_alive(p) for p in pids.values()), 5.0)
     run.wait(timeout=10)
-    # what was recorded so far is on disk: the resolved scenario, and every alarm, flushed as it came
-    assert load_scenario(tmp_path / "scenario.yaml").duration == 60.0
-    alarms = [AlarmRecord.model_validate_json(line) for line in (tmp_path / "alarms.jsonl").read_text().splitlines()]
+    # what was recorded so far is on disk, in the run's partial folder beside --out (which a killed run
+    # leaves as it was): the resolved scenario, and every alarm, flushed as it came
+    (partial,) = tmp_path.parent.glob(f".{tmp_path.name}.partial-*")
+    assert load_scenario(partial / "scenario.yaml").duration == 60.0
+    alarms = [AlarmRecord.model_validate_json(line) for line in (partial / "alarms.jsonl").read_text().splitlines()]
     assert {(a.target, a.raised) for a in alarms} >= {(3, True)}
 
 
@@ -183,6 +188,7 @@ def test_malformed_bytes_on_every_key_are_dropped_counted_and_harmless(tmp_path,
         "malformed",
         "--listen",
         f"tcp/127.0.0.1:{port}",
+        "--no-acl",  # junk from a client that may publish on every key: what access control is there to stop
         "--set",
         "duration=12",
         "--set",

@@ -170,6 +170,7 @@ def test_forged_messages_on_a_live_run_are_refused_counted_and_harmless(tmp_path
         "forged",
         "--listen",
         endpoint,
+        "--no-acl",  # the forger speaks as a process the run trusts; without credentials ACL stops it at the door
         "--no-figures",
         "--set",
         "duration=6",
