@@ -53,11 +53,6 @@ def parse_endpoint(endpoint: str) -> Endpoint:
     return Endpoint(proto, host, int(port_text), suffix)
 
 
-def check_endpoint(endpoint: str) -> str:
-    parse_endpoint(endpoint)
-    return endpoint
-
-
 def _addresses(where: str, endpoint: Endpoint, kind: socket.SocketKind) -> list[tuple]:
     try:
         return socket.getaddrinfo(endpoint.host, endpoint.port, type=kind)

@@ -9,6 +9,7 @@ control, so robots are clients.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import threading
 import time
@@ -21,6 +22,8 @@ import zenoh
 from zenfdi.access import Login
 from zenfdi.deployment import Tls
 from zenfdi.errors import RunError
+
+log = logging.getLogger(__name__)
 
 
 def zenoh_config(
@@ -100,8 +103,20 @@ def _insert_tls(conf: zenoh.Config, mode: str, tls: Tls) -> None:
     conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(str(tls.key)))
 
 
-def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> zenoh.Session:
-    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once).
+PERMANENT_OPEN_ERRORS = (  # what zenoh.open reports for a failure no retry can mend
+    "Can not create a new TCP listener",
+    "Can not create a new UDP listener",
+    "failed to lookup address",
+    "Address already in use",
+)
+
+
+def open_session(
+    conf: zenoh.Config, wait: float = 10.0, describe: str = "", stopped: Callable[[], bool] | None = None
+) -> zenoh.Session:
+    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once),
+    but not when the failure is permanent (a listen port in use, a host that does not resolve), and
+    not after ``stopped()`` turns true (Ctrl-C while waiting for the router: ``KeyboardInterrupt``).
 
     Zenoh's own logs stay off unless ``RUST_LOG`` asks for them (they go to stdout); e.g.
     ``RUST_LOG=warn,zenoh::net::routing::interceptor=trace`` on a router shows every message its
@@ -109,17 +124,27 @@ def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> 
     if "RUST_LOG" in os.environ:
         zenoh.init_log_from_env_or("error")
     deadline = time.monotonic() + wait
+    waited = False
     while True:
         try:
             return zenoh.open(conf)
         except zenoh.ZError as exc:
+            text = str(exc)
+            first = text.splitlines()[0].split(" at /", 1)[0][:160]
+            if any(marker in text for marker in PERMANENT_OPEN_ERRORS):
+                raise RunError(f"zenoh: could not open a session {describe}: {first}") from None
+            if not waited:
+                log.info("zenoh: no session %syet (%s); trying again for up to %.0f s", describe, first, wait)
+                waited = True
             if time.monotonic() >= deadline:
-                first = str(exc).splitlines()[0].split(" at /", 1)[0][:160]
                 hint = "is the router up, and does it know these credentials and certificates?"
                 raise RunError(
                     f"zenoh: could not open a session {describe}within {wait:.0f} s: {first} ({hint})"
                 ) from None
-            time.sleep(0.1)
+            for _ in range(10):  # 0.1 s, in steps short enough for Ctrl-C to be felt at once
+                if stopped is not None and stopped():
+                    raise KeyboardInterrupt
+                time.sleep(0.01)
 
 
 class ZenohSubscription:
@@ -170,8 +195,10 @@ class ZenohBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     @classmethod
-    def open(cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> ZenohBus:
-        return cls(open_session(conf, wait, describe))
+    def open(
+        cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "", stopped: Callable[[], bool] | None = None
+    ) -> ZenohBus:
+        return cls(open_session(conf, wait, describe, stopped))
 
     def advertise(self, key: str, must_arrive: bool = False) -> None:
         if key not in self._publishers:

@@ -8,7 +8,7 @@ from typing import Any, NoReturn, TypeAlias
 
 import yaml
 
-from zenfdi.endpoints import check_endpoint
+from zenfdi.endpoints import check_connect, resolve_listen
 from zenfdi.errors import RunError, ZenfdiError
 from zenfdi.logs import LEVELS
 from zenfdi.scenario import Scenario, load_scenario, parse_yaml
@@ -86,8 +86,10 @@ def add_security_args(p: argparse.ArgumentParser) -> None:
 
 
 def check_endpoint_args(args: argparse.Namespace) -> None:
-    for endpoint in [*args.connect, *args.listen]:
-        check_endpoint(endpoint)
+    """Endpoints that can never work fail here at once (a host that does not resolve, a listen port
+    in use); a listen port 0 becomes the free port picked, which the command then prints and uses."""
+    args.connect = [check_connect(endpoint) for endpoint in args.connect]
+    args.listen = [resolve_listen(endpoint) for endpoint in args.listen]
     if args.wait <= 0:
         raise RunError(f"--wait: expected a positive number of seconds but found {args.wait}")
 

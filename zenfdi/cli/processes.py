@@ -57,7 +57,7 @@ def _run_role(args: argparse.Namespace, who: str, user: str, body: Callable[...,
     stop = StopFlag()
     install_stop_signals(stop)
     conf = zenoh_config(args.mode, args.listen, args.connect, login=login, tls=tls)
-    with ZenohBus.open(conf, args.wait, describe=f"for {who} ") as bus:
+    with ZenohBus.open(conf, args.wait, describe=f"for {who} ", stopped=stop.__bool__) as bus:
         body(bus, keys, stop)
     return 0
 
@@ -95,7 +95,7 @@ def cmd_router(args: argparse.Namespace) -> int:
         login=login,
         tls=tls,
     )
-    with ZenohBus.open(conf, args.wait, "for the router "):
+    with ZenohBus.open(conf, args.wait, "for the router ", stopped=stop.__bool__):
         policed = f", access control of run {acl.run}" if acl else ""
         print(f"router | listening on {', '.join(listen)} as router {name}{policed}", flush=True)
         while not stop.wait(1.0):

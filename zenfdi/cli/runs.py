@@ -149,7 +149,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if router:
             where += ", access control from the graph" if acl else ", no access control"
         work = stack.enter_context(folder)
-        with ZenohBus.open(conf, args.wait, "for the orchestrator ") as bus:
+        with ZenohBus.open(conf, args.wait, "for the orchestrator ", stopped=stop.__bool__) as bus:
             orchestrator = Orchestrator(
                 scenario,
                 work,
