@@ -143,7 +143,7 @@ def open_session(
                 ) from None
             for _ in range(10):  # 0.1 s, in steps short enough for Ctrl-C to be felt at once
                 if stopped is not None and stopped():
-                    raise KeyboardInterrupt
+                    raise KeyboardInterrupt from None
                 time.sleep(0.01)
 
 
