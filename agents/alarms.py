@@ -12,32 +12,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_NONE = np.zeros(0, dtype=np.intp)
-
 
 @dataclass(frozen=True)
 class AlarmState:
-    active: np.ndarray  # (N,) bool, alarm of this observer on each robot
-    quiet_for: np.ndarray  # (N,) s the residual has been at or below the threshold while active
+    """Arrays (..., N): any leading batch axes (observers, margins), the robot k last."""
+
+    active: np.ndarray  # bool, alarm of the observer on each robot
+    quiet_for: np.ndarray  # s the residual has been at or below the threshold while active
 
 
-def initial_alarm_state(count: int) -> AlarmState:
-    return AlarmState(active=np.zeros(count, bool), quiet_for=np.zeros(count))
+def initial_alarm_state(shape: int | tuple[int, ...]) -> AlarmState:
+    """No alarm up: ``shape`` is N, or (batch..., N)."""
+    return AlarmState(active=np.zeros(shape, bool), quiet_for=np.zeros(shape))
 
 
 def decide_alarms(
     state: AlarmState, residuals: np.ndarray, thresholds: np.ndarray, dt: float, clear_hold: float
 ) -> tuple[AlarmState, np.ndarray, np.ndarray]:
-    """Returns the new state and the 0-based robots whose alarm was raised and cleared at this tick."""
+    """Returns the new state and the masks (..., N) of the alarms raised and cleared at this tick."""
     over = residuals > thresholds
-    if not over.any() and not state.active.any():  # the common case: nothing to decide
-        return state, _NONE, _NONE
+    if not over.any() and not state.active.any():  # the common case: nothing to decide (over is all False)
+        return state, over, over
     quiet_for = np.where(state.active & ~over, state.quiet_for + dt, 0.0)
     cleared = state.active & ~over & (quiet_for >= clear_hold - 1e-12)
     raised = over & ~state.active
     active = (state.active | raised) & ~cleared
-    return (
-        AlarmState(active=active, quiet_for=np.where(active, quiet_for, 0.0)),
-        np.flatnonzero(raised),
-        np.flatnonzero(cleared),
-    )
+    return AlarmState(active=active, quiet_for=np.where(active, quiet_for, 0.0)), raised, cleared

@@ -1,6 +1,8 @@
 """One agent tick as a pure function: state, inputs, dt, frozen parameters in; new state and outputs out.
 
-No clock, no bus, no RNG: the process shell and the lockstep runner both call :func:`agent_step`.
+Written once over a batch of observers (every array has a leading observer axis): an agent process
+calls :func:`agent_step` with a batch of one, the lockstep runner with the whole team. No clock, no
+bus, no RNG.
 """
 
 from __future__ import annotations
@@ -25,18 +27,21 @@ from zenfdi.scenario import Scenario
 
 @dataclass(frozen=True)
 class AgentParams:
-    index: int  # 0-based robot of this observer
+    """The frozen parameters of a batch of B observers (one in an agent process, all in the lockstep runner)."""
+
+    index: np.ndarray  # (B,) 0-based robot of each observer
     count: int
     k_o: float
     k_c: float
     clear_hold: float  # s
     reference: TaskReference
-    thresholds: np.ndarray  # (T, N) m: mu_ik on the tick grid of this observer
+    thresholds: np.ndarray  # (T, B, N) m: mu_ik on the tick grid; the last row holds for every later tick
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, index: int, thresholds: np.ndarray) -> AgentParams:
+    def from_scenario(cls, scenario: Scenario, observers: Sequence[int], thresholds: np.ndarray) -> AgentParams:
+        """``observers`` the 0-based robots of the batch, ``thresholds`` (T, B, N) m their rows."""
         return cls(
-            index=index,
+            index=np.asarray(observers, dtype=np.intp),
             count=scenario.robots.count,
             k_o=scenario.agents.k_o,
             k_c=scenario.agents.k_c,
@@ -54,46 +59,53 @@ class AgentState:
 
 @dataclass(frozen=True)
 class AgentOutputs:
-    y: np.ndarray  # (N, 2) m: Y_i after the step, to publish
-    command: np.ndarray  # (2,) m/s: u_i = Gamma_i u_hat_i (8), to send to the plant
-    x_hat: np.ndarray  # (N, 2) m: estimate used at this tick
-    u_hat: np.ndarray  # (N, 2) m/s: estimated collective input (14)
-    residual: np.ndarray  # (N, 2) m: r_i (20)
-    residuals: np.ndarray  # (N,) m: ||Gamma_k r_i||
-    thresholds: np.ndarray  # (N,) m: mu_ik(t)
-    raised: np.ndarray  # 0-based robots flagged at this tick
-    cleared: np.ndarray  # 0-based robots cleared at this tick
+    """What a tick of B observers gives; every array has the batch axis first."""
+
+    y: np.ndarray  # (B, N, 2) m: Y_i after the step, to publish
+    command: np.ndarray  # (B, 2) m/s: u_i = Gamma_i u_hat_i (8), to send to the plant
+    x_hat: np.ndarray  # (B, N, 2) m: estimate used at this tick
+    u_hat: np.ndarray  # (B, N, 2) m/s: estimated collective input (14)
+    residual: np.ndarray  # (B, N, 2) m: r_i (20)
+    residuals: np.ndarray  # (B, N) m: ||Gamma_k r_i||
+    thresholds: np.ndarray  # (B, N) m: mu_ik(t)
+    raised: np.ndarray  # (B, N) bool: alarms raised at this tick
+    cleared: np.ndarray  # (B, N) bool: alarms cleared at this tick
 
 
 def initial_agent_state(params: AgentParams, own_y: np.ndarray) -> AgentState:
-    return AgentState(observer=initial_observer_state(own_y, params.count), alarms=initial_alarm_state(params.count))
+    """``own_y`` (B, 2) m: each observer's first measured y."""
+    return AgentState(
+        observer=initial_observer_state(own_y, params.count), alarms=initial_alarm_state((len(own_y), params.count))
+    )
 
 
 def agent_step(
     state: AgentState,
     params: AgentParams,
     own_y: np.ndarray,
-    neighbour_y: Sequence[np.ndarray],
+    neighbours: np.ndarray,
+    heard: np.ndarray,
     tick: int,
     t: float,
     dt: float,
 ) -> tuple[AgentState, AgentOutputs]:
-    """Control (14), residual (20), decision (30), then observer (7) over ``dt`` s.
+    """Control (14), residual (20), decision (30), then observer (7) over ``dt`` s, for every observer of the batch.
 
-    ``own_y`` (2,) m is the robot's measured y (``x_{i,m} - int u_i``); ``neighbour_y`` the Y_j (N, 2) of
-    the in-neighbours heard from; ``tick`` indexes the threshold table (clamped to its last row).
+    ``own_y`` (B, 2) m is each robot's measured y (``x_{i,m} - int u_i``); ``neighbours`` (B, N, 2) m the
+    sum of the Y_j of the in-neighbours heard from and ``heard`` (B,) how many
+    (:func:`agents.observer.neighbour_sum`); ``tick`` indexes the threshold table (clamped to its last row).
     """
     x_hat = estimate(state.observer)
     sigma_d, sigma_d_dot = params.reference.at(t)
     u_hat = control_law(x_hat, sigma_d, sigma_d_dot, params.k_c)
-    r = residual(state.observer, params.index, own_y, neighbour_y)
+    r = residual(state.observer, params.index, own_y, neighbours, heard)
     norms = residual_norms(r)
     mu = params.thresholds[min(tick, len(params.thresholds) - 1)]
     alarms, raised, cleared = decide_alarms(state.alarms, norms, mu, dt, params.clear_hold)
     observer = observer_step(state.observer, r, u_hat, params.k_o, dt)
     outputs = AgentOutputs(
         y=observer.y,
-        command=u_hat[params.index].copy(),
+        command=u_hat[np.arange(len(params.index)), params.index],
         x_hat=x_hat,
         u_hat=u_hat,
         residual=r,

@@ -1,7 +1,8 @@
 """Centroid + formation tasks and the control law (paper eqs. 11-14).
 
-Arrays: collective positions are (N, 2) in m, one row per robot. A task vector ``sigma`` is packed
-the same way, (N, 2): row 0 the centroid sigma_1, rows 1..N-1 the formation differences sigma_2.
+Arrays: collective positions are (N, 2) in m, one row per robot, with any leading batch axes (a batch of
+observers' estimates). A task vector ``sigma`` is packed the same way, (N, 2): row 0 the centroid
+sigma_1, rows 1..N-1 the formation differences sigma_2.
 """
 
 from __future__ import annotations
@@ -26,22 +27,23 @@ from zenfdi.scenario import (
 
 
 def task_jacobian(x: np.ndarray) -> np.ndarray:
-    """``J x`` (11)-(13): centroid ``(1/N) sum x_i`` and differences ``x_{i+1} - x_i``; (N, 2) -> (N, 2)."""
+    """``J x`` (11)-(13): centroid ``(1/N) sum x_i`` and differences ``x_{i+1} - x_i``; (..., N, 2) -> (..., N, 2)."""
     sigma = np.empty_like(x)
-    sigma[0] = np.add.reduce(x, axis=0) / len(x)
-    np.subtract(x[1:], x[:-1], out=sigma[1:])
+    sigma[..., 0, :] = np.add.reduce(x, axis=-2) / x.shape[-2]
+    np.subtract(x[..., 1:, :], x[..., :-1, :], out=sigma[..., 1:, :])
     return sigma
 
 
 def task_jacobian_inverse(sigma: np.ndarray) -> np.ndarray:
-    """``J^-1 sigma`` in O(N): positions with centroid ``sigma[0]`` and differences ``sigma[1:]``."""
+    """``J^-1 sigma`` in O(N): positions with centroid ``sigma[..., 0, :]`` and differences ``sigma[..., 1:, :]``."""
     chain = np.zeros_like(sigma)
-    np.cumsum(sigma[1:], axis=0, out=chain[1:])
-    return sigma[0] + chain - np.add.reduce(chain, axis=0) / len(chain)
+    np.cumsum(sigma[..., 1:, :], axis=-2, out=chain[..., 1:, :])
+    return sigma[..., :1, :] + chain - np.add.reduce(chain, axis=-2, keepdims=True) / sigma.shape[-2]
 
 
 def control_law(x_hat: np.ndarray, sigma_d: np.ndarray, sigma_d_dot: np.ndarray, k_c: float) -> np.ndarray:
-    """Estimated collective input ``u_hat = J^-1 (sigma_d_dot + k_c (sigma_d - J x_hat))`` (14); (N, 2) m/s."""
+    """Estimated collective input ``u_hat = J^-1 (sigma_d_dot + k_c (sigma_d - J x_hat))`` (14); (..., N, 2) m/s
+    for estimates ``x_hat`` (..., N, 2) m (a batch of observers) and the desired task (N, 2)."""
     return task_jacobian_inverse(sigma_d_dot + k_c * (sigma_d - task_jacobian(x_hat)))
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from zenfdi.agents.age import AgeBound, admit
 from zenfdi.agents.core import AgentParams, agent_step, initial_agent_state
 from zenfdi.agents.discrete import one_tick_maps
+from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.tables import thresholds_for
 from zenfdi.graph import laplacian
 from zenfdi.placement import initial_positions
@@ -50,22 +51,24 @@ def run(
     count, dt = scenario.robots.count, scenario.agent_dt
     age = age or admit(scenario, "lockstep")
     table = thresholds_for(scenario, range(count), age)
-    params = [AgentParams.from_scenario(scenario, i, table.row(i)) for i in range(count)]
+    params = AgentParams.from_scenario(scenario, range(count), table.values)  # every observer, one batch
     neighbours = [scenario.in_neighbours(i + 1) for i in range(count)]
     y = initial_positions(scenario.robots, scenario.seed).copy()
     nu, w = noise(0, y, [])
-    states = [initial_agent_state(params[i], y[i] + nu[i]) for i in range(count)]
-    history = [[s.observer.y] for s in states]  # history[j][m] = Y_j^m
+    state = initial_agent_state(params, y + nu)
+    history = [state.observer.y]  # history[m][j] = Y_j^m
     residual = np.zeros((ticks, count, count))
     threshold = np.zeros_like(residual)
     for n in range(ticks):
-        nu, w = noise(n, y, [s.observer.y for s in states])
-        for i in range(count):
-            heard = [history[j - 1][max(0, n - lag(n, j - 1, i))] for j in neighbours[i]]
-            states[i], out = agent_step(states[i], params[i], y[i] + nu[i], heard, n, n * dt, dt)
-            residual[n, i], threshold[n, i] = out.residuals, out.thresholds
-        for i in range(count):
-            history[i].append(states[i].observer.y)
+        nu, w = noise(n, y, list(state.observer.y))
+        sums = [
+            neighbour_sum([history[max(0, n - lag(n, j - 1, i))][j - 1] for j in neighbours[i]], count)
+            for i in range(count)
+        ]
+        total, heard = np.stack([s for s, _ in sums]), np.array([h for _, h in sums])
+        state, out = agent_step(state, params, y + nu, total, heard, n, n * dt, dt)
+        residual[n], threshold[n] = out.residuals, out.thresholds
+        history.append(state.observer.y)
         y = y + dt * w
         if fault is not None:
             y[fault[0]] += dt * fault[1]

@@ -10,12 +10,7 @@ from tests.conftest import scenario_variant
 from zenfdi.agents import thresholds as th
 from zenfdi.agents.alarms import decide_alarms, initial_alarm_state
 from zenfdi.agents.calibration import load_calibration
-from zenfdi.agents.observer import (
-    ObserverState,
-    initial_observer_state,
-    observer_step,
-    residual,
-)
+from zenfdi.agents.observer import ObserverState, neighbour_sum, observer_step, residual
 from zenfdi.agents.tasks import TaskReference, control_law, task_jacobian, task_jacobian_inverse
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import adjacency, laplacian, named_arcs
@@ -62,13 +57,10 @@ def team_residuals(y: np.ndarray, estimates: np.ndarray, own_noise: np.ndarray) 
     ``y`` (N, 2) is the true y, ``estimates[i]`` observer i's Y_i (N, 2), ``own_noise[i]`` its own
     measurement noise; U_i = 0, so y_m's own block is x_{i,m} = y_i + nu_i."""
     count = len(y)
-    heard = {i: [estimates[j - 1] for j, r in PAPER_ARCS if r == i + 1] for i in range(count)}
-    state = initial_observer_state(np.zeros(2), count)
-    return np.stack(
-        [
-            residual(type(state)(y=estimates[i], u_integral=np.zeros((count, 2))), i, y[i] + own_noise[i], heard[i])
-            for i in range(count)
-        ]
+    sums = [neighbour_sum([estimates[j - 1] for j, r in PAPER_ARCS if r == i + 1], count) for i in range(count)]
+    state = ObserverState(y=estimates, u_integral=np.zeros_like(estimates))  # a batch of every observer
+    return residual(
+        state, np.arange(count), y + own_noise, np.stack([s for s, _ in sums]), np.array([n for _, n in sums])
     )
 
 
@@ -95,12 +87,7 @@ def test_observer_step_makes_the_error_follow_the_euler_recursion_of_eq_7():
     y = rng.normal(size=(count, 2))
     estimates = y[None] - rng.normal(size=(count, count, 2))
     r = team_residuals(y, estimates, np.zeros((count, 2)))
-    stepped = np.stack(
-        [
-            observer_step(ObserverState(estimates[i], np.zeros((count, 2))), r[i], np.zeros((count, 2)), k_o, dt).y
-            for i in range(count)
-        ]
-    )
+    stepped = observer_step(ObserverState(estimates, np.zeros_like(estimates)), r, np.zeros_like(r), k_o, dt).y
     lap = laplacian(adjacency(PAPER_ARCS, count))
     for k in range(count):
         grounded = lap + np.outer(np.eye(count)[k], np.eye(count)[k])
@@ -156,12 +143,12 @@ def test_exact_steady_threshold_has_the_analytic_floor():
 def test_alarm_raises_at_once_and_clears_after_the_hold():
     state = initial_alarm_state(2)
     state, raised, cleared = decide_alarms(state, np.array([2.0, 0.0]), np.ones(2), 0.1, 0.3)
-    assert raised.tolist() == [0] and cleared.tolist() == []
+    assert raised.tolist() == [True, False] and not cleared.any()
     for _ in range(2):
         state, raised, cleared = decide_alarms(state, np.array([0.5, 0.0]), np.ones(2), 0.1, 0.3)
-        assert cleared.tolist() == [] and state.active[0]
+        assert not cleared.any() and state.active[0]
     state, raised, cleared = decide_alarms(state, np.array([0.5, 0.0]), np.ones(2), 0.1, 0.3)
-    assert cleared.tolist() == [0] and not state.active[0]
+    assert cleared.tolist() == [True, False] and not state.active[0]
 
 
 def test_bounded_noise_stays_in_the_disc_and_fills_it():

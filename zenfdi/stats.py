@@ -30,23 +30,39 @@ class Percentiles(Record):
 
 class Quantiles:
     """A stream of values kept in constant memory: exact count and maximum, median and 99th percentile
-    within 0.1 % (a DDSketch), whatever the length of the run."""
+    within 0.1 % (a DDSketch), whatever the length of the run.
+
+    Values are tallied (value -> how many) and handed to the sketch in bulk, as weights: a sketch's
+    bins only add up counts, so this gives the very sketch that adding them one by one would, at a
+    fraction of the cost for the repeated values a run produces (ages on the tick grid, zero delays).
+    """
 
     RELATIVE_ACCURACY = 0.001
+    TALLY = 1024  # distinct values tallied before they go to the sketch
 
     def __init__(self) -> None:
         self._sketch = DDSketch(relative_accuracy=self.RELATIVE_ACCURACY)
+        self._tally: dict[float, int] = {}
         self.count = 0
         self.largest = -math.inf
 
     def add(self, value: float) -> None:
-        self._sketch.add(value)
+        tally = self._tally
+        tally[value] = tally.get(value, 0) + 1
         self.count += 1
         self.largest = max(self.largest, value)
+        if len(tally) >= self.TALLY:
+            self._flush()
+
+    def _flush(self) -> None:
+        for value, times in self._tally.items():
+            self._sketch.add(value, float(times))
+        self._tally.clear()
 
     def summary(self) -> Percentiles:
         if not self.count:
             return Percentiles(count=0)
+        self._flush()
         p50, p99 = self._sketch.get_quantile_value(0.5), self._sketch.get_quantile_value(0.99)
         return Percentiles(
             count=self.count,

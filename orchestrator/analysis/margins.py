@@ -35,28 +35,46 @@ class MarginPoint:
 
 
 def replay(
-    scenario: Scenario, traces: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], margin: float
-) -> list[AlarmRecord]:
-    """The alarm events the observers would have raised with ``margin x`` their thresholds."""
-    events = []
+    scenario: Scenario, traces: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]], margins: Sequence[float]
+) -> list[list[AlarmRecord]]:
+    """For each margin, the alarm events the observers would have raised with ``margin x`` their
+    thresholds (by observer, then time). Every margin (and every observer, when they share one time
+    grid) goes through the decision function at once, as a batch."""
+    times = [t for t, _, _ in traces.values()]
+    same_grid = all(len(t) == len(times[0]) and np.array_equal(t, times[0]) for t in times)
+    groups = [list(traces)] if same_grid else [[i] for i in traces]
+    events: list[list[tuple[int, int, int, int, float, float]]] = [[] for _ in margins]
+    scale = np.asarray(margins, float)[:, None, None]
+    order = {i: position for position, i in enumerate(traces)}
     dt, hold = scenario.agent_dt, scenario.thresholds.clear_hold
-    for i, (times, residual, threshold) in traces.items():
-        state = initial_alarm_state(scenario.robots.count)
-        for t, r, mu in zip(times, residual, margin * threshold, strict=True):
-            state, raised, cleared = decide_alarms(state, r, mu, dt, hold)
-            for targets, up in ((raised, True), (cleared, False)):
-                events += [
-                    AlarmRecord(
-                        t=float(t),
-                        observer=i,
-                        target=int(k) + 1,
-                        raised=up,
-                        residual=float(r[k]),
-                        threshold=float(mu[k]),
-                    )
-                    for k in targets
-                ]
-    return events
+    for group in groups:
+        residual = np.stack([traces[i][1] for i in group], axis=1)  # (T, O, N)
+        threshold = np.stack([traces[i][2] for i in group], axis=1)
+        state = initial_alarm_state((len(margins), *residual.shape[1:]))
+        for n in range(len(residual)):
+            mu = scale * threshold[n]  # (M, O, N)
+            state, raised, cleared = decide_alarms(state, residual[n], mu, dt, hold)
+            for mask, kind in ((raised, 0), (cleared, 1)):
+                if mask.any():
+                    for m, o, k in zip(*np.nonzero(mask), strict=True):
+                        events[m].append(
+                            (order[group[o]], n, kind, int(k), float(residual[n, o, k]), float(mu[m, o, k]))
+                        )
+    observers = list(traces)
+    return [
+        [
+            AlarmRecord(
+                t=float(traces[observers[o]][0][n]),
+                observer=observers[o],
+                target=k + 1,
+                raised=kind == 0,
+                residual=r,
+                threshold=mu,
+            )
+            for o, n, kind, k, r, mu in sorted(found)
+        ]
+        for found in events
+    ]
 
 
 def load_traces(folder: Path, count: int) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -78,8 +96,8 @@ def margin_sweep(scenarios: Sequence[Scenario], folders: Sequence[Path], margins
         traces = load_traces(folder, scenario.robots.count)
         if not traces:  # a run kept without traces (campaign --no-traces) has nothing to replay
             continue
-        for margin in margins:
-            scored = score(scenario.faults, replay(scenario, traces, margin), scenario.robots.count, scenario.duration)
+        for margin, events in zip(margins, replay(scenario, traces, margins), strict=True):
+            scored = score(scenario.faults, events, scenario.robots.count, scenario.duration)
             total = totals[margin]
             total.false_alarms += len(scored.false_alarms)
             total.robot_hours += scenario.robots.count * scenario.duration / 3600
