@@ -34,37 +34,30 @@ class PlantModel:
     offset: float  # m, a unicycle's near-identity point ahead of its axle
 
 
-def active_faults(faults: Sequence[Fault], t: float) -> list[Fault]:
-    """The faults acting at time t."""
-    return [f for f in faults if f.active(t)]
-
-
-def faulty_input(commands: np.ndarray, faults: Sequence[Fault], t: float) -> np.ndarray:
-    """``u + phi`` (1) for the faults active at t; (N, 2) m/s.
+def faulty_input(commands: np.ndarray, faults: Sequence[Fault], times: np.ndarray) -> np.ndarray:
+    """``u + phi`` (1) at each of ``times`` (S,) s, for the held ``commands`` (N, 2) m/s and the faults
+    acting then: (S, N, 2) m/s.
 
     stop: ``phi = -u``; additive: constant; ramp: ``rate (t - start)``; intermittent: additive during
     the on-part of each period; effectiveness: ``phi = (factor - 1) u``. Other kinds act elsewhere.
     """
-    applied = commands.copy()
+    applied = np.repeat(commands[None], len(times), axis=0)
     for fault in faults:
+        acting = np.fromiter((fault.active(float(t)) for t in times), bool, len(times))
+        if not acting.any():
+            continue
         row = fault.robot - 1
         if isinstance(fault, StopFault):
-            applied[row] = 0.0
+            applied[acting, row] = 0.0
         elif isinstance(fault, AdditiveFault):
-            applied[row] += np.asarray(fault.vector)
+            applied[acting, row] += np.asarray(fault.vector)
         elif isinstance(fault, RampFault):
-            applied[row] += np.asarray(fault.rate) * (t - fault.start)
+            applied[acting, row] += np.asarray(fault.rate) * (times[acting] - fault.start)[:, None]
         elif isinstance(fault, IntermittentFault):
-            if (t - fault.start) % fault.period < fault.on:
-                applied[row] += np.asarray(fault.vector)
+            applied[acting & ((times - fault.start) % fault.period < fault.on), row] += np.asarray(fault.vector)
         elif isinstance(fault, EffectivenessFault):
-            applied[row] *= fault.factor
+            applied[acting, row] *= fault.factor
     return applied
-
-
-def single_integrator_step(state: PlantState, velocity: np.ndarray, dt: float) -> PlantState:
-    """``x_dot = u + phi + eta`` (1), exact for a velocity held over dt."""
-    return PlantState(points=state.points + dt * velocity, heading=state.heading)
 
 
 def unicycle_commands(heading: np.ndarray, velocity: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
@@ -100,6 +93,43 @@ def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: fl
     return PlantState(points=points, heading=np.mod(heading + np.pi, 2 * np.pi) - np.pi)
 
 
+@dataclass(frozen=True)
+class Trajectory:
+    """The plant over S steps: the state before the first step and after each, (S + 1, ...)."""
+
+    points: np.ndarray  # (S + 1, N, 2) m
+    heading: np.ndarray  # (S + 1, N) rad
+
+    def state(self, step: int) -> PlantState:
+        return PlantState(points=self.points[step], heading=self.heading[step])
+
+
+def plant_steps(
+    state: PlantState,
+    model: PlantModel,
+    commands: np.ndarray,
+    faults: Sequence[Fault],
+    uncertainty: np.ndarray,
+    times: np.ndarray,
+    dt: float,
+) -> Trajectory:
+    """Integrate every robot over S steps of ``dt`` s starting at ``times`` (S,) s, with the held
+    ``commands`` (N, 2) m/s, the actuator faults acting at each step's start and the model uncertainty
+    draws ``uncertainty`` (S, N, 2) m/s (eta in (1)). A single integrator's ``x_dot = u + phi + eta`` (1)
+    is exact for a velocity held over a step: the steps are added up in order (the very sums of one
+    step after the other). Unicycles are stepped one by one."""
+    applied = faulty_input(commands, faults, times)
+    applied += uncertainty
+    if model.kind == "unicycle":
+        states = [state]
+        for velocity in applied:
+            states.append(unicycle_step(states[-1], velocity, model.offset, dt))
+        return Trajectory(np.stack([s.points for s in states]), np.stack([s.heading for s in states]))
+    moves = np.concatenate([state.points[None], dt * applied])
+    heading = np.repeat(state.heading[None], len(times) + 1, axis=0)
+    return Trajectory(points=np.cumsum(moves, axis=0), heading=heading)
+
+
 def plant_step(
     state: PlantState,
     model: PlantModel,
@@ -109,10 +139,5 @@ def plant_step(
     t: float,
     dt: float,
 ) -> PlantState:
-    """Integrate every robot from ``t`` over ``dt`` s with the held ``commands`` (N, 2) m/s, the
-    actuator faults active at t and the model uncertainty draw ``uncertainty`` (N, 2) m/s (eta in (1))."""
-    applied = faulty_input(commands, active_faults(faults, t), t)
-    applied += uncertainty
-    if model.kind == "unicycle":
-        return unicycle_step(state, applied, model.offset, dt)
-    return single_integrator_step(state, applied, dt)
+    """One step of :func:`plant_steps` from ``t`` over ``dt`` s; ``uncertainty`` (N, 2) m/s."""
+    return plant_steps(state, model, commands, faults, uncertainty[None], np.array([t]), dt).state(1)

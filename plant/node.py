@@ -8,6 +8,7 @@ arriving for ``plant.command_timeout`` s is stopped, and that is published as an
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +18,7 @@ from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys
 from zenfdi.placement import initial_positions
-from zenfdi.plant.dynamics import PlantModel, PlantState, plant_step
+from zenfdi.plant.dynamics import PlantModel, PlantState, plant_steps
 from zenfdi.plant.measurement import measure
 from zenfdi.plant.noise import NoiseSource
 from zenfdi.scenario import (
@@ -44,16 +45,28 @@ def plant_rng(scenario: Scenario) -> np.random.Generator:
 
 @dataclass
 class PlantRows:
-    """Plant steps recorded since the last telemetry batch (state at the start of each step)."""
+    """Plant steps recorded since the last telemetry batch (state at the start of each step), in chunks
+    of consecutive steps."""
 
-    time: list[float] = field(default_factory=list)
-    points: list[np.ndarray] = field(default_factory=list)
-    heading: list[np.ndarray] = field(default_factory=list)
-    command: list[np.ndarray] = field(default_factory=list)
-    faulty: list[np.ndarray] = field(default_factory=list)
+    time: list[np.ndarray] = field(default_factory=list)  # (S,) s
+    points: list[np.ndarray] = field(default_factory=list)  # (S, N, 2) m
+    heading: list[np.ndarray] = field(default_factory=list)  # (S, N) rad
+    command: list[np.ndarray] = field(default_factory=list)  # (S, N, 2) m/s
+    faulty: list[np.ndarray] = field(default_factory=list)  # (S, N)
+    rows: int = 0
+
+    def add(
+        self, time: np.ndarray, points: np.ndarray, heading: np.ndarray, command: np.ndarray, faulty: np.ndarray
+    ) -> None:
+        self.time.append(time)
+        self.points.append(points)
+        self.heading.append(heading)
+        self.command.append(command)
+        self.faulty.append(faulty)
+        self.rows += len(time)
 
     def __len__(self) -> int:
-        return len(self.time)
+        return self.rows
 
 
 class PlantNode:
@@ -91,6 +104,8 @@ class PlantNode:
         self._telemetry = PlantRows()
         self._initial: list[tuple[str, bytes]] | None = None  # the poses of t = 0, as sent
         self._last_handshake = -float("inf")
+        # where telemetry batches go: published on the bus, or handed over as they are (lockstep runner)
+        self.telemetry_sink: Callable[[msg.PlantTelemetry], None] = self._publish_telemetry
 
     def _header(self, t: float, wall: float, seq: int | None = None) -> Header:
         return Header(msg.PROCESS, self.seq if seq is None else seq, t, wall)
@@ -107,15 +122,18 @@ class PlantNode:
             for key, payload in self._initial:
                 self.bus.publish(key, payload)
 
-    def publish_poses(self, t: float, wall: float) -> None:
-        """Noisy measurements ``x_{i,m} = x_i + nu_i`` (4), one message per robot."""
+    def measure_poses(self, t: float, wall: float) -> list[msg.Pose]:
+        """Noisy measurements ``x_{i,m} = x_i + nu_i`` (4) at run time t, one message per robot."""
         noise = self._measurement_noise.draw()
         measured, self._frozen_pose = measure(self.state.points, noise, self.measurement_faults, t, self._frozen_pose)
         self.seq += 1
         header = self._header(t, wall)
+        return [msg.Pose(header, measured[i], self.applied[i].copy()) for i in range(self.count)]
+
+    def publish_poses(self, t: float, wall: float) -> None:
         sent = []
-        for i in range(self.count):
-            payload = msg.encode(msg.Pose(header, measured[i], self.applied[i].copy()))
+        for i, pose in enumerate(self.measure_poses(t, wall)):
+            payload = msg.encode(pose)
             self.bus.publish(self.keys.pose(i + 1), payload)
             sent.append((self.keys.pose(i + 1), payload))
         if self._initial is None:
@@ -129,19 +147,34 @@ class PlantNode:
                 except WireError as exc:
                     self.drops.drop("cmd", str(exc))
                     continue
-                if command.header.seq <= self._command_seq[i - 1]:
-                    continue
-                self._command_seq[i - 1] = command.header.seq
-                self.commands[i - 1] = command.u
-                self._last_command_t[i - 1] = t
-                if self.timed_out[i - 1]:
-                    self.timed_out[i - 1] = False
-                    self._event(t, wall, "command_resumed", i)
+                self.accept_command(i, command.header.seq, command.u, t, wall)
+        self.check_timeouts(t, wall)
+
+    def accept_command(self, robot: int, seq: int, u: np.ndarray, t: float, wall: float) -> None:
+        """Robot ``robot``'s command u (2,) m/s received at run time t: held if newer than the one held."""
+        row = robot - 1
+        if seq <= self._command_seq[row]:
+            return
+        self._command_seq[row] = seq
+        self.commands[row] = u
+        self._last_command_t[row] = t
+        if self.timed_out[row]:
+            self.timed_out[row] = False
+            self._event(t, wall, "command_resumed", robot)
+
+    def check_timeouts(self, t: float, wall: float) -> None:
+        """Stop every robot whose commands stopped ``command_timeout`` s ago (once)."""
         silent = (t - self._last_command_t > self.scenario.plant.command_timeout) & ~self.timed_out
         for row in np.flatnonzero(silent):
             self.timed_out[row] = True
             self.commands[row] = 0.0
             self._event(t, wall, "command_timeout", int(row) + 1)
+
+    def _times_out_within(self, times: np.ndarray) -> int | None:
+        """The first of ``times`` (S,) s at which a held command times out, if any."""
+        due = (times[:, None] - self._last_command_t[None] > self.scenario.plant.command_timeout) & ~self.timed_out
+        hits = np.flatnonzero(due.any(axis=1))
+        return int(hits[0]) if len(hits) else None
 
     def _event(self, t: float, wall: float, what: str, robot: int) -> None:
         self.events.append(PlantEventRecord(t=t, what=what, robot=robot))
@@ -149,35 +182,47 @@ class PlantNode:
         self.bus.publish(self.keys.plant_events, msg.encode(event))
 
     def step(self, step: int, wall: float, dt: float | None = None, publish: bool = True) -> None:
-        """Integrate from t_step over ``dt`` (default one plant period) and publish the new poses.
-
-        ``publish=False`` skips poses that nobody will read (the lockstep runner's intermediate steps:
-        an agent only ever uses the newest pose).
-        """
+        """Receive commands, integrate from t_step over ``dt`` (default one plant period) and publish
+        the new poses (``publish=False``: no poses, nobody would read them)."""
         dt = self.dt if dt is None else dt
-        t = step * self.dt
-        self._receive(t, wall)
-        uncertainty = self._model_uncertainty.draw()  # eta (1)
-        rows = self._telemetry
-        rows.time.append(t)
-        rows.points.append(self.state.points)
-        rows.heading.append(self.state.heading)
-        rows.command.append(self.commands.copy())
-        rows.faulty.append(self._faulty(t))
-        self.state = plant_step(self.state, self.model, self.commands, self.actuator_faults, uncertainty, t, dt)
-        self.applied = self.applied + dt * self.commands
-        self.steps += 1
+        self._receive(step * self.dt, wall)
+        self.advance(step, 1, wall, dt)
         if publish:
-            self.publish_poses(t + dt, wall)
-        if len(rows) >= TELEMETRY_EVERY:
-            self.flush_telemetry(wall)
+            self.publish_poses(step * self.dt + dt, wall)
+        self.flush_telemetry_if_due(wall)
 
-    def _faulty(self, t: float) -> np.ndarray:
-        """(N,) 1 for every robot with an actuator or measurement fault acting at t."""
-        mask = np.zeros(self.count)
+    def advance(self, first: int, steps: int, wall: float, dt: float | None = None) -> None:
+        """Integrate ``steps`` steps of ``dt`` s (default one plant period) from step ``first`` with the
+        commands held, as one batch between the moments a held command times out (checked at every
+        step after the first; the caller has received and checked the first)."""
+        dt = self.dt if dt is None else dt
+        times = (first + np.arange(steps)) * self.dt
+        done = 0
+        while done < steps:
+            later = self._times_out_within(times[done + 1 :]) if done + 1 < steps else None
+            upto = steps if later is None else done + 1 + later
+            self._integrate(times[done:upto], wall, dt)
+            done = upto
+            if done < steps:
+                self.check_timeouts(float(times[done]), wall)
+
+    def _integrate(self, times: np.ndarray, wall: float, dt: float) -> None:
+        uncertainty = self._model_uncertainty.draw_many(len(times))  # eta (1)
+        trajectory = plant_steps(self.state, self.model, self.commands, self.actuator_faults, uncertainty, times, dt)
+        held = np.repeat(self.commands[None], len(times), axis=0)
+        self._telemetry.add(times, trajectory.points[:-1], trajectory.heading[:-1], held, self._faulty(times))
+        self.state = trajectory.state(len(times))
+        moves = np.concatenate([self.applied[None], dt * held])
+        self.applied = np.cumsum(moves, axis=0)[-1]  # the steps added in order, as one after the other
+        self.steps += len(times)
+
+    def _faulty(self, times: np.ndarray) -> np.ndarray:
+        """(S, N) 1 for every robot with an actuator or measurement fault acting at each of ``times``."""
+        mask = np.zeros((len(times), self.count))
         for fault in (*self.actuator_faults, *self.measurement_faults):
-            if fault.active(t):
-                mask[fault.robot - 1] = 1.0
+            for row, t in enumerate(times):
+                if fault.active(float(t)):
+                    mask[row, fault.robot - 1] = 1.0
         return mask
 
     # --- runtime changes -----------------------------------------------------------------------
@@ -201,19 +246,26 @@ class PlantNode:
 
     # --- end -------------------------------------------------------------------------------------
 
+    def flush_telemetry_if_due(self, wall: float) -> None:
+        if len(self._telemetry) >= TELEMETRY_EVERY:
+            self.flush_telemetry(wall)
+
     def flush_telemetry(self, wall: float) -> None:
         rows = self._telemetry
         if not rows:
             return
         self._telemetry = PlantRows()
         batch = msg.PlantTelemetry(
-            self._header(rows.time[-1], wall),
-            time=np.array(rows.time),
-            points=np.stack(rows.points),
-            heading=np.stack(rows.heading),
-            command=np.stack(rows.command),
-            faulty=np.stack(rows.faulty),
+            self._header(float(rows.time[-1][-1]), wall),
+            time=np.concatenate(rows.time),
+            points=np.concatenate(rows.points),
+            heading=np.concatenate(rows.heading),
+            command=np.concatenate(rows.command),
+            faulty=np.concatenate(rows.faulty),
         )
+        self.telemetry_sink(batch)
+
+    def _publish_telemetry(self, batch: msg.PlantTelemetry) -> None:
         self.bus.publish(self.keys.plant_telemetry, msg.encode(batch))
 
     def finish(self, wall: float, loop: LoopTiming | None = None) -> PlantStats:

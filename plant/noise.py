@@ -27,9 +27,19 @@ class NoiseSource:
 
     def draw(self) -> np.ndarray:
         """(N, 2): the next draw."""
-        if self._next == len(self._block):
-            draws = bounded_noise(self.rng, self.bound, NOISE_BLOCK * self.count)
-            self._block = draws.reshape(NOISE_BLOCK, self.count, 2)
-            self._next = 0
-        self._next += 1
-        return self._block[self._next - 1]
+        return self.draw_many(1)[0]
+
+    def draw_many(self, steps: int) -> np.ndarray:
+        """(steps, N, 2): the next ``steps`` draws, as ``steps`` calls of :meth:`draw` would give them
+        (a new block is drawn from the generator at the moment the previous one runs out)."""
+        parts = []
+        while steps:
+            if self._next == len(self._block):
+                draws = bounded_noise(self.rng, self.bound, NOISE_BLOCK * self.count)
+                self._block = draws.reshape(NOISE_BLOCK, self.count, 2)
+                self._next = 0
+            taken = min(steps, len(self._block) - self._next)
+            parts.append(self._block[self._next : self._next + taken])
+            self._next += taken
+            steps -= taken
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)

@@ -54,13 +54,13 @@ def test_a_robot_or_measurement_fault_moves_only_that_robots_residuals(tmp_path,
 def test_actuator_fault_shapes():
     u = np.array([[1.0, 2.0], [0.5, -0.5]])
     ramp = RampFault(robot=1, kind="ramp", rate=(0.1, 0.0), start=10.0)
-    assert np.allclose(faulty_input(u, [ramp], 15.0)[0], [1.5, 2.0])
+    assert np.allclose(faulty_input(u, [ramp], np.array([15.0]))[0, 0], [1.5, 2.0])
+    assert np.allclose(faulty_input(u, [ramp], np.array([9.0]))[0], u)  # not started yet
     blink = IntermittentFault(robot=2, kind="intermittent", vector=(1.0, 0.0), period=2.0, on=0.5, start=0.0)
-    assert np.allclose(faulty_input(u, [blink], 4.25)[1], [1.5, -0.5]) and np.allclose(
-        faulty_input(u, [blink], 4.75)[1], u[1]
-    )
+    on, off = faulty_input(u, [blink], np.array([4.25, 4.75]))[:, 1]
+    assert np.allclose(on, [1.5, -0.5]) and np.allclose(off, u[1])
     weak = EffectivenessFault(robot=1, kind="effectiveness", factor=0.25, start=0.0)
-    assert np.allclose(faulty_input(u, [weak], 1.0), [[0.25, 0.5], [0.5, -0.5]])
+    assert np.allclose(faulty_input(u, [weak], np.array([1.0]))[0], [[0.25, 0.5], [0.5, -0.5]])
 
 
 def test_biased_y_from_one_robot_points_at_the_biased_block_not_at_the_sender(tmp_path, noise_free):
