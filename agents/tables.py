@@ -9,11 +9,54 @@ import numpy as np
 from zenfdi.agents import thresholds as th
 from zenfdi.agents.age import AgeBound
 from zenfdi.agents.calibration import load_calibration
-from zenfdi.agents.discrete import bootstrapped_threshold, lagged_terms, residual_kernels
+from zenfdi.agents.discrete import TERMS_VERSION, Weights, bootstrapped_threshold, lagged_terms, residual_kernels
+from zenfdi.cache import cached
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import laplacian
 from zenfdi.placement import placement_diameter
 from zenfdi.scenario import Scenario
+
+
+def _terms(arrays: dict[str, np.ndarray]) -> th.ExactTerms:
+    return th.ExactTerms(
+        initial=arrays["initial"], eta_integral=arrays["eta_integral"], nu_integral=arrays["nu_integral"]
+    )
+
+
+def _arrays(terms: th.ExactTerms) -> dict[str, np.ndarray]:
+    return {"initial": terms.initial, "eta_integral": terms.eta_integral, "nu_integral": terms.nu_integral}
+
+
+def discrete_terms(
+    adjacency: np.ndarray, k_o: float, dt: float, lags: int, ticks: int, observers: Sequence[int], weights: Weights
+) -> th.ExactTerms:
+    """:func:`discrete.lagged_terms`, through the host's cache (:mod:`zenfdi.cache`)."""
+    inputs = {
+        "algorithm": TERMS_VERSION,
+        "adjacency": adjacency,
+        "k_o": k_o,
+        "dt": dt,
+        "lags": lags,
+        "ticks": ticks,
+        "observers": list(observers),
+        "weights": [weights.initial_error_bound, weights.model_uncertainty, weights.measurement_noise],
+    }
+    compute = lambda: _arrays(lagged_terms(adjacency, k_o, dt, lags, ticks, observers, weights))  # noqa: E731
+    return _terms(cached("lagged-terms", inputs, compute))
+
+
+def continuous_terms(
+    laplacian_matrix: np.ndarray, k_o: float, dt: float, ticks: int, observers: Sequence[int]
+) -> th.ExactTerms:
+    """:func:`thresholds.exact_terms`, through the host's cache."""
+    inputs = {"laplacian": laplacian_matrix, "k_o": k_o, "dt": dt, "ticks": ticks, "observers": list(observers)}
+    compute = lambda: _arrays(th.exact_terms(laplacian_matrix, k_o, dt, ticks, observers))  # noqa: E731
+    return _terms(cached("exact-terms", inputs, compute))
+
+
+def every_tick(values: np.ndarray, ticks: int) -> np.ndarray:
+    """A table (T, ...) whose last row holds for every later tick, written out to ``ticks`` rows."""
+    return values[np.minimum(np.arange(ticks), len(values) - 1)]
 
 
 def initial_error_bound(scenario: Scenario) -> float:
@@ -46,9 +89,9 @@ def threshold_table(
     elif mode == "calibrated":
         if steady is None:
             raise CalibrationError("thresholds.calibration: calibrated mode needs a calibration but none was given")
-        values = th.calibrated_threshold(th.exact_terms(lap, k_o, dt, ticks, observers), observers, steady, y0)
+        values = th.calibrated_threshold(continuous_terms(lap, k_o, dt, ticks, observers), observers, steady, y0)
     elif not age.proven:
-        values = th.exact_threshold(th.exact_terms(lap, k_o, dt, ticks, observers), observers, k_o, nu, eta, y0)
+        values = th.exact_threshold(continuous_terms(lap, k_o, dt, ticks, observers), observers, k_o, nu, eta, y0)
     else:
         values = age_aware_threshold(scenario, observers, age, y0)
     return th.ThresholdTable(mode=mode, values=values, observers=observers)
@@ -63,11 +106,13 @@ def age_aware_threshold(scenario: Scenario, observers: Sequence[int], age: AgeBo
     nu = scenario.plant.measurement_noise + scenario.plant.model_uncertainty * age.pose_age  # the pose's own age
     eta = scenario.plant.model_uncertainty
     ticks = scenario.ticks + 1
+    weights = Weights(initial_error_bound=y0, model_uncertainty=eta, measurement_noise=nu)
     if age.lags == 0 or scenario.agents.reception == "fixed_lag":
-        terms = lagged_terms(adjacency, k_o, dt, age.lags, ticks, observers)
+        terms = discrete_terms(adjacency, k_o, dt, age.lags, ticks, observers, weights)
         return th.exact_threshold(terms, observers, k_o, nu, eta, y0)
     everyone = tuple(range(scenario.robots.count))  # the bootstrap couples every observer
-    synchronous = th.exact_threshold(lagged_terms(adjacency, k_o, dt, 0, ticks, everyone), everyone, k_o, nu, eta, y0)
+    terms = discrete_terms(adjacency, k_o, dt, 0, ticks, everyone, weights)
+    synchronous = every_tick(th.exact_threshold(terms, everyone, k_o, nu, eta, y0), ticks)  # stepped tick by tick
     kernels = residual_kernels(laplacian(adjacency), k_o, dt)
     return bootstrapped_threshold(synchronous, kernels, adjacency, k_o, dt, age.lags)[:, list(observers)]
 

@@ -15,7 +15,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_continuous_lyapunov
 
 PLANAR = 2
 
@@ -29,7 +28,7 @@ def initial_error_bound(count: int, diameter: float, measurement_noise: float) -
 @dataclass(frozen=True)
 class ThresholdTable:
     mode: str
-    values: np.ndarray  # (T, O, N) m, mu_ik at t = m dt
+    values: np.ndarray  # (T, O, N) m, mu_ik at t = m dt; the last row holds for every later tick
     observers: tuple[int, ...]  # 0-based robot of each observer row
 
     def row(self, observer: int) -> np.ndarray:
@@ -50,6 +49,8 @@ def lyapunov_decay(grounded: np.ndarray, k_o: float) -> tuple[float, float]:
 
     H solves ``k_o (L_bar^T H + H L_bar) = 2 I``; kappa = sqrt(lmax/lmin), lambda = 1/lmax.
     """
+    from scipy.linalg import solve_continuous_lyapunov  # only this mode needs scipy: imported when used
+
     h = solve_continuous_lyapunov(grounded.T, (2.0 / k_o) * np.eye(grounded.shape[0]))
     eigenvalues = np.linalg.eigvalsh((h + h.T) / 2)
     return math.sqrt(eigenvalues[-1] / eigenvalues[0]), 1.0 / eigenvalues[-1]
@@ -99,6 +100,8 @@ def exact_terms(
 
     ``substeps`` defaults to what resolves the fastest mode of ``k_o M_k`` (>= 10 points per time constant).
     """
+    from scipy.linalg import expm  # only the continuous-time bound needs scipy: imported when used
+
     count = laplacian.shape[0]
     observers = list(observers)
     grounded = grounded_laplacians(laplacian)

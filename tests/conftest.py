@@ -19,6 +19,16 @@ def scenario_variant(name: str = "paper-simulation", **overrides: Any) -> Scenar
     return scenario_from_dict(data, base_dir=CONFIGS)
 
 
+@pytest.fixture(autouse=True, scope="session")
+def threshold_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tests' own threshold cache (zenfdi.cache), shared by every test and the processes they start."""
+    import os
+
+    folder = tmp_path_factory.mktemp("zenfdi-cache")
+    os.environ["ZENFDI_CACHE_DIR"] = str(folder)
+    return folder
+
+
 @pytest.fixture
 def noise_free() -> dict[str, Any]:
     return {"plant__measurement_noise": 0.0, "plant__model_uncertainty": 0.0}
