@@ -31,7 +31,7 @@ def decide_alarms(
 ) -> tuple[AlarmState, np.ndarray, np.ndarray]:
     """Returns the new state and the masks (..., N) of the alarms raised and cleared at this tick."""
     over = residuals > thresholds
-    if not over.any() and not state.active.any():  # the common case: nothing to decide (over is all False)
+    if not np.count_nonzero(over) and not np.count_nonzero(state.active):  # the common case (over all False)
         return state, over, over
     quiet_for = np.where(state.active & ~over, state.quiet_for + dt, 0.0)
     cleared = state.active & ~over & (quiet_for >= clear_hold - 1e-12)

@@ -30,6 +30,7 @@ class AgentParams:
     """The frozen parameters of a batch of B observers (one in an agent process, all in the lockstep runner)."""
 
     index: np.ndarray  # (B,) 0-based robot of each observer
+    own_block: np.ndarray  # (B, N, 1): 1 on each observer's own robot (Pi_i), 0 elsewhere
     count: int
     k_o: float
     k_c: float
@@ -40,8 +41,10 @@ class AgentParams:
     @classmethod
     def from_scenario(cls, scenario: Scenario, observers: Sequence[int], thresholds: np.ndarray) -> AgentParams:
         """``observers`` the 0-based robots of the batch, ``thresholds`` (T, B, N) m their rows."""
+        index = np.asarray(observers, dtype=np.intp)
         return cls(
-            index=np.asarray(observers, dtype=np.intp),
+            index=index,
+            own_block=np.eye(scenario.robots.count)[index][:, :, None],
             count=scenario.robots.count,
             k_o=scenario.agents.k_o,
             k_c=scenario.agents.k_c,
@@ -96,9 +99,9 @@ def agent_step(
     (:func:`agents.observer.neighbour_sum`); ``tick`` indexes the threshold table (clamped to its last row).
     """
     x_hat = estimate(state.observer)
-    sigma_d, sigma_d_dot = params.reference.at(t)
-    u_hat = control_law(x_hat, sigma_d, sigma_d_dot, params.k_c)
-    r = residual(state.observer, params.index, own_y, neighbours, heard)
+    desired, desired_rate = params.reference.positions_at(t)
+    u_hat = control_law(x_hat, desired, desired_rate, params.k_c)
+    r = residual(state.observer, params.own_block, own_y, neighbours, heard)
     norms = residual_norms(r)
     mu = params.thresholds[min(tick, len(params.thresholds) - 1)]
     alarms, raised, cleared = decide_alarms(state.alarms, norms, mu, dt, params.clear_hold)

@@ -54,6 +54,52 @@ class TelemetryRows:
         return len(self.time)
 
 
+def alarm_changes(
+    header: Header, raised: np.ndarray, cleared: np.ndarray, residuals: np.ndarray, thresholds: np.ndarray
+) -> list[msg.AlarmChange]:
+    """One observer's alarm messages of a tick: ``raised``, ``cleared`` (N,) bool masks, ``residuals``,
+    ``thresholds`` (N,) m; raises first, by target."""
+    changes = []
+    for mask, up in ((raised, True), (cleared, False)):
+        if mask.any():
+            changes += [
+                msg.AlarmChange(
+                    header, target=int(k) + 1, raised=up, residual=float(residuals[k]), threshold=float(thresholds[k])
+                )
+                for k in np.flatnonzero(mask)
+            ]
+    return changes
+
+
+def link_alarm_changes(robot: int, seq: int, events: list[LinkAlarmEvent], wall: float) -> list[msg.LinkAlarmChange]:
+    return [
+        msg.LinkAlarmChange(Header(robot, seq, event.t, wall), event.source, event.raised, event.age)
+        for event in events
+    ]
+
+
+def agent_stats(
+    robot: int,
+    ticks: int,
+    catch_up_ticks: int,
+    published: int,
+    drops: DropCounter,
+    reception: Reception,
+    loop: LoopTiming | None = None,
+) -> AgentStats:
+    """An agent's final statistics (``loop``: the shell's deadline figures, None in lockstep)."""
+    return AgentStats(
+        robot=robot,
+        ticks=ticks,
+        catch_up_ticks=catch_up_ticks,
+        published=published,
+        dropped=drops.summary(),
+        links={str(j): reception.link_stats(j) for j in reception.links},
+        pose_age_s=reception.pose_age.summary(),
+        loop=loop,
+    )
+
+
 class AgentNode:
     def __init__(
         self, bus: Bus, scenario: Scenario, robot: int, thresholds: np.ndarray, keys: Keys, age: AgeBound
@@ -193,9 +239,7 @@ class AgentNode:
         return out
 
     def publish_link_alarms(self, events: list[LinkAlarmEvent]) -> None:
-        for event in events:
-            header = Header(self.robot, self.seq, event.t, self._now + self.start_wall)
-            change = msg.LinkAlarmChange(header, event.source, event.raised, event.age)
+        for change in link_alarm_changes(self.robot, self.seq, events, self._now + self.start_wall):
             self.bus.publish(self.keys.link_alarm(self.robot), msg.encode(change))
 
     def outgoing_y(self, t: float, y: np.ndarray) -> np.ndarray | None:
@@ -216,19 +260,8 @@ class AgentNode:
     def publish_alarms(
         self, header: Header, raised: np.ndarray, cleared: np.ndarray, residuals: np.ndarray, thresholds: np.ndarray
     ) -> None:
-        """Alarm changes of one observer: ``raised``, ``cleared`` (N,) bool, ``residuals``, ``thresholds`` (N,) m."""
-        for mask, up in ((raised, True), (cleared, False)):
-            if not mask.any():
-                continue
-            for k in np.flatnonzero(mask):
-                change = msg.AlarmChange(
-                    header,
-                    target=int(k) + 1,
-                    raised=up,
-                    residual=float(residuals[k]),
-                    threshold=float(thresholds[k]),
-                )
-                self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
+        for change in alarm_changes(header, raised, cleared, residuals, thresholds):
+            self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
 
     def flush_telemetry(self, wall: float) -> None:
         rows = self._telemetry
@@ -264,15 +297,8 @@ class AgentNode:
     # --- end -------------------------------------------------------------------------------------
 
     def stats(self, loop: LoopTiming | None = None) -> AgentStats:
-        return AgentStats(
-            robot=self.robot,
-            ticks=self.ticks,
-            catch_up_ticks=self.catch_up_ticks,
-            published=self.published_y,
-            dropped=self.drops.summary(),
-            links={str(j): self.reception.link_stats(j) for j in self.links},
-            pose_age_s=self.reception.pose_age.summary(),
-            loop=loop,
+        return agent_stats(
+            self.robot, self.ticks, self.catch_up_ticks, self.published_y, self.drops, self.reception, loop
         )
 
     def finish(self, wall: float, loop: LoopTiming | None = None) -> AgentStats:

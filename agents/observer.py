@@ -45,17 +45,15 @@ def neighbour_sum(heard: Iterable[np.ndarray], count: int) -> tuple[np.ndarray, 
 
 
 def residual(
-    state: ObserverState, index: np.ndarray, own_y: np.ndarray, neighbours: np.ndarray, heard: np.ndarray
+    state: ObserverState, own_block: np.ndarray, own_y: np.ndarray, neighbours: np.ndarray, heard: np.ndarray
 ) -> np.ndarray:
     """Residual vector (20): ``r_i = sum_j (Y_j - Y_i) + Pi_i (y_m - Y_i)``, (B, N, 2) m.
 
-    ``index`` (B,) is each observer's 0-based robot, ``own_y`` (B, 2) m the own block of y_m,
-    ``neighbours`` (B, N, 2) m the sum of the Y_j heard (:func:`neighbour_sum`) and ``heard`` (B,) how many.
+    ``own_block`` (B, N, 1) is Pi_i (1 on each observer's own robot), ``own_y`` (B, 2) m the own block
+    of y_m, ``neighbours`` (B, N, 2) m the sum of the Y_j heard (:func:`neighbour_sum`) and ``heard``
+    (B,) how many.
     """
-    r = neighbours - heard[:, None, None] * state.y
-    rows = np.arange(len(index))
-    r[rows, index] += own_y - state.y[rows, index]
-    return r
+    return (neighbours - heard[:, None, None] * state.y) + own_block * (own_y[:, None, :] - state.y)
 
 
 def residual_norms(r: np.ndarray) -> np.ndarray:

@@ -64,15 +64,19 @@ class NeighbourLink:
     def newest_usable(self, latest_t: float) -> msg.Estimate | None:
         """The newest Y_j published at run time <= ``latest_t``; older ones are forgotten. The initial
         estimate (published before t = 0) is always usable: it stands for Y_j at every time before 0."""
+        held = self.held
+        if not held:
+            return None
         best = None
-        for estimate in self.held:
-            usable = estimate.header.t <= latest_t + TICK or estimate.header.t < 0.0
-            if usable and (best is None or estimate.header.seq > best.header.seq):
+        latest_t += TICK
+        for estimate in held:
+            header = estimate.header
+            if (header.t <= latest_t or header.t < 0.0) and (best is None or header.seq > best.header.seq):
                 best = estimate
-        if best is not None and self.held[0] is not best:
+        if best is not None and held[0] is not best:
             keep = best.header.seq
-            while self.held[0].header.seq < keep:
-                self.held.popleft()
+            while held[0].header.seq < keep:
+                held.popleft()
         return best
 
 
@@ -123,19 +127,22 @@ class Reception:
     def receive_estimate(self, j: int, estimate: msg.Estimate, received: float) -> None:
         """A valid Y_j received at wall time ``received``: the initial estimate is held at once, any
         other is offered to the link model j -> i."""
-        link = self.links[j]
-        if estimate.header.t < 0.0:  # the initial estimate: before the run, outside the link model
-            link.hold(estimate, counted=False)
+        header = estimate.header
+        if header.t < 0.0:  # the initial estimate: before the run, outside the link model
+            self.links[j].hold(estimate, counted=False)
             return
-        link.latency.add(received - estimate.header.wall)
+        self.links[j].latency.add(received - header.wall)
         self.link_models[j].offer(estimate, received - self.start_wall)
 
     def release(self, j: int, now: float) -> None:
         """Hold what the link model j -> i releases by run time ``now``."""
-        link = self.links[j]
-        for released, estimate in self.link_models[j].release(now):
+        released = self.link_models[j].release(now)
+        if not released:
+            return
+        link, start = self.links[j], self.start_wall
+        for when, estimate in released:
             link.received += 1
-            link.delay.add(released - (estimate.header.wall - self.start_wall))
+            link.delay.add(when - (estimate.header.wall - start))
             link.hold(estimate, counted=True)
 
     def ready(self) -> bool:
@@ -149,21 +156,23 @@ class Reception:
         the communication alarms their ages and the age of ``pose`` raise or clear; ages are recorded."""
         heard: list[np.ndarray] = []
         events: list[LinkAlarmEvent] = []
+        latest, timeout = t - self.usable_lag, self.timeout
         for j, link in self.links.items():
-            newest = link.newest_usable(t - self.usable_lag)
+            newest = link.newest_usable(latest)
             if newest is not None:
                 link.used = newest
-            age = None if link.used is None else self.age_of(t, link.used)
+            used = link.used
+            age = None if used is None else self.age_of(t, used)
             late = self.late(age)
             if late != link.alarm:
                 events.append(LinkAlarmEvent(j, late, age, t))
-            link.alarm = late
-            if link.used is None:
+                link.alarm = late
+            if used is None:
                 continue
-            if self.timeout is not None and age is not None and age > self.timeout:
+            if timeout is not None and age is not None and age > timeout:
                 link.timed_out += 1
                 continue
-            heard.append(link.used.y)
+            heard.append(used.y)
             link.age.add(age or 0.0)
         pose_age = abs(t - pose.header.t) if pose is not None else None
         if pose_age is not None:

@@ -41,10 +41,12 @@ def task_jacobian_inverse(sigma: np.ndarray) -> np.ndarray:
     return sigma[..., :1, :] + chain - np.add.reduce(chain, axis=-2, keepdims=True) / sigma.shape[-2]
 
 
-def control_law(x_hat: np.ndarray, sigma_d: np.ndarray, sigma_d_dot: np.ndarray, k_c: float) -> np.ndarray:
-    """Estimated collective input ``u_hat = J^-1 (sigma_d_dot + k_c (sigma_d - J x_hat))`` (14); (..., N, 2) m/s
-    for estimates ``x_hat`` (..., N, 2) m (a batch of observers) and the desired task (N, 2)."""
-    return task_jacobian_inverse(sigma_d_dot + k_c * (sigma_d - task_jacobian(x_hat)))
+def control_law(x_hat: np.ndarray, desired: np.ndarray, desired_rate: np.ndarray, k_c: float) -> np.ndarray:
+    """Estimated collective input (14), ``u_hat = J^-1 (sigma_d_dot + k_c (sigma_d - J x_hat))``, which
+    with ``J^-1 J = I`` is ``x_d_dot + k_c (x_d - x_hat)`` for the desired positions ``x_d = J^-1 sigma_d``
+    (N, 2) and their rate (broadcast to (N, 2); :meth:`TaskReference.positions_at`); (..., N, 2) m/s for
+    estimates ``x_hat`` (..., N, 2) m (a batch of observers)."""
+    return desired_rate + k_c * (desired - x_hat)
 
 
 def compile_centroid(spec: Centroid) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
@@ -128,6 +130,7 @@ class TaskReference:
     task: Task
     stage_times: tuple[float, ...]
     stage_sigma: np.ndarray  # (S, N, 2): J(offsets) of each stage, row 0 zero
+    stage_positions: np.ndarray  # (S, N, 2) m: J^-1 of each stage's sigma, the formation about a zero centroid
     centroid: Callable[[float], tuple[np.ndarray, np.ndarray]] = field(compare=False)
 
     @classmethod
@@ -141,15 +144,28 @@ class TaskReference:
             task=task,
             stage_times=tuple(s.t for s in task.formation),
             stage_sigma=np.stack(stages),
+            stage_positions=task_jacobian_inverse(np.stack(stages)),
             centroid=compile_centroid(task.centroid),
         )
 
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Desired task ``sigma_d`` (N, 2) and its derivative (N, 2) at t (formations piecewise constant)."""
+    def stage(self, t: float) -> int:
+        """The formation stage commanded at t."""
         stage = 0
         for index, start in enumerate(self.stage_times):
             if start <= t:
                 stage = index
+        return stage
+
+    def positions_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Desired positions ``x_d = J^-1 sigma_d`` (N, 2) m and their rate (2,) m/s, the same for every
+        robot, at t: the stage's formation about the desired centroid (``J^-1`` is linear and maps a
+        centroid alone to every robot), moving with the centroid (formations are piecewise constant)."""
+        centroid, centroid_rate = self.centroid(t)
+        return self.stage_positions[self.stage(t)] + centroid, centroid_rate
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Desired task ``sigma_d`` (N, 2) and its derivative (N, 2) at t (formations piecewise constant)."""
+        stage = self.stage(t)
         centroid, centroid_rate = self.centroid(t)
         sigma_d = self.stage_sigma[stage].copy()
         sigma_d[0] = centroid

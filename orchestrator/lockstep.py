@@ -1,27 +1,45 @@
-"""The lockstep runner: the very agent and plant nodes of the emulator, on the in-memory bus, in one
-process, deterministically (``zenfdi simulate``).
+"""The lockstep runner (``zenfdi simulate``): the whole team in one process, deterministically, with the
+agents' core stepped as one batch of every observer.
 
-Order within an agent period: every agent ticks on the poses stamped t_n and the Y_j its neighbours
-published at t_(n-1) (synchronous update, one period of message age); then the plant integrates the
-period in ``plant_steps_per_tick`` steps with the commands just sent.
+It runs what the emulator's processes run, without the bus between them: the core
+(:func:`agents.core.agent_step`, the batch an agent process calls with one observer), each robot's
+reception rules and link models (:class:`agents.reception.Reception`, seeded per link), the message
+faults, and the plant node (its dynamics batched over the steps of an agent period). The messages
+themselves are handed over undecoded; alarms, statistics and plant events still go over an in-memory
+bus to the recorder, which writes the same results layout as the emulator's.
+
+Order within an agent period, as in the reference runner (:mod:`zenfdi.orchestrator.reference`, the
+nodes of the emulator one by one, which ``tests/test_lockstep_equivalence.py`` compares it with):
+every agent ticks on the poses stamped t_n and the Y_j its neighbours published at t_(n-1)
+(synchronous update, one period of message age); then the plant integrates the period in
+``plant_steps_per_tick`` steps with the commands just sent.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from zenfdi import messages as msg
 from zenfdi.agents.age import AgeBound, admit
-from zenfdi.agents.core import AgentOutputs
-from zenfdi.agents.node import AgentNode
+from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
+from zenfdi.agents.message_faults import published_y
+from zenfdi.agents.node import agent_stats, alarm_changes, link_alarm_changes
+from zenfdi.agents.observer import neighbour_sum
+from zenfdi.agents.reception import Reception
 from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import Summary
 from zenfdi.plant.node import PlantNode, plant_rng
-from zenfdi.scenario import Scenario
+from zenfdi.scenario import MESSAGE_FAULT_TYPES, MessageFault, Scenario
+from zenfdi.stats import DropCounter
+from zenfdi.wire import Header
 
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
 log = logging.getLogger(__name__)
@@ -42,47 +60,201 @@ def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
             )
 
 
+Inbox = list[tuple[msg.Estimate, float]]  # Y_j sent on a link and not yet taken by its receiver, with when
+
+
+@dataclass
+class Member:
+    """One robot of the team as its agent process would keep it, less the core state (batched)."""
+
+    robot: int
+    reception: Reception
+    inboxes: dict[int, Inbox]  # by in-neighbour
+    faults: list[MessageFault]
+    frozen_y: dict[int, np.ndarray] = field(default_factory=dict)
+    seq: int = 0
+    published: int = 0
+    drops: DropCounter = field(default_factory=DropCounter)  # nothing is decoded: stays empty
+
+    def take(self, now: float) -> None:
+        """What the agent's tick drains: every Y_j sent since, offered to its link model, then released."""
+        for j, inbox in self.inboxes.items():
+            for estimate, received in inbox:
+                self.reception.receive_estimate(j, estimate, received)
+            inbox.clear()
+            self.reception.release(j, now)
+
+
+class Team:
+    """Every agent of the scenario, their core stepped as one batch."""
+
+    def __init__(self, scenario: Scenario, thresholds: np.ndarray, age: AgeBound, bus: MemoryBus, keys: Keys) -> None:
+        """``thresholds`` (T, N, N) m: every observer's rows."""
+        self.scenario, self.bus, self.keys = scenario, bus, keys
+        count = self.count = scenario.robots.count
+        self.dt = scenario.agent_dt
+        self.params = AgentParams.from_scenario(scenario, range(count), thresholds)
+        self.members = [
+            Member(
+                robot=robot,
+                reception=Reception(scenario, robot, age),
+                inboxes={j: [] for j in scenario.in_neighbours(robot)},
+                faults=[f for f in scenario.faults if isinstance(f, MESSAGE_FAULT_TYPES) and f.robot == robot],
+            )
+            for robot in range(1, count + 1)
+        ]
+        # the inbox of every link j -> i, by sender j: where what j sends goes
+        self.outboxes: list[list[Inbox]] = [[] for _ in range(count)]
+        for member in self.members:
+            for j, inbox in member.inboxes.items():
+                self.outboxes[j - 1].append(inbox)
+        self.state: AgentState | None = None
+        self.ticks = 0
+        self.rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # telemetry not handed over yet
+        for robot in range(1, count + 1):
+            for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
+                bus.advertise(key, must_arrive=True)
+
+    def start(self, poses: list[msg.Pose]) -> None:
+        """Y_i(0) from the poses of t = 0, sent before the run (stamped one period before t = 0)."""
+        for member, pose in zip(self.members, poses, strict=True):
+            member.reception.receive_pose(pose)
+            member.reception.pose = member.reception.pose_at(0.0)
+        own = np.stack([self._pose(m, 0.0).measured_y for m in self.members])
+        self.state = initial_agent_state(self.params, own)
+        for member in self.members:
+            initial = msg.Estimate(Header(member.robot, 0, -self.dt, 0.0), self.state.observer.y[member.robot - 1])
+            self._send(member.robot, initial, 0.0)
+
+    @staticmethod
+    def _pose(member: Member, t: float) -> msg.Pose:
+        pose = member.reception.pose_at(t)
+        if pose is None:
+            raise RuntimeError("the plant sends every pose before the agents tick")  # internal
+        return pose
+
+    def _send(self, robot: int, estimate: msg.Estimate, now: float) -> None:
+        for inbox in self.outboxes[robot - 1]:
+            inbox.append((estimate, now))
+
+    def receive_poses(self, poses: list[msg.Pose]) -> None:
+        for member, pose in zip(self.members, poses, strict=True):
+            member.reception.receive_pose(pose)
+
+    def tick(self, tick: int) -> AgentOutputs:
+        """Every agent's tick ``tick`` at run time t = tick dt; returns the batch's outputs."""
+        if self.state is None:
+            raise RuntimeError("the team ticks only once started")  # internal
+        t = tick * self.dt
+        count = self.count
+        poses, sums, heard = [], [], []
+        for member in self.members:
+            member.take(t)
+            reception = member.reception
+            pose = reception.pose = self._pose(member, t)
+            inputs, events = reception.inputs(t, pose)
+            if events:
+                for link_change in link_alarm_changes(member.robot, member.seq, events, t):
+                    self.bus.publish(self.keys.link_alarm(member.robot), msg.encode(link_change))
+            poses.append(pose)
+            total, used = neighbour_sum(inputs, count)
+            sums.append(total)
+            heard.append(used)
+        own = np.stack([p.x for p in poses]) - np.stack([p.applied for p in poses])  # each pose's measured_y
+        self.state, out = agent_step(
+            self.state, self.params, own, np.stack(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
+        )
+        self.ticks += 1
+        alarms = out.raised.any() or out.cleared.any()
+        for b, member in enumerate(self.members):
+            member.seq += 1
+            header = Header(member.robot, member.seq, t, t)
+            y: np.ndarray | None = out.y[b]
+            if member.faults:
+                y, member.frozen_y = published_y(out.y[b], member.faults, t, member.frozen_y)
+            if y is not None:
+                member.published += 1
+                self._send(member.robot, msg.Estimate(header, y), t)
+            if alarms:
+                changes = alarm_changes(header, out.raised[b], out.cleared[b], out.residuals[b], out.thresholds[b])
+                for change in changes:
+                    self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
+        self.rows.append((t, out.residuals, out.thresholds, out.x_hat))
+        return out
+
+    def hand_over_telemetry(self, recorder: Recorder) -> None:
+        """The ticks recorded since the last call, to the recorder, as each agent's telemetry batches."""
+        if not self.rows:
+            return
+        time = np.array([row[0] for row in self.rows])
+        residual, threshold, x_hat = (np.stack([row[k] for row in self.rows], axis=1) for k in (1, 2, 3))
+        self.rows = []
+        for b, member in enumerate(self.members):
+            header = Header(member.robot, member.seq, float(time[-1]), float(time[-1]))
+            recorder.record_agent_telemetry(msg.AgentTelemetry(header, time, residual[b], threshold[b], x_hat[b]))
+
+    def finish(self, end: float) -> None:
+        """What each agent's last tick would still have taken (Y_j sent at that tick by a robot that
+        ticks before it), then every agent's final statistics."""
+        last = (self.scenario.ticks - 1) * self.dt
+        for member in self.members:
+            for j, inbox in member.inboxes.items():
+                if j < member.robot:
+                    for estimate, received in inbox:
+                        member.reception.receive_estimate(j, estimate, received)
+                    member.reception.release(j, last)
+        for member in self.members:
+            stats = agent_stats(member.robot, self.ticks, 0, member.published, member.drops, member.reception)
+            final = msg.AgentFinal(Header(member.robot, member.seq, 0.0, end), stats)
+            self.bus.publish(self.keys.stats(member.robot), msg.encode(final))
+
+
 def simulate(
     scenario: Scenario,
     out: Path,
     figures: bool = True,
     progress: Callable[[float], None] | None = None,
-    on_tick: Callable[[int, list[AgentOutputs | None]], None] | None = None,
+    on_tick: Callable[[int, AgentOutputs], None] | None = None,
 ) -> Summary:
     """Run the scenario to its end and write the results layout in ``out``; returns the summary.
 
-    ``progress`` gets the fraction done now and then; ``on_tick`` every agent's outputs at every tick.
+    ``progress`` gets the fraction done now and then; ``on_tick`` every observer's outputs (one batch,
+    the observer of robot b + 1 at row b) at every tick.
     """
     now = [0.0]
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
-    count = scenario.robots.count
     age = admit(scenario, "lockstep")
     warn_at_start(scenario, age)
-    table = thresholds_for(scenario, range(count), age)
+    table = thresholds_for(scenario, range(scenario.robots.count), age)
     recorder = Recorder(bus, scenario, keys, out)
-    agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys, age) for i in range(count)]
+    team = Team(scenario, table.values, age, bus, keys)
     plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
+    plant.telemetry_sink = recorder.record_plant_telemetry
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
-    plant.publish_poses(0.0, 0.0)
-    for agent in agents:  # Y_i(0) from the poses of t = 0, known to every neighbour at tick 0
-        agent.initialize(0.0)
+    team.start(plant.measure_poses(0.0, 0.0))
     for n in range(scenario.ticks):
         now[0] = n * agent_dt
-        outputs = [agent.tick(n, now[0]) for agent in agents]
+        outputs = team.tick(n)
         if on_tick is not None:
             on_tick(n, outputs)
-        for s in range(ratio):
-            m = n * ratio + s
-            now[0] = m * plant_dt
-            plant.step(m, now[0], publish=s == ratio - 1)
+        first = n * ratio
+        now[0] = t = first * plant_dt
+        for member, command in zip(team.members, outputs.command, strict=True):
+            plant.accept_command(member.robot, member.seq, command, t, t)
+        plant.advance(first, ratio, t)
+        last = first + ratio - 1
+        now[0] = last * plant_dt
+        team.receive_poses(plant.measure_poses(last * plant_dt + plant_dt, now[0]))
+        plant.flush_telemetry_if_due(now[0])
         if n % POLL_EVERY == 0:
+            team.hand_over_telemetry(recorder)
             recorder.poll()
             if progress is not None:
                 progress(n / scenario.ticks)
     end = scenario.ticks * agent_dt
-    for agent in agents:
-        agent.finish(end)
+    team.hand_over_telemetry(recorder)
+    team.finish(end)
     plant.finish(end)
     recorder.close()
     summary = summarize(scenario, recorder, "lockstep", age=age)

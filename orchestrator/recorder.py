@@ -131,10 +131,7 @@ class Recorder:
             except WireError as exc:
                 self.drops.drop("telemetry", str(exc))
                 continue
-            self.late_ticks[batch.header.sender] = batch.late_ticks
-            self._observer_rows[batch.header.sender].append(
-                {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
-            )
+            self.record_agent_telemetry(batch)
 
     def _receive_plant_telemetry(self) -> None:
         for _key, payload, _ in self._plant_telemetry.drain():
@@ -143,15 +140,25 @@ class Recorder:
             except WireError as exc:
                 self.drops.drop("plant_telemetry", str(exc))
                 continue
-            self._plant_rows.append(
-                {
-                    "t": batch.time,
-                    "points": batch.points,
-                    "heading": batch.heading,
-                    "command": batch.command,
-                    "faulty": batch.faulty,
-                }
-            )
+            self.record_plant_telemetry(batch)
+
+    def record_agent_telemetry(self, batch: msg.AgentTelemetry) -> None:
+        """A valid telemetry batch of an observer (decoded here, or handed over by the lockstep runner)."""
+        self.late_ticks[batch.header.sender] = batch.late_ticks
+        self._observer_rows[batch.header.sender].append(
+            {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
+        )
+
+    def record_plant_telemetry(self, batch: msg.PlantTelemetry) -> None:
+        self._plant_rows.append(
+            {
+                "t": batch.time,
+                "points": batch.points,
+                "heading": batch.heading,
+                "command": batch.command,
+                "faulty": batch.faulty,
+            }
+        )
 
     def _receive_plant_events(self) -> None:
         for _key, payload, _ in self._plant_events.drain():

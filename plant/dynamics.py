@@ -34,6 +34,14 @@ class PlantModel:
     offset: float  # m, a unicycle's near-identity point ahead of its axle
 
 
+def acting(fault: Fault, times: np.ndarray) -> np.ndarray | slice | None:
+    """Where in ``times`` (S,) s the fault acts: every step (a slice), none (None), or a mask (S,)."""
+    flags = [fault.active(t) for t in times.tolist()]
+    if all(flags):
+        return slice(None)
+    return np.array(flags) if any(flags) else None
+
+
 def faulty_input(commands: np.ndarray, faults: Sequence[Fault], times: np.ndarray) -> np.ndarray:
     """``u + phi`` (1) at each of ``times`` (S,) s, for the held ``commands`` (N, 2) m/s and the faults
     acting then: (S, N, 2) m/s.
@@ -43,20 +51,23 @@ def faulty_input(commands: np.ndarray, faults: Sequence[Fault], times: np.ndarra
     """
     applied = np.repeat(commands[None], len(times), axis=0)
     for fault in faults:
-        acting = np.fromiter((fault.active(float(t)) for t in times), bool, len(times))
-        if not acting.any():
+        steps = acting(fault, times)
+        if steps is None:
             continue
         row = fault.robot - 1
         if isinstance(fault, StopFault):
-            applied[acting, row] = 0.0
+            applied[steps, row] = 0.0
         elif isinstance(fault, AdditiveFault):
-            applied[acting, row] += np.asarray(fault.vector)
+            applied[steps, row] += np.asarray(fault.vector)
         elif isinstance(fault, RampFault):
-            applied[acting, row] += np.asarray(fault.rate) * (times[acting] - fault.start)[:, None]
+            applied[steps, row] += np.asarray(fault.rate) * (times[steps] - fault.start)[:, None]
         elif isinstance(fault, IntermittentFault):
-            applied[acting & ((times - fault.start) % fault.period < fault.on), row] += np.asarray(fault.vector)
+            on = np.zeros(len(times), bool)
+            on[steps] = True
+            on &= (times - fault.start) % fault.period < fault.on
+            applied[on, row] += np.asarray(fault.vector)
         elif isinstance(fault, EffectivenessFault):
-            applied[acting, row] *= fault.factor
+            applied[steps, row] *= fault.factor
     return applied
 
 

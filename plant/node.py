@@ -18,7 +18,7 @@ from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys
 from zenfdi.placement import initial_positions
-from zenfdi.plant.dynamics import PlantModel, PlantState, plant_steps
+from zenfdi.plant.dynamics import PlantModel, PlantState, acting, plant_steps
 from zenfdi.plant.measurement import measure
 from zenfdi.plant.noise import NoiseSource
 from zenfdi.scenario import (
@@ -148,7 +148,6 @@ class PlantNode:
                     self.drops.drop("cmd", str(exc))
                     continue
                 self.accept_command(i, command.header.seq, command.u, t, wall)
-        self.check_timeouts(t, wall)
 
     def accept_command(self, robot: int, seq: int, u: np.ndarray, t: float, wall: float) -> None:
         """Robot ``robot``'s command u (2,) m/s received at run time t: held if newer than the one held."""
@@ -162,7 +161,7 @@ class PlantNode:
             self.timed_out[row] = False
             self._event(t, wall, "command_resumed", robot)
 
-    def check_timeouts(self, t: float, wall: float) -> None:
+    def _check_timeouts(self, t: float, wall: float) -> None:
         """Stop every robot whose commands stopped ``command_timeout`` s ago (once)."""
         silent = (t - self._last_command_t > self.scenario.plant.command_timeout) & ~self.timed_out
         for row in np.flatnonzero(silent):
@@ -172,7 +171,10 @@ class PlantNode:
 
     def _times_out_within(self, times: np.ndarray) -> int | None:
         """The first of ``times`` (S,) s at which a held command times out, if any."""
-        due = (times[:, None] - self._last_command_t[None] > self.scenario.plant.command_timeout) & ~self.timed_out
+        timeout = self.scenario.plant.command_timeout
+        if not len(times) or float(times[-1]) - float(self._last_command_t.min()) <= timeout:  # the common case
+            return None
+        due = (times[:, None] - self._last_command_t[None] > timeout) & ~self.timed_out
         hits = np.flatnonzero(due.any(axis=1))
         return int(hits[0]) if len(hits) else None
 
@@ -193,18 +195,20 @@ class PlantNode:
 
     def advance(self, first: int, steps: int, wall: float, dt: float | None = None) -> None:
         """Integrate ``steps`` steps of ``dt`` s (default one plant period) from step ``first`` with the
-        commands held, as one batch between the moments a held command times out (checked at every
-        step after the first; the caller has received and checked the first)."""
+        commands held (those received before), as batches between the moments a held command times out
+        (checked at the start of every step)."""
         dt = self.dt if dt is None else dt
         times = (first + np.arange(steps)) * self.dt
         done = 0
         while done < steps:
-            later = self._times_out_within(times[done + 1 :]) if done + 1 < steps else None
-            upto = steps if later is None else done + 1 + later
+            due = self._times_out_within(times[done:])
+            if due == 0:
+                self._check_timeouts(float(times[done]), wall)
+                due = self._times_out_within(times[done + 1 :])
+                due = None if due is None else due + 1
+            upto = steps if due is None else done + due
             self._integrate(times[done:upto], wall, dt)
             done = upto
-            if done < steps:
-                self.check_timeouts(float(times[done]), wall)
 
     def _integrate(self, times: np.ndarray, wall: float, dt: float) -> None:
         uncertainty = self._model_uncertainty.draw_many(len(times))  # eta (1)
@@ -220,9 +224,9 @@ class PlantNode:
         """(S, N) 1 for every robot with an actuator or measurement fault acting at each of ``times``."""
         mask = np.zeros((len(times), self.count))
         for fault in (*self.actuator_faults, *self.measurement_faults):
-            for row, t in enumerate(times):
-                if fault.active(float(t)):
-                    mask[row, fault.robot - 1] = 1.0
+            steps = acting(fault, times)
+            if steps is not None:
+                mask[steps, fault.robot - 1] = 1.0
         return mask
 
     # --- runtime changes -----------------------------------------------------------------------

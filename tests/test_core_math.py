@@ -43,9 +43,13 @@ def test_control_law_drives_the_task_error_at_rate_k_c():
     reference = TaskReference.compile(scenario.task, 5)
     x = np.random.default_rng(0).normal(size=(5, 2))
     sigma_d, sigma_d_dot = reference.at(3.0)
-    u = control_law(x, sigma_d, sigma_d_dot, 1.3)
+    desired, desired_rate = reference.positions_at(3.0)
+    rate = np.broadcast_to(desired_rate, desired.shape)  # every robot moves with the centroid
+    assert np.allclose(task_jacobian(desired), sigma_d) and np.allclose(task_jacobian(rate), sigma_d_dot)
+    u = control_law(x, desired, desired_rate, 1.3)
     error_dot = sigma_d_dot - task_jacobian(u)
     assert np.allclose(error_dot, -1.3 * (sigma_d - task_jacobian(x)))
+    assert np.allclose(u, task_jacobian_inverse(sigma_d_dot + 1.3 * (sigma_d - task_jacobian(x))))  # (14) as written
 
 
 PAPER_ARCS = [(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)]
@@ -59,9 +63,8 @@ def team_residuals(y: np.ndarray, estimates: np.ndarray, own_noise: np.ndarray) 
     count = len(y)
     sums = [neighbour_sum([estimates[j - 1] for j, r in PAPER_ARCS if r == i + 1], count) for i in range(count)]
     state = ObserverState(y=estimates, u_integral=np.zeros_like(estimates))  # a batch of every observer
-    return residual(
-        state, np.arange(count), y + own_noise, np.stack([s for s, _ in sums]), np.array([n for _, n in sums])
-    )
+    own_block = np.eye(count)[:, :, None]
+    return residual(state, own_block, y + own_noise, np.stack([s for s, _ in sums]), np.array([n for _, n in sums]))
 
 
 def test_residual_on_block_k_is_the_grounded_laplacian_times_the_errors_eq_22():

@@ -46,7 +46,7 @@ def test_additive_fault_moves_only_its_robots_residual_to_phi_over_k_o(tmp_path,
         faulty,
         tmp_path / "faulty",
         figures=False,
-        on_tick=lambda n, outs: residuals.append(np.stack([o.residual for o in outs])),
+        on_tick=lambda n, outs: residuals.append(outs.residual.copy()),
     )
     simulate(healthy, tmp_path / "healthy", figures=False)
     final = residuals[-1]  # (observer, target, 2)

@@ -78,8 +78,8 @@ class LinkModel:
 
     def offer(self, payload: Any, arrival: float) -> None:
         self.counters.offered += 1
-        if self.ideal:  # the common case costs nothing more than a list append
-            self._push(arrival, payload)
+        if self.ideal:  # the common case costs nothing more than a heap push
+            heapq.heappush(self._pending, (arrival, next(self._order), payload))
             return
         if not self.connected(arrival):
             self.counters.dropped_cut += 1
@@ -117,9 +117,12 @@ class LinkModel:
 
     def release(self, now: float) -> list[tuple[float, Any]]:
         """Messages due by ``now``: (release time, what was offered), in release order."""
+        pending, due = self._pending, now + 1e-12
+        if not pending or pending[0][0] > due:
+            return []
         out = []
-        while self._pending and self._pending[0][0] <= now + 1e-12:
-            release, _, payload = heapq.heappop(self._pending)
+        while pending and pending[0][0] <= due:
+            release, _, payload = heapq.heappop(pending)
             out.append((release, payload))
         self.counters.released += len(out)
         return out

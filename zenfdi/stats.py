@@ -48,11 +48,15 @@ class Quantiles:
 
     def add(self, value: float) -> None:
         tally = self._tally
-        tally[value] = tally.get(value, 0) + 1
+        if value in tally:
+            tally[value] += 1
+        else:
+            tally[value] = 1
+            if len(tally) >= self.TALLY:
+                self._flush()
         self.count += 1
-        self.largest = max(self.largest, value)
-        if len(tally) >= self.TALLY:
-            self._flush()
+        if value > self.largest:  # noqa: PLR1730 (max() would cost a call per value)
+            self.largest = value
 
     def _flush(self) -> None:
         for value, times in self._tally.items():
