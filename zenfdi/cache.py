@@ -13,6 +13,7 @@ a debug line); removing the folder is always safe.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -81,14 +82,14 @@ def cached(kind: str, inputs: Mapping[str, Any], compute: Callable[[], Arrays]) 
 
 
 def _read(path: Path, described: str) -> Arrays | None:
-    if not path.exists():
-        return None
     try:
         with np.load(path, allow_pickle=False) as entry:
             if str(entry["described"]) != described:
                 log.debug("cache entry %s is for other inputs: ignored", path)
                 return None
             return {name: entry[name] for name in entry.files if name != "described"}
+    except FileNotFoundError:
+        return None
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
         log.debug("cache entry %s does not load (%s): ignored", path, exc)
         return None
@@ -102,4 +103,5 @@ def _write(folder: Path, path: Path, described: str, arrays: Arrays) -> None:
         aside.replace(path)
     except OSError as exc:
         log.debug("cache folder %s not writable (%s): not cached", folder, exc)
-        aside.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            aside.unlink(missing_ok=True)
