@@ -4,19 +4,22 @@ Every grid point and seed is validated before the first run starts. Each run goe
 ``DIR/runs/<point>/seed-<s>`` through a temporary folder renamed when the run has finished, so a
 killed campaign loses nothing finished and a rerun skips what is done. Then ``DIR/campaign.csv``
 (one row per run and fault) and ``DIR/report.md`` with ``DIR/figures/*.png``
-(:mod:`zenfdi.orchestrator.analysis.report`). The runs go to a local pool of subprocesses
+(:mod:`zenfdi.orchestrator.analysis.report`). The runs go to a local pool of child processes
 (:class:`RunPool`) or, with a scheduler address, to a Dask cluster (:mod:`zenfdi.orchestrator.cluster`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
+import os
 import shutil
 import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +29,7 @@ import yaml
 from pydantic import Field, ValidationError
 
 from zenfdi.errors import ScenarioError, ZenfdiError
+from zenfdi.orchestrator.forks import ForkServer
 from zenfdi.scenario import Scenario, Strict, read_yaml, scenario_from_dict, set_dotted
 from zenfdi.validation import describe_validation_error
 
@@ -119,14 +123,66 @@ def interruption(runs: list[Run], out: Path) -> CampaignInterrupted:
     )
 
 
+class Child:
+    """A run in flight: a ``python -m zenfdi run`` subprocess (emulator), or a lockstep run forked from
+    the campaign's fork server (:mod:`zenfdi.orchestrator.forks`)."""
+
+    def __init__(self, runner: str, source: Path, out: Path, forks: Callable[[], ForkServer]) -> None:
+        self.output = out.parent / f".output-{out.name}.txt"
+        self.process: subprocess.Popen[str] | None = None
+        self.forked: tuple[ForkServer, int] | None = None
+        if runner == "emulator":
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "zenfdi", "run", str(source), "--out", str(out), "--no-figures"],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        else:
+            server = forks()
+            self.forked = (server, server.start(source, out, self.output))
+
+    def wait(self) -> tuple[int, str]:
+        """The exit code and what the run printed (its errors if any)."""
+        if self.process is not None:
+            printed, errors = self.process.communicate()
+            return self.process.returncode, errors or printed
+        if self.forked is None:
+            return -1, ""
+        server, pid = self.forked
+        code = server.wait(pid)
+        printed = self.output.read_text() if self.output.exists() else ""
+        self.output.unlink(missing_ok=True)
+        return code, printed
+
+    def interrupt(self) -> None:
+        pid = self.process.pid if self.process is not None else self.forked[1] if self.forked else None
+        if pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGINT)
+
+
 class RunPool:
-    """Runs in subprocesses, ``jobs`` at a time; Ctrl-C interrupts the ones in flight."""
+    """Runs in child processes, ``jobs`` at a time; Ctrl-C interrupts the ones in flight. Emulator runs
+    are ``zenfdi run`` subprocesses; lockstep runs are forked from one server process that has imported
+    the runner once for the whole campaign."""
 
     def __init__(self, runner: str, out: Path) -> None:
         self.runner, self.out = runner, out
-        self._running: set[subprocess.Popen[str]] = set()
+        self._running: set[Child] = set()
         self._lock = threading.Lock()
         self.interrupted = threading.Event()
+        self._server: ForkServer | None = None
+
+    def _forks(self) -> ForkServer:
+        if self._server is None:
+            self._server = ForkServer()
+        return self._server
+
+    def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
 
     def execute(self, run: Run) -> str | None:
         """One run, into a temporary folder renamed when it has finished; an error line or None."""
@@ -139,26 +195,21 @@ class RunPool:
         final.parent.mkdir(parents=True, exist_ok=True)
         source = final.parent / f".input-seed-{run.seed}.yaml"  # outside the run's own --out
         source.write_text(yaml.safe_dump(run.scenario.model_dump(mode="json"), sort_keys=False))
-        command = "run" if self.runner == "emulator" else "simulate"
-        process = subprocess.Popen(
-            [sys.executable, "-m", "zenfdi", command, str(source), "--out", str(temporary), "--no-figures"],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
         with self._lock:
-            self._running.add(process)
+            if self.interrupted.is_set():
+                return None
+            child = Child(self.runner, source, temporary, self._forks)
+            self._running.add(child)
         try:
-            stdout, stderr = process.communicate()
+            code, printed = child.wait()
         finally:
             with self._lock:
-                self._running.discard(process)
+                self._running.discard(child)
         if self.interrupted.is_set():
             return None  # left in its temporary folder: the next campaign run does it again
-        if process.returncode != 0 or not (temporary / "summary.json").exists():
-            lines = (stderr or stdout).strip().splitlines()
-            return f"{run.name} seed {run.seed}: exit {process.returncode}: {lines[-1] if lines else 'no output'}"
+        if code != 0 or not (temporary / "summary.json").exists():
+            lines = printed.strip().splitlines()
+            return f"{run.name} seed {run.seed}: exit {code}: {lines[-1] if lines else 'no output'}"
         source.unlink()
         temporary.replace(final)
         return None
@@ -166,20 +217,21 @@ class RunPool:
     def interrupt(self) -> None:
         self.interrupted.set()
         with self._lock:
-            for process in self._running:
-                process.send_signal(signal.SIGINT)
+            for child in self._running:
+                child.interrupt()
 
 
 def run_campaign(
     path: Path,
     out: Path,
     runner: str | None = None,
-    jobs: int = 1,
+    jobs: int | None = None,
     progress: bool = True,
     scheduler: str | None = None,
     traces: bool = True,
 ) -> CampaignResult:
-    """The campaign at ``path`` into ``out``: ``jobs`` local runs at once, or on the Dask ``scheduler``
+    """The campaign at ``path`` into ``out``: ``jobs`` local runs at once (default: one per core for lockstep
+    runs, which each use one core; one for emulator runs, which use several in real time), or on the Dask ``scheduler``
     (``tcp://HOST:PORT``), there without the traces unless ``traces``."""
     from zenfdi.orchestrator.analysis.report import report, table_rows, write_csv
 
@@ -195,7 +247,13 @@ def run_campaign(
 
         failures = run_on_cluster(scheduler, spec, runs, todo, runner, out, traces=traces, progress=progress)
     else:
-        failures = _run_all(spec, runs, todo, RunPool(runner, out), jobs, progress)
+        pool = RunPool(runner, out)
+        if jobs is None:
+            jobs = len(os.sched_getaffinity(0)) if runner == "lockstep" else 1
+        try:
+            failures = _run_all(spec, runs, todo, pool, jobs, progress)
+        finally:
+            pool.close()
     folders = [run_dir(out, r) for r in runs]
     rows = table_rows(runs, folders)
     write_csv(rows, out / "campaign.csv")

@@ -12,6 +12,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from ddsketch import DDSketch
+from ddsketch.mapping import LogarithmicMapping
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -32,36 +33,54 @@ class Quantiles:
     """A stream of values kept in constant memory: exact count and maximum, median and 99th percentile
     within 0.1 % (a DDSketch), whatever the length of the run.
 
-    Values are tallied (value -> how many) and handed to the sketch in bulk, as weights: a sketch's
-    bins only add up counts, so this gives the very sketch that adding them one by one would, at a
-    fraction of the cost for the repeated values a run produces (ages on the tick grid, zero delays).
+    A DDSketch files each value under the key of its logarithmic bin and keeps only the count per key.
+    Values are tallied here by that very key (the sketch's own mapping) and handed over in bulk, one
+    representative of each bin with the bin's count as weight: the same bins with the same counts, so
+    the same quantiles as adding them one by one, for a fraction of the cost.
     """
 
     RELATIVE_ACCURACY = 0.001
-    TALLY = 1024  # distinct values tallied before they go to the sketch
+    MAPPING = LogarithmicMapping(RELATIVE_ACCURACY)  # the mapping a DDSketch of this accuracy bins with
+    TALLY = 4096  # bins tallied before they go to the sketch
 
     def __init__(self) -> None:
         self._sketch = DDSketch(relative_accuracy=self.RELATIVE_ACCURACY)
-        self._tally: dict[float, int] = {}
+        self._above: dict[int, int] = {}  # key -> count, of the positive values
+        self._below: dict[int, int] = {}  # key of -value -> count, of the negative values
+        self._zeros = 0  # values too small for a bin: the sketch counts them as zeros
         self.count = 0
         self.largest = -math.inf
 
     def add(self, value: float) -> None:
-        tally = self._tally
-        if value in tally:
-            tally[value] += 1
-        else:
-            tally[value] = 1
-            if len(tally) >= self.TALLY:
-                self._flush()
         self.count += 1
         if value > self.largest:  # noqa: PLR1730 (max() would cost a call per value)
             self.largest = value
+        mapping = self.MAPPING
+        if value > mapping.min_possible:
+            bins, key = self._above, mapping.key(value)
+        elif value < -mapping.min_possible:
+            bins, key = self._below, mapping.key(-value)
+        else:
+            self._zeros += 1
+            return
+        if key in bins:
+            bins[key] += 1
+        else:
+            bins[key] = 1
+            if len(bins) >= self.TALLY:
+                self._flush()
 
     def _flush(self) -> None:
-        for value, times in self._tally.items():
-            self._sketch.add(value, float(times))
-        self._tally.clear()
+        value = self.MAPPING.value
+        for key, times in self._above.items():
+            self._sketch.add(value(key), float(times))
+        for key, times in self._below.items():
+            self._sketch.add(-value(key), float(times))
+        if self._zeros:
+            self._sketch.add(0.0, float(self._zeros))
+        self._above.clear()
+        self._below.clear()
+        self._zeros = 0
 
     def summary(self) -> Percentiles:
         if not self.count:

@@ -86,7 +86,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             Path(args.campaign),
             Path(args.out),
             runner=args.runner,
-            jobs=args.jobs or 1,
+            jobs=args.jobs,
             scheduler=args.scheduler,
             traces=args.traces,
         )
@@ -127,7 +127,11 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.add_argument("campaign", help="campaign YAML file")
     p.add_argument("--out", help="campaign folder (rerun to resume); required unless --check")
     p.add_argument("--runner", choices=("emulator", "lockstep"), help="override the campaign's runner")
-    p.add_argument("--jobs", type=int, help="local runs at once (default 1)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        help="local runs at once (default: the machine's cores for lockstep runs, 1 for the emulator)",
+    )
     p.add_argument(
         "--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler's workers instead of locally"
     )
