@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from zenfdi import messages as msg
-from zenfdi.agents.age import AgeBound, admit
+from zenfdi.agents.age import AgeBound
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.message_faults import published_y
 from zenfdi.agents.node import agent_stats, alarm_changes, link_alarm_changes
@@ -34,6 +34,7 @@ from zenfdi.agents.reception import Reception
 from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
+from zenfdi.orchestrator.preflight import preflight
 from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.results import Summary
 from zenfdi.plant.node import PlantNode, plant_rng
@@ -48,7 +49,7 @@ log = logging.getLogger(__name__)
 def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
     """One line for each thing a user should know before a run: a derived age bound that fell back to
     the instant-communication thresholds, a fault that cannot be observed."""
-    if age.requested == "derived" and not age.proven:
+    if scenario.thresholds.mode == "exact" and age.requested == "derived" and not age.proven:
         log.warning("no proven threshold: %s", age.note)
     for index, fault in enumerate(scenario.faults):
         if fault.start >= scenario.duration:
@@ -224,7 +225,7 @@ def simulate(
     now = [0.0]
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
-    age = admit(scenario, "lockstep")
+    age = preflight(scenario, "lockstep")
     warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(scenario.robots.count), age)
     recorder = Recorder(bus, scenario, keys, out)
