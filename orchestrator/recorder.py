@@ -2,7 +2,7 @@
 
     <out>/scenario.yaml      resolved scenario, seed included
     <out>/alarms.jsonl       every raise/clear, appended and flushed as it arrives
-    <out>/traces/observer-<i>.npz, traces/plant.npz
+    <out>/traces/observer-<i>.npz, traces/plant.npz   written as they come (:mod:`.traces`)
     <out>/summary.json       score + run figures (:func:`summarize`)
 
 The same class serves the lockstep runner (memory bus) and the emulator (Zenoh bus), so the two
@@ -15,8 +15,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
 from zenfdi import messages as msg
 from zenfdi.agents.age import AgeBound
 from zenfdi.bus import Bus
@@ -25,24 +23,9 @@ from zenfdi.keys import Keys, robot_of
 from zenfdi.orchestrator.analysis.links import link_statistics
 from zenfdi.orchestrator.analysis.scoring import LinkChangeAt, impairment, link_alarm_spans, score
 from zenfdi.orchestrator.results import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
+from zenfdi.orchestrator.traces import TraceWriter
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
-
-Batch = dict[str, np.ndarray]
-
-
-def save_npz(path: Path, arrays: Batch) -> None:
-    """Write atomically, so that a crash mid-write leaves the previous checkpoint readable."""
-    temporary = path.with_suffix(".tmp.npz")
-    np.savez(temporary, **arrays)  # type: ignore[arg-type]
-    temporary.replace(path)
-
-
-def merge_batches(batches: Sequence[Batch]) -> Batch:
-    """Concatenate telemetry batches and sort them by time (batches may arrive out of order)."""
-    merged = {name: np.concatenate([b[name] for b in batches]) for name in batches[0]}
-    order = np.argsort(merged["t"], kind="stable")
-    return {name: array[order] for name, array in merged.items()}
 
 
 class Recorder:
@@ -70,8 +53,9 @@ class Recorder:
         self.agent_stats: dict[int, AgentStats] = {}
         self.plant_stats: PlantStats | None = None
         self.drops = DropCounter()
-        self._observer_rows: dict[int, list[Batch]] = {i: [] for i in range(1, count + 1)}
-        self._plant_rows: list[Batch] = []
+        traces = self.out / "traces"
+        self._observer_traces = {i: TraceWriter(traces / f"observer-{i}.npz") for i in range(1, count + 1)}
+        self._plant_trace = TraceWriter(traces / "plant.npz")
 
     # --- receive ---------------------------------------------------------------------------------
 
@@ -145,12 +129,12 @@ class Recorder:
     def record_agent_telemetry(self, batch: msg.AgentTelemetry) -> None:
         """A valid telemetry batch of an observer (decoded here, or handed over by the lockstep runner)."""
         self.late_ticks[batch.header.sender] = batch.late_ticks
-        self._observer_rows[batch.header.sender].append(
+        self._observer_traces[batch.header.sender].append(
             {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
         )
 
     def record_plant_telemetry(self, batch: msg.PlantTelemetry) -> None:
-        self._plant_rows.append(
+        self._plant_trace.append(
             {
                 "t": batch.time,
                 "points": batch.points,
@@ -185,12 +169,10 @@ class Recorder:
 
     # --- write -----------------------------------------------------------------------------------
 
-    def write_traces(self) -> None:
-        for robot, batches in self._observer_rows.items():
-            if batches:
-                save_npz(self.out / "traces" / f"observer-{robot}.npz", merge_batches(batches))
-        if self._plant_rows:
-            save_npz(self.out / "traces" / "plant.npz", merge_batches(self._plant_rows))
+    def spool_traces(self) -> None:
+        """Every trace's waiting batches onto disk (what a crash from now on would leave)."""
+        for trace in [*self._observer_traces.values(), self._plant_trace]:
+            trace.spool()
 
     def flagged_by_robot(self) -> dict[int, int]:
         """robot -> how many observers have their alarm on it up now."""
@@ -200,14 +182,15 @@ class Recorder:
         return counts
 
     def recorded_until(self) -> float:
-        ends = [float(b[-1]["t"][-1]) for b in self._observer_rows.values() if b]
+        ends = [trace.last_t for trace in self._observer_traces.values() if trace.rows]
         return max(ends) if ends else 0.0
 
     def close(self) -> None:
-        """Drain what is left, close the alarm log and write the traces."""
+        """Drain what is left, close the alarm log and write the final traces."""
         self.poll()
         self._alarm_file.close()
-        self.write_traces()
+        for trace in [*self._observer_traces.values(), self._plant_trace]:
+            trace.finish()
 
 
 def summarize(

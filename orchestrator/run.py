@@ -174,7 +174,7 @@ class Orchestrator:
                 self._watch_liveliness(watch, end_wall)
                 now = time.time()
                 if now > next_checkpoint:
-                    recorder.write_traces()
+                    recorder.spool_traces()
                     next_checkpoint += CHECKPOINT_EVERY
                 if status.due(now):
                     alive = expected - len({e.robot for e in self.lost} - {e.robot for e in self.rejoined})

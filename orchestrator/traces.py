@@ -1,0 +1,104 @@
+"""Traces written as they come, in memory that does not grow with the length of a run.
+
+A trace (``traces/observer-<i>.npz``, ``traces/plant.npz``) receives telemetry batches: dicts of arrays
+sharing a leading time axis, with a ``t`` array (s). Batches are held in memory only until about
+:data:`SPOOL_BYTES` of them are waiting, or until :meth:`TraceWriter.spool` is called (the emulator
+does so every 10 s); then they go to a numbered chunk, ``traces/<name>.part/<n>.npz``. A crashed run
+leaves its chunks, which :func:`load_trace` reads as one trace. On :meth:`TraceWriter.finish` the
+chunks become the final ``traces/<name>.npz``, sorted by time (batches may arrive out of order), and
+the chunk folder is removed: the trace is then assembled one at a time, so the memory of that moment
+is one trace's, not a run's.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+Batch = dict[str, np.ndarray]
+
+SPOOL_BYTES = 8 * 2**20  # B of batches a trace holds in memory before they go to a chunk on disk
+PART_SUFFIX = ".part"
+
+
+def save_npz(path: Path, arrays: Batch) -> None:
+    """Write atomically, so that a crash mid-write leaves no half file under ``path``."""
+    temporary = path.with_name(path.name.removesuffix(".npz") + ".tmp.npz")
+    np.savez(temporary, **arrays)  # type: ignore[arg-type]
+    temporary.replace(path)
+
+
+def merge_batches(batches: Sequence[Batch]) -> Batch:
+    """Concatenate telemetry batches and sort them by time (stable: equal times keep arrival order)."""
+    merged = {name: np.concatenate([b[name] for b in batches]) for name in batches[0]}
+    order = np.argsort(merged["t"], kind="stable")
+    return {name: array[order] for name, array in merged.items()}
+
+
+def _chunks(part: Path) -> list[Path]:
+    return sorted(part.glob("*.npz"), key=lambda p: int(p.stem)) if part.is_dir() else []
+
+
+def _read_chunks(part: Path) -> list[Batch]:
+    batches = []
+    for chunk in _chunks(part):
+        with np.load(chunk) as arrays:
+            batches.append({name: arrays[name] for name in arrays.files})
+    return batches
+
+
+class TraceWriter:
+    """One trace: batches appended in arrival order, spooled to chunks, assembled at the end."""
+
+    def __init__(self, path: Path, spool_bytes: int = SPOOL_BYTES) -> None:
+        self.path = path
+        self.part = path.with_name(path.name.removesuffix(".npz") + PART_SUFFIX)
+        self.spool_bytes = spool_bytes
+        self._waiting: list[Batch] = []
+        self.waiting_bytes = 0  # B of batches held in memory now
+        self._chunks = 0
+        self.rows = 0  # rows appended so far
+        self.last_t = float("-inf")  # s: the latest time appended so far
+
+    def append(self, batch: Batch) -> None:
+        self._waiting.append(batch)
+        self.waiting_bytes += sum(array.nbytes for array in batch.values())
+        self.rows += len(batch["t"])
+        if len(batch["t"]):
+            self.last_t = max(self.last_t, float(np.max(batch["t"])))
+        if self.waiting_bytes >= self.spool_bytes:
+            self.spool()
+
+    def spool(self) -> None:
+        """The batches waiting in memory, as one more chunk on disk."""
+        if not self._waiting:
+            return
+        self.part.mkdir(parents=True, exist_ok=True)
+        merged = {name: np.concatenate([b[name] for b in self._waiting]) for name in self._waiting[0]}
+        save_npz(self.part / f"{self._chunks}.npz", merged)
+        self._chunks += 1
+        self._waiting, self.waiting_bytes = [], 0
+
+    def finish(self) -> None:
+        """The final trace file (nothing is written for a trace that received nothing)."""
+        batches = [*_read_chunks(self.part), *self._waiting]
+        if batches:
+            save_npz(self.path, merge_batches(batches))
+        shutil.rmtree(self.part, ignore_errors=True)
+        self._waiting, self.waiting_bytes = [], 0
+
+
+def load_trace(path: Path) -> Batch:
+    """A trace as one dict of arrays sorted by time: the final file, or else the chunks a run that
+    did not finish left beside it. Raises ``FileNotFoundError`` when there is neither."""
+    path = Path(path)
+    if path.is_file():
+        with np.load(path) as arrays:
+            return {name: arrays[name] for name in arrays.files}
+    batches = _read_chunks(path.with_name(path.name.removesuffix(".npz") + PART_SUFFIX))
+    if not batches:
+        raise FileNotFoundError(f"{path}: no trace, and no chunks of one beside it")
+    return merge_batches(batches)
