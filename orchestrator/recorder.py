@@ -28,6 +28,9 @@ from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
 
 
+TRACE_MEMORY_BYTES = 64 * 2**20  # B of telemetry the recorder holds in memory at most, all traces together
+
+
 class Recorder:
     def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, out: Path) -> None:
         self.scenario, self.keys, self.out = scenario, keys, Path(out)
@@ -54,8 +57,9 @@ class Recorder:
         self.plant_stats: PlantStats | None = None
         self.drops = DropCounter()
         traces = self.out / "traces"
-        self._observer_traces = {i: TraceWriter(traces / f"observer-{i}.npz") for i in range(1, count + 1)}
-        self._plant_trace = TraceWriter(traces / "plant.npz")
+        budget = TRACE_MEMORY_BYTES // (count + 1)
+        self._observer_traces = {i: TraceWriter(traces / f"observer-{i}.npz", budget) for i in range(1, count + 1)}
+        self._plant_trace = TraceWriter(traces / "plant.npz", budget)
 
     # --- receive ---------------------------------------------------------------------------------
 

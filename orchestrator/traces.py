@@ -5,14 +5,15 @@ sharing a leading time axis, with a ``t`` array (s). Batches are held in memory 
 :data:`SPOOL_BYTES` of them are waiting, or until :meth:`TraceWriter.spool` is called (the emulator
 does so every 10 s); then they go to a numbered chunk, ``traces/<name>.part/<n>.npz``. A crashed run
 leaves its chunks, which :func:`load_trace` reads as one trace. On :meth:`TraceWriter.finish` the
-chunks become the final ``traces/<name>.npz``, sorted by time (batches may arrive out of order), and
-the chunk folder is removed: the trace is then assembled one at a time, so the memory of that moment
-is one trace's, not a run's.
+chunks become the final ``traces/<name>.npz``, sorted by time, and the chunk folder is removed. Chunks
+in time order (the usual case) are copied into the file one at a time, so even then the memory held
+is one chunk's; batches out of order are merged in memory.
 """
 
 from __future__ import annotations
 
 import shutil
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 
 Batch = dict[str, np.ndarray]
 
-SPOOL_BYTES = 8 * 2**20  # B of batches a trace holds in memory before they go to a chunk on disk
+SPOOL_BYTES = 8 * 2**20  # B of batches a trace holds in memory before they go to a chunk on disk (default)
 PART_SUFFIX = ".part"
 
 
@@ -43,11 +44,7 @@ def _chunks(part: Path) -> list[Path]:
 
 
 def _read_chunks(part: Path) -> list[Batch]:
-    batches = []
-    for chunk in _chunks(part):
-        with np.load(chunk) as arrays:
-            batches.append({name: arrays[name] for name in arrays.files})
-    return batches
+    return _read_chunks_of(_chunks(part))
 
 
 class TraceWriter:
@@ -84,11 +81,58 @@ class TraceWriter:
 
     def finish(self) -> None:
         """The final trace file (nothing is written for a trace that received nothing)."""
-        batches = [*_read_chunks(self.part), *self._waiting]
-        if batches:
-            save_npz(self.path, merge_batches(batches))
+        pieces = [*_chunks(self.part), *self._waiting]
+        if pieces:
+            write_trace(self.path, pieces)
         shutil.rmtree(self.part, ignore_errors=True)
         self._waiting, self.waiting_bytes = [], 0
+
+
+def _field(piece: Path | Batch, name: str) -> np.ndarray:
+    if isinstance(piece, Path):
+        with np.load(piece) as arrays:
+            return arrays[name]
+    return piece[name]
+
+
+def write_trace(path: Path, pieces: Sequence[Path | Batch]) -> None:
+    """The pieces (chunk files or batches, in arrival order) as one ``.npz`` sorted by time.
+
+    Pieces already in time order are copied into the file one at a time, so the memory this takes is
+    one piece's, however long the trace; only pieces out of order are merged in memory."""
+    times = [_field(piece, "t") for piece in pieces]
+    t = np.concatenate(times)
+    if len(t) > 1 and np.any(np.diff(t) < 0):
+        batches = [piece if isinstance(piece, dict) else _read_chunks_of([piece])[0] for piece in pieces]
+        save_npz(path, merge_batches(batches))
+        return
+    first = pieces[0]
+    names = list(first) if isinstance(first, dict) else _names(first)
+    temporary = path.with_name(path.name.removesuffix(".npz") + ".tmp.npz")
+    with zipfile.ZipFile(temporary, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for name in names:
+            head = _field(first, name)
+            header = np.lib.format.header_data_from_array_1_0(head)
+            header["shape"] = (len(t), *head.shape[1:])
+            header["fortran_order"] = False
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array_header_2_0(member, header)
+                for piece in pieces:
+                    member.write(np.ascontiguousarray(_field(piece, name), dtype=head.dtype).tobytes())
+    temporary.replace(path)
+
+
+def _names(chunk: Path) -> list[str]:
+    with np.load(chunk) as arrays:
+        return list(arrays.files)
+
+
+def _read_chunks_of(chunks: Sequence[Path]) -> list[Batch]:
+    batches = []
+    for chunk in chunks:
+        with np.load(chunk) as arrays:
+            batches.append({name: arrays[name] for name in arrays.files})
+    return batches
 
 
 def load_trace(path: Path) -> Batch:

@@ -60,3 +60,18 @@ def test_a_trace_that_received_nothing_writes_nothing(tmp_path):
     writer = TraceWriter(tmp_path / "observer-2.npz")
     writer.finish()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_chunks_in_time_order_are_streamed_into_the_same_file_numpy_reads(tmp_path):
+    rng = np.random.default_rng(2)
+    batches = [batch(float(k), 3, rng) for k in range(0, 60, 3)]  # in order, as one publisher sends them
+    writer = TraceWriter(tmp_path / "observer-3.npz", spool_bytes=5 * ROW_BYTES)
+    for b in batches:
+        writer.append(b)
+    assert len(list(writer.part.glob("*.npz"))) > 5
+    writer.finish()
+    expected = merge_batches(batches)
+    with np.load(tmp_path / "observer-3.npz") as final:
+        assert final["residual"].shape == (60, 3)
+        for name in expected:
+            np.testing.assert_array_equal(final[name], expected[name])
