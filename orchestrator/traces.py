@@ -81,7 +81,7 @@ class TraceWriter:
 
     def finish(self) -> None:
         """The final trace file (nothing is written for a trace that received nothing)."""
-        pieces = [*_chunks(self.part), *self._waiting]
+        pieces: list[Path | Batch] = [*_chunks(self.part), *self._waiting]
         if pieces:
             write_trace(self.path, pieces)
         shutil.rmtree(self.part, ignore_errors=True)
