@@ -225,7 +225,7 @@ def simulate(
     now = [0.0]
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
-    age = preflight(scenario, "lockstep")
+    age = preflight(scenario, "lockstep", out)
     warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(scenario.robots.count), age)
     recorder = Recorder(bus, scenario, keys, out)

@@ -19,7 +19,7 @@ from zenfdi import messages as msg
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys, check_run_id, robot_of, run_id_from
-from zenfdi.orchestrator.children import Launcher
+from zenfdi.orchestrator.children import Launcher, NoLauncher
 from zenfdi.orchestrator.inject import InjectionDesk
 from zenfdi.orchestrator.lockstep import warn_at_start
 from zenfdi.orchestrator.preflight import preflight
@@ -60,7 +60,8 @@ class Orchestrator:
         self.run_id, self.keys = check_run_id(run_id), Keys(run_id)
         self.stop, self.wait, self.figures, self.where = stop, wait, figures, where
         self.status_stream = status_stream  # the live status line's terminal (default stderr)
-        self.age = preflight(scenario, "emulator")  # refused here what the agents would refuse at their start
+        agents_here = not isinstance(launcher, NoLauncher)
+        self.age = preflight(scenario, "emulator", out, agents_here)  # what the agents would refuse at their start
         self.lost: list[LostAgent] = []
         self.plant_lost = 0
         self.rejoined: list[LostAgent] = []

@@ -65,18 +65,18 @@ def print_table(summary: Summary) -> None:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from zenfdi.orchestrator.folders import ResultsFolder
+    from zenfdi.orchestrator.footprint import describe as describe_footprint
+    from zenfdi.orchestrator.footprint import estimate
     from zenfdi.orchestrator.lockstep import simulate
     from zenfdi.orchestrator.preflight import preflight
 
     scenario = scenario_of(args)
-    age = preflight(scenario, "lockstep")
+    age = preflight(scenario, "lockstep", Path(args.out))
     folder = ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)])
     if args.check:
-        print(
-            json.dumps(
-                {"scenario": scenario.name, "ticks": scenario.ticks, "max_age": age.max_age, "proven": age.proven}
-            )
-        )
+        bound = {"max_age": age.max_age, "proven": age.proven}
+        need = describe_footprint(estimate(scenario, "lockstep", age))
+        print(json.dumps({"scenario": scenario.name, "ticks": scenario.ticks, **bound, **need}))
         return 0
     with folder as work:
         summary = simulate(scenario, work, figures=not args.no_figures)
@@ -92,6 +92,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
     from zenfdi.orchestrator.children import NoLauncher, ProcessLauncher
     from zenfdi.orchestrator.folders import ResultsFolder
+    from zenfdi.orchestrator.footprint import describe as describe_footprint
+    from zenfdi.orchestrator.footprint import estimate
     from zenfdi.orchestrator.preflight import preflight
     from zenfdi.orchestrator.run import Orchestrator, default_run_id
 
@@ -108,7 +110,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not listen and not connect:
         listen = [loopback_endpoint()]
     mode = "client" if connect else "router"  # with only a listen endpoint we are the router
-    age = preflight(scenario, "emulator")  # refused here, as it would be at a real start
+    agents_here = args.launch == "all"
+    age = preflight(scenario, "emulator", Path(args.out), agents_here)  # refused here, as at a real start
     folder = ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)])
     router = mode == "router"
     login = None if router else login_for(ORCHESTRATOR, args.credentials, os.environ)
@@ -120,7 +123,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         policed = (router and not args.no_acl) or login is not None
         bound = {"max_age": age.max_age, "proven": age.proven}
         user = login and login.user
-        print(json.dumps({**described, "scenario": scenario.name, "acl": policed, "user": user, **bound}))
+        need = describe_footprint(estimate(scenario, "emulator", age, agents_here))
+        print(json.dumps({**described, "scenario": scenario.name, "acl": policed, "user": user, **bound, **need}))
         return 0
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 
