@@ -21,7 +21,7 @@ from tests.processes import RunProbe, Zenfdi, free_port, pid_alive, wait_until
 from zenfdi.cli.runs import ENDED_EARLY
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.orchestrator.results import AlarmRecord
+from zenfdi.orchestrator.results import AlarmRecord, read_alarm_log
 from zenfdi.scenario import load_scenario
 from zenfdi.wire import Header, pack, unpack
 
@@ -156,7 +156,7 @@ def test_children_exit_by_themselves_when_the_orchestrator_dies(tmp_path, proces
     # leaves as it was): the resolved scenario, and every alarm, flushed as it came
     (partial,) = tmp_path.parent.glob(f".{tmp_path.name}.partial-*")
     assert load_scenario(partial / "scenario.yaml").duration == 60.0
-    alarms = [AlarmRecord.model_validate_json(line) for line in (partial / "alarms.jsonl").read_text().splitlines()]
+    alarms = [a for a in read_alarm_log(partial / "alarms.jsonl") if isinstance(a, AlarmRecord)]  # not link alarms
     assert {(a.target, a.raised) for a in alarms} >= {(3, True)}
 
 

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import re
-import resource
 import subprocess
 import sys
 
@@ -60,15 +59,20 @@ def test_check_and_a_real_start_refuse_a_run_too_big_for_this_host_alike(tmp_pat
 def test_the_estimate_is_above_what_a_lockstep_run_takes(tmp_path):
     overrides = ["--set", "robots.count=40", "--set", "duration=120", "--set", "graph={kind: ring}"]
     overrides += ["--set", "faults=[]", "--set", "agents.rate=10", "--set", "thresholds.mode=paper"]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    done = zenfdi("simulate", SCENARIO, "--out", str(tmp_path / "out"), "--no-figures", *overrides)
-    assert done.returncode == 0, done.stderr
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024  # B (Linux reports KiB)
-    assert peak > before * 1024, "the run's peak must be its own, above every earlier child's"
+    argv = [sys.executable, "-m", "zenfdi", "simulate", SCENARIO, "--out", str(tmp_path / "out"), "--no-figures"]
+    measure = (  # a fresh parent whose only child is the run: its children's peak RSS is the run's
+        "import resource, subprocess, sys; done = subprocess.run(sys.argv[1:]); "
+        "print(done.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", measure, *argv, *overrides], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    code, peak_kib = (int(word) for word in done.stdout.split()[-2:])
+    assert code == 0, done.stderr
     scenario = load_scenario(
         SCENARIO, overrides={**RING, "robots.count": 40, "duration": 120.0, "thresholds.mode": "paper"}
     )
     need = estimate(scenario, "lockstep", admit(scenario, "lockstep"))
-    assert peak < need.memory
+    assert 0 < peak_kib * 1024 < need.memory  # Linux reports KiB
     written = sum(p.stat().st_size for p in (tmp_path / "out" / "traces").iterdir())
     assert written < need.disk

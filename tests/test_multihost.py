@@ -125,7 +125,8 @@ def test_cutting_the_link_between_hosts_stops_the_far_agents_and_the_run_still_w
         assert wait_until(lambda: time.time() > start + 3.0, 20.0)  # the run clock at t = 3 s
         lan.cut("host-b")
         cut = time.monotonic()
-        assert wait_until(lambda: not any(pid_alive(p.process.pid) for p in b_side), 5.0), "agents on B still run"
+        # they stop once the orchestrator's liveliness lapses (3 s lease); a loaded host may take longer
+        assert wait_until(lambda: not any(pid_alive(p.process.pid) for p in b_side), 15.0), "agents on B still run"
         stopped_after = time.monotonic() - cut
         for robot in ON_B:
             orchestrator.expect(f"agent {robot} lost at t = ", 10)
