@@ -12,6 +12,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from ddsketch import DDSketch
+from ddsketch.mapping import LogarithmicMapping
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -30,23 +31,61 @@ class Percentiles(Record):
 
 class Quantiles:
     """A stream of values kept in constant memory: exact count and maximum, median and 99th percentile
-    within 0.1 % (a DDSketch), whatever the length of the run."""
+    within 0.1 % (a DDSketch), whatever the length of the run.
+
+    A DDSketch files each value under the key of its logarithmic bin and keeps only the count per key.
+    Values are tallied here by that very key (the sketch's own mapping) and handed over in bulk, one
+    representative of each bin with the bin's count as weight: the same bins with the same counts, so
+    the same quantiles as adding them one by one, for a fraction of the cost.
+    """
 
     RELATIVE_ACCURACY = 0.001
+    MAPPING = LogarithmicMapping(RELATIVE_ACCURACY)  # the mapping a DDSketch of this accuracy bins with
+    TALLY = 4096  # bins tallied before they go to the sketch
 
     def __init__(self) -> None:
         self._sketch = DDSketch(relative_accuracy=self.RELATIVE_ACCURACY)
+        self._above: dict[int, int] = {}  # key -> count, of the positive values
+        self._below: dict[int, int] = {}  # key of -value -> count, of the negative values
+        self._zeros = 0  # values too small for a bin: the sketch counts them as zeros
         self.count = 0
         self.largest = -math.inf
 
     def add(self, value: float) -> None:
-        self._sketch.add(value)
         self.count += 1
-        self.largest = max(self.largest, value)
+        if value > self.largest:  # noqa: PLR1730 (max() would cost a call per value)
+            self.largest = value
+        mapping = self.MAPPING
+        if value > mapping.min_possible:
+            bins, key = self._above, mapping.key(value)
+        elif value < -mapping.min_possible:
+            bins, key = self._below, mapping.key(-value)
+        else:
+            self._zeros += 1
+            return
+        if key in bins:
+            bins[key] += 1
+        else:
+            bins[key] = 1
+            if len(bins) >= self.TALLY:
+                self._flush()
+
+    def _flush(self) -> None:
+        value = self.MAPPING.value
+        for key, times in self._above.items():
+            self._sketch.add(value(key), float(times))
+        for key, times in self._below.items():
+            self._sketch.add(-value(key), float(times))
+        if self._zeros:
+            self._sketch.add(0.0, float(self._zeros))
+        self._above.clear()
+        self._below.clear()
+        self._zeros = 0
 
     def summary(self) -> Percentiles:
         if not self.count:
             return Percentiles(count=0)
+        self._flush()
         p50, p99 = self._sketch.get_quantile_value(0.5), self._sketch.get_quantile_value(0.99)
         return Percentiles(
             count=self.count,
