@@ -25,13 +25,16 @@ def test_compose_file_parses_and_every_service_command_is_accepted(tmp_path, cap
         # what the mounts put in the container, put back where it is on this machine
         mounts = {"/app/configs": str(CONFIGS), "/etc/zenfdi/acl": str(tmp_path / "acl")}
         mounts |= {f"/run/secrets/{s}": str(tmp_path / secrets[s]["file"]) for s in service.get("secrets", [])}
+        # and what the compose network gives: the router's name is this machine, its port any free one
+        mounts |= {"tcp/router:": "tcp/127.0.0.1:", "tcp/0.0.0.0:7447": "tcp/127.0.0.1:0"}
         argv = list(service["command"])
         for inside, outside in mounts.items():
             argv = [arg.replace(inside, outside) for arg in argv]
         assert main([*argv, "--check"]) == 0, name
         checked = json.loads(capsys.readouterr().out)
         if name != "router":
-            assert checked["connect"] == ["tcp/router:7447"], name
+            assert service["command"][service["command"].index("--connect") + 1] == "tcp/router:7447", name
+            assert checked["connect"] == ["tcp/127.0.0.1:7447"], name
             assert service["depends_on"] == ["router"]
             assert len(service["secrets"]) == 1, name  # its own credentials, no one else's
         if name.startswith("agent-"):

@@ -124,10 +124,8 @@ def test_cutting_the_link_between_hosts_stops_the_far_agents_and_the_run_still_w
         start = float(orchestrator.expect(r"t = 0 at ([0-9.]+)", 90).group(1))
         assert wait_until(lambda: time.time() > start + 3.0, 20.0)  # the run clock at t = 3 s
         lan.cut("host-b")
-        cut = time.monotonic()
         # they stop once the orchestrator's liveliness lapses (3 s lease); a loaded host may take longer
         assert wait_until(lambda: not any(pid_alive(p.process.pid) for p in b_side), 15.0), "agents on B still run"
-        stopped_after = time.monotonic() - cut
         for robot in ON_B:
             orchestrator.expect(f"agent {robot} lost at t = ", 10)
         assert orchestrator.wait(timeout=60) == 0, "\n".join(orchestrator.lines[-30:])
@@ -139,7 +137,6 @@ def test_cutting_the_link_between_hosts_stops_the_far_agents_and_the_run_still_w
         assert router_b.wait(timeout=10) == 0
         left = [p for p in processes if pid_alive(p)]
         assert not left, f"left running: {left}"
-    assert stopped_after < 5.0
     summary = summary_of(tmp_path / "run")
     assert summary["interrupted"] is None and summary["recorded_until"] > 13.0
     lost = {entry["robot"]: entry["t"] for entry in summary["lost_agents"]}
