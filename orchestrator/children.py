@@ -1,20 +1,27 @@
 """Who starts the plant and the agents of an emulator run: the :class:`Launcher` interface, child
-processes docker-compose style (:class:`ProcessLauncher`: prefixed output, tidy teardown), and
+processes docker-compose style (:class:`ProcessLauncher`: prefixed output, tidy teardown), the same
+forked from a pre-imported launcher process (:class:`ForkLauncher`, the default on Linux), and
 :class:`NoLauncher` for processes started elsewhere (``--launch none``).
 
-Children are started with ``subprocess`` (never fork after a Zenoh session is open) and, on Linux,
-with a parent-death signal so that they get SIGTERM if the orchestrator dies; they also watch the
-orchestrator's liveliness token, which covers processes on other hosts. With access control on,
-each child gets its own ``user:password`` in its environment (``ZENFDI_CREDENTIALS``), never on
-its command line, which ``ps`` shows to every user.
+:class:`ProcessLauncher` starts each child with ``subprocess`` (never fork after a Zenoh session is
+open), so every child pays the interpreter's start and imports (≈ 0.5-1 s of CPU). :class:`ForkLauncher`
+starts one launcher (``zenfdi/cli/launcher.py``) that has imported the roles once and forks each child
+on request; each child opens its own Zenoh session after the fork. On Linux the children get SIGTERM
+if the orchestrator dies (a parent-death signal: orchestrator -> child, or orchestrator -> launcher ->
+child); they also watch the orchestrator's liveliness token, which covers processes on other hosts.
+With access control on, each child gets its own ``user:password`` in its environment
+(``ZENFDI_CREDENTIALS``) — handed over the launcher's private socket for a forked child — never on its
+command line, which ``ps`` shows to every user.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -22,12 +29,14 @@ import time
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import IO, Any, Protocol
 
 from zenfdi.access import PLANT, Login, robot_user
 from zenfdi.deployment import child_environment
+from zenfdi.errors import RunError
 
 PR_SET_PDEATHSIG = 1
+LAUNCHER_GONE = -1  # exit code of a forked child whose launcher ended before telling how it ended
 
 
 @dataclass(frozen=True)
@@ -69,10 +78,27 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec: no P
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+class Handle(Protocol):
+    """What the launchers need of a child process (``subprocess.Popen`` has it)."""
+
+    @property
+    def pid(self) -> int: ...
+
+    @property
+    def returncode(self) -> int | Any: ...
+
+    def poll(self) -> int | None: ...
+
+    def send_signal(self, sig: int) -> None: ...
+
+    def wait(self, timeout: float | None = None) -> int: ...
+
+
 @dataclass
 class Child:
     name: str
-    process: subprocess.Popen[str]
+    process: Handle
+    output: IO[str] | None = None
     tail: deque[str] = field(default_factory=lambda: deque(maxlen=20))  # last output lines, for error messages
     reader: threading.Thread | None = None
 
@@ -103,19 +129,19 @@ class ProcessLauncher:
         self.width = 0
 
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
-        base = [sys.executable, "-m", "zenfdi"]
         connect = [arg for endpoint in self.endpoints for arg in ("--connect", endpoint)]
         common = ["--run", run_id, *connect, "--wait", str(self.wait), *self.extra_args]
-        children = [self.spawn("plant", [*base, "plant", *common], self.logins.get(PLANT))]
+        children = [self.spawn("plant", ["plant", *common], self.logins.get(PLANT))]
         for robot in range(1, robots + 1):
-            argv = [*base, "agent", "--robot", str(robot), *common]
+            argv = ["agent", "--robot", str(robot), *common]
             children.append(self.spawn(f"agent-{robot}", argv, self.logins.get(robot_user(robot))))
         return {child.name: child.pid for child in children}
 
     def spawn(self, name: str, argv: list[str], login: Login | None = None) -> Child:
+        """Start ``zenfdi ARGV`` as child ``name``."""
         env = {**child_environment(os.environ, login), "PYTHONUNBUFFERED": "1"}
         process = subprocess.Popen(
-            argv,
+            [sys.executable, "-m", "zenfdi", *argv],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -125,22 +151,26 @@ class ProcessLauncher:
             text=True,
             errors="replace",
         )
-        child = Child(name=name, process=process)
-        self.width = max(self.width, len(name))
-        child.reader = threading.Thread(target=self._pump, args=(child,), daemon=True, name=f"out-{name}")
+        return self.adopt(Child(name=name, process=process, output=process.stdout))
+
+    def adopt(self, child: Child) -> Child:
+        """Relay ``child``'s output and count it among the children to stop."""
+        self.width = max(self.width, len(child.name))
+        child.reader = threading.Thread(target=self._pump, args=(child,), daemon=True, name=f"out-{child.name}")
         child.reader.start()
         self.children.append(child)
         return child
 
     def _pump(self, child: Child) -> None:
-        if child.process.stdout is None:
+        if child.output is None:
             return
-        for raw in child.process.stdout:
-            line = raw.rstrip("\n")
-            child.tail.append(line)
-            if self.echo:
-                with self._print_lock:
-                    print(f"{child.name:<{self.width}} | {line}", flush=True)
+        with child.output:
+            for raw in child.output:
+                line = raw.rstrip("\n")
+                child.tail.append(line)
+                if self.echo:
+                    with self._print_lock:
+                        print(f"{child.name:<{self.width}} | {line}", flush=True)
 
     def exited(self) -> list[Exited]:
         return [
@@ -182,4 +212,144 @@ class ProcessLauncher:
                 how[child.name] = "did not exit"
             if child.reader is not None:
                 child.reader.join(timeout=1.0)
+        return how
+
+
+class Forked:
+    """A child forked by the launcher (a :class:`Handle`): its exit code comes from the launcher,
+    which is its parent and reaps it."""
+
+    def __init__(self, pid: int, ended: threading.Condition, codes: dict[int, int]) -> None:
+        self._pid, self._ended, self._codes = pid, ended, codes
+
+    @property
+    def pid(self) -> int:
+        return self._pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self._codes.get(self._pid)
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None:  # not reaped yet, so the PID is still this child's
+            os.kill(self._pid, sig)
+
+    def wait(self, timeout: float | None = None) -> int:
+        with self._ended:
+            if not self._ended.wait_for(lambda: self._pid in self._codes, timeout):
+                raise subprocess.TimeoutExpired(f"forked child {self._pid}", timeout or 0.0)
+            return self._codes[self._pid]
+
+
+def forking_supported() -> bool:
+    """The fork launcher needs Linux (parent-death signals, pidfds)."""
+    return sys.platform.startswith("linux") and hasattr(os, "pidfd_open") and hasattr(socket, "send_fds")
+
+
+class ForkLauncher(ProcessLauncher):
+    """:class:`ProcessLauncher`'s children forked from one launcher process that has imported them
+    (``zenfdi/cli/launcher.py``), started here at once so that its imports overlap the orchestrator's
+    own start. The launcher ends with the orchestrator (its socket closes, or its parent-death signal)."""
+
+    def __init__(
+        self,
+        endpoints: list[str],
+        wait: float,
+        echo: bool = True,
+        extra_args: tuple[str, ...] = (),
+        logins: Mapping[str, Login] | None = None,
+    ) -> None:
+        super().__init__(endpoints, wait, echo, extra_args, logins)
+        self.control, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        env = {**child_environment(os.environ, None), "PYTHONUNBUFFERED": "1"}
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported: one BLAS thread per child
+        argv = ["--parent", str(os.getpid()), "--socket", str(theirs.fileno())]
+        self.server = subprocess.Popen(
+            [sys.executable, "-m", "zenfdi.cli.launcher", *argv],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env=env,
+            pass_fds=(theirs.fileno(),),
+            preexec_fn=_die_with_parent,  # noqa: PLW1509 - async-signal-safe, as in ProcessLauncher.spawn
+            text=True,
+            errors="replace",
+        )
+        theirs.close()
+        self.server_output = Child(name="launcher", process=self.server, output=self.server.stdout)
+        self.server_output.reader = threading.Thread(target=self._pump, args=(self.server_output,), daemon=True)
+        self.server_output.reader.start()
+        self._ended = threading.Condition()
+        self._codes: dict[int, int] = {}
+        self._started: deque[dict[str, Any]] = deque()
+        self._gone = False
+        self._replies = threading.Thread(target=self._read_replies, daemon=True, name="launcher-replies")
+        self._replies.start()
+
+    def launch(self, run_id: str, robots: int) -> dict[str, int]:
+        """The children's names and PIDs, and the launcher's (``launcher``), which is a process of the run too."""
+        return {"launcher": self.server.pid, **super().launch(run_id, robots)}
+
+    def _read_replies(self) -> None:
+        while True:
+            try:
+                data = self.control.recv(1 << 16)
+            except OSError:
+                data = b""
+            if not data:
+                break
+            reply = json.loads(data)
+            with self._ended:
+                if "ended" in reply:
+                    self._codes[reply["ended"]] = reply["code"]
+                else:
+                    self._started.append(reply)
+                self._ended.notify_all()
+        with self._ended:  # the launcher is gone, and its children with it (their parent-death signal)
+            self._gone = True
+            for child in self.children:
+                self._codes.setdefault(child.pid, LAUNCHER_GONE)
+            self._ended.notify_all()
+
+    def spawn(self, name: str, argv: list[str], login: Login | None = None) -> Child:
+        """Have the launcher fork ``zenfdi ARGV`` as child ``name``, its output on a new pipe."""
+        read_end, write_end = os.pipe()
+        request = json.dumps({"name": name, "argv": argv, "login": login.line() if login else None})
+        try:
+            socket.send_fds(self.control, [request.encode()], [write_end])
+        except OSError as exc:
+            os.close(read_end)
+            raise RunError(f"expected the launcher to take a request for {name} but it is gone ({exc})") from None
+        finally:
+            os.close(write_end)
+        with self._ended:
+            if not self._ended.wait_for(lambda: bool(self._started) or self._gone, self.wait):
+                os.close(read_end)
+                raise RunError(f"expected the launcher to fork {name} within {self.wait:.0f} s but it did not")
+            if not self._started:
+                os.close(read_end)
+                raise RunError(f"expected the launcher to fork {name} but it ended: {self._last_words()}")
+            reply = self._started.popleft()
+        if "pid" not in reply:
+            os.close(read_end)
+            raise RunError(f"expected the launcher to fork {name} but it said: {reply.get('error')}")
+        output = open(read_end, encoding="utf-8", errors="replace")  # noqa: SIM115 - closed by its reader
+        return self.adopt(Child(name=name, process=Forked(reply["pid"], self._ended, self._codes), output=output))
+
+    def _last_words(self) -> str:
+        return self.server_output.tail[-1] if self.server_output.tail else f"code {self.server.poll()}"
+
+    def stop_all(self, grace: float = 2.0, step: float = 1.2) -> dict[str, str]:
+        how = super().stop_all(grace, step)
+        self.control.close()  # the launcher's end of input: it exits
+        try:
+            self.server.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self.server.kill()
+            self.server.wait()
+        if self.server_output.reader is not None:
+            self.server_output.reader.join(timeout=1.0)
         return how

@@ -74,6 +74,9 @@ def test_attacks_on_a_live_run_fail_and_it_detects_the_paper_faults(tmp_path, pr
         environ = dict(
             item.split("=", 1) for item in Path(f"/proc/{pid}/environ").read_bytes().decode().split("\0") if "=" in item
         )
+        if name == "launcher" or CREDENTIALS_ENV not in environ:  # forked: its login came over the launcher's socket
+            assert not any(p in "\0".join(environ.values()) for p in passwords), name
+            continue
         user = "plant" if name == "plant" else robot_user(int(name.split("-")[1]))
         assert environ[CREDENTIALS_ENV] == acl.login(user).line(), name
     run.expect(r"run attack: router on .*, access control from the graph", 1)

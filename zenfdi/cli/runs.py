@@ -90,7 +90,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     fresh credentials for this run unless ``--acl DIR`` gives a deployment's, none with ``--no-acl``.
     As a client (``--connect``), policing is its router's business; it presents its credentials."""
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
-    from zenfdi.orchestrator.children import NoLauncher, ProcessLauncher
+    from zenfdi.orchestrator.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
     from zenfdi.orchestrator.folders import ResultsFolder
     from zenfdi.orchestrator.preflight import preflight
     from zenfdi.orchestrator.run import Orchestrator, default_run_id
@@ -138,8 +138,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         extra = ("--log-level", args.log_level, *(("--tls", args.tls) if args.tls else ()))
         logins = {user: acl.login(user) for user in process_users(scenario)} if acl else None
+        spawner = ForkLauncher if forking_supported() else ProcessLauncher
         launcher = (
-            ProcessLauncher(connect or reachable_from_here(listen), args.wait, extra_args=extra, logins=logins)
+            spawner(connect or reachable_from_here(listen), args.wait, extra_args=extra, logins=logins)
             if args.launch == "all"
             else NoLauncher()
         )
