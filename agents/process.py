@@ -17,6 +17,7 @@ from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys
+from zenfdi.scenario import Scenario
 from zenfdi.shell import (
     Controls,
     FixedRate,
@@ -29,6 +30,18 @@ from zenfdi.shell import (
 from zenfdi.stats import AgentStats
 
 log = logging.getLogger(__name__)
+
+# of the agent period: with tick_phase staggered, robot i ticks (i - 1) / N of this fraction of a period
+# after t = n dt, so that N processes on few cores do not all wake at once, and every Y_j still has at
+# least (1 - STAGGER_SPREAD) of a period to arrive before any receiver's tick that uses it
+STAGGER_SPREAD = 0.5
+
+
+def tick_phase(scenario: Scenario, robot: int) -> float:
+    """s after t = n dt at which robot ``robot`` (1-based) ticks."""
+    if scenario.emulator.tick_phase == "aligned":
+        return 0.0
+    return (robot - 1) / scenario.robots.count * STAGGER_SPREAD * scenario.agent_dt
 
 
 def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30.0) -> AgentStats:
@@ -47,9 +60,7 @@ def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30
     try:
         start = controls.wait_for_start(wait, between=lambda: node.initialize(time.time()))
         node.start_wall = start
-        staggered = scenario.emulator.tick_phase == "staggered"
-        phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if staggered else 0.0
-        rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)
+        rate = FixedRate(start=start + tick_phase(scenario, robot), period=scenario.agent_dt, stop=stop)
         log.debug("agent %d starts at %.3f", robot, start)
 
         def step(tick: int) -> None:

@@ -15,7 +15,7 @@ For each case (robots:agent rate) it runs a fault-free scenario on an undirected
   the tick that uses it, agent CPU per tick (median agent's p50/p99) and total CPU in cores (all
   children + orchestrator, over the command's wall time, start-up included).
 
-    python bench/emulator.py --case 100:10 --duration 20 --repeat 3 --set emulator.tick_phase=staggered
+    python bench/emulator.py --case 100:10 --duration 20 --repeat 3 --set emulator.tick_phase=aligned
 """
 
 from __future__ import annotations
@@ -218,9 +218,9 @@ def machine() -> str:
             if line.startswith("model name"):
                 model = line.split(":", 1)[1].strip()
                 break
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False, cwd=Path(__file__).parent
-    ).stdout.strip()
+    describe = ["git", "describe", "--always", "--dirty"]
+    commit = subprocess.run(describe, capture_output=True, text=True, check=False, cwd=Path(__file__).parent).stdout
+    commit = commit.strip()
     when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     return f"{os.cpu_count()} cores, {model}; {when}; commit {commit or '?'}; python {platform.python_version()}"
 

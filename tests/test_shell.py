@@ -117,3 +117,15 @@ def test_missed_ticks_are_stepped_late_with_the_data_at_hand():
     assert late.ticks == on_time.ticks == 4 and late.catch_up_ticks == 2 and on_time.catch_up_ticks == 0
     assert late.state is not None and on_time.state is not None
     assert np.allclose(late.state.observer.y, on_time.state.observer.y, rtol=0, atol=1e-12)
+
+
+def test_staggered_ticks_spread_over_half_a_period_and_aligned_ones_do_not():
+    from zenfdi.agents.process import tick_phase
+
+    staggered = scenario_variant()
+    assert staggered.emulator.tick_phase == "staggered"  # the default: processes do not all wake at once
+    phases = [tick_phase(staggered, robot) for robot in range(1, 6)]
+    assert phases[0] == 0.0 and phases == sorted(set(phases))
+    assert phases[-1] < staggered.agent_dt / 2  # every Y has at least half a period to reach any receiver
+    aligned = scenario_variant(emulator__tick_phase="aligned")
+    assert {tick_phase(aligned, robot) for robot in range(1, 6)} == {0.0}
