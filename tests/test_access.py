@@ -23,10 +23,12 @@ from zenfdi.access import (
     Login,
     Mesh,
     process_grants,
+    reaching,
     robot_user,
     router_access,
     router_user,
 )
+from zenfdi.bus import key_matches
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.deployment import (
     CREDENTIALS_ENV,
@@ -267,3 +269,14 @@ def test_a_credentials_file_readable_by_others_is_used_with_a_warning(tmp_path, 
     with caplog.at_level("WARNING", logger="zenfdi"):
         assert read_login(path, "robot-1") == Login("robot-1", "pw")
     assert "can be read by other users" in caplog.text
+
+
+def test_the_fast_subscriber_match_is_the_matcher_on_every_pair():
+    grants = process_grants(scenario_variant(), KEYS)
+    exprs = {e for g in grants.values() for e in (*g.subscribes, *g.publishes, *g.watches)}
+    exprs |= {f"{KEYS.root}/**", f"{KEYS.root}/robot/*/y", f"{KEYS.root}/robot/1/*", "other/**"}
+    publish_sets = [g.publishes for g in grants.values()] + [(f"{KEYS.root}/robot/*/y", KEYS.y(1))]
+    for publishes in publish_sets:
+        reaches = reaching(publishes)
+        for expr in exprs:
+            assert reaches(expr) == any(key_matches(expr, p) for p in publishes), (expr, publishes)

@@ -26,6 +26,7 @@ client could claim while the hub is away (see README, Security).
 from __future__ import annotations
 
 import secrets
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -204,9 +205,32 @@ def _rule(
     }
 
 
+def is_wild(key_expr: str) -> bool:
+    return "*" in key_expr or "$" in key_expr
+
+
+def reaching(publishes: tuple[str, ...]) -> Callable[[str], bool]:
+    """Whether a subscription's key expression matches any of ``publishes``: a set look-up for plain
+    keys (a plain key matches only itself), the matcher for wildcards (O(N) rather than O(N²) per run)."""
+    plain = frozenset(p for p in publishes if not is_wild(p))
+    wild = [p for p in publishes if is_wild(p)]
+    known: dict[str, bool] = {}  # every agent subscribes to the same wildcards (the controls)
+
+    def reaches(expr: str) -> bool:
+        if expr in plain:
+            return True
+        if expr not in known:
+            candidates = [*plain, *wild] if is_wild(expr) else wild
+            known[expr] = any(key_matches(expr, p) for p in candidates)
+        return known[expr]
+
+    return reaches
+
+
 def process_rules(user: str, grants: Grants, others: list[Grants]) -> list[dict[str, Any]]:
     """The allow rules of one process; ``others``: what the other processes do (whose subscribers it publishes to)."""
-    heard_by = [s for other in others for s in other.subscribes if any(key_matches(s, p) for p in grants.publishes)]
+    reaches = reaching(grants.publishes)
+    heard_by = [s for other in others for s in other.subscribes if reaches(s)]
     table: list[tuple[str, tuple[str, ...], str, tuple[str, ...] | list[str]]] = [
         ("put", ("put",), "ingress", grants.publishes),
         ("learn-subscribers", ("declare_subscriber",), "egress", heard_by),
