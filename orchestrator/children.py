@@ -129,13 +129,18 @@ class ProcessLauncher:
         self.width = 0
 
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
+        children = [self.spawn(name, argv, login) for name, argv, login in self.commands(run_id, robots)]
+        return {child.name: child.pid for child in children}
+
+    def commands(self, run_id: str, robots: int) -> list[tuple[str, list[str], Login | None]]:
+        """Each child of the run: its name, ``zenfdi`` arguments and login."""
         connect = [arg for endpoint in self.endpoints for arg in ("--connect", endpoint)]
         common = ["--run", run_id, *connect, "--wait", str(self.wait), *self.extra_args]
-        children = [self.spawn("plant", ["plant", *common], self.logins.get(PLANT))]
+        out: list[tuple[str, list[str], Login | None]] = [("plant", ["plant", *common], self.logins.get(PLANT))]
         for robot in range(1, robots + 1):
             argv = ["agent", "--robot", str(robot), *common]
-            children.append(self.spawn(f"agent-{robot}", argv, self.logins.get(robot_user(robot))))
-        return {child.name: child.pid for child in children}
+            out.append((f"agent-{robot}", argv, self.logins.get(robot_user(robot))))
+        return out
 
     def spawn(self, name: str, argv: list[str], login: Login | None = None) -> Child:
         """Start ``zenfdi ARGV`` as child ``name``."""
@@ -290,8 +295,19 @@ class ForkLauncher(ProcessLauncher):
         self._replies.start()
 
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
-        """The children's names and PIDs, and the launcher's (``launcher``), which is a process of the run too."""
-        return {"launcher": self.server.pid, **super().launch(run_id, robots)}
+        """The children's names and PIDs, and the launcher's (``launcher``), which is a process of the run
+        too. Every request is sent before the first answer is awaited: the launcher forks back to back."""
+        pending = deque((name, self._request(name, argv, login)) for name, argv, login in self.commands(run_id, robots))
+        children = []
+        try:
+            while pending:
+                name, output = pending.popleft()
+                children.append(self._adopt_forked(name, output))
+        except RunError:
+            for _, output in pending:
+                os.close(output)
+            raise
+        return {"launcher": self.server.pid, **{child.name: child.pid for child in children}}
 
     def _read_replies(self) -> None:
         while True:
@@ -316,6 +332,10 @@ class ForkLauncher(ProcessLauncher):
 
     def spawn(self, name: str, argv: list[str], login: Login | None = None) -> Child:
         """Have the launcher fork ``zenfdi ARGV`` as child ``name``, its output on a new pipe."""
+        return self._adopt_forked(name, self._request(name, argv, login))
+
+    def _request(self, name: str, argv: list[str], login: Login | None) -> int:
+        """Ask the launcher for child ``name``; the read end of its output pipe."""
         read_end, write_end = os.pipe()
         request = json.dumps({"name": name, "argv": argv, "login": login.line() if login else None})
         try:
@@ -325,17 +345,19 @@ class ForkLauncher(ProcessLauncher):
             raise RunError(f"expected the launcher to take a request for {name} but it is gone ({exc})") from None
         finally:
             os.close(write_end)
+        return read_end
+
+    def _adopt_forked(self, name: str, read_end: int) -> Child:
+        """Child ``name`` from the launcher's answer to the oldest request still unanswered, its own."""
         with self._ended:
-            if not self._ended.wait_for(lambda: bool(self._started) or self._gone, self.wait):
-                os.close(read_end)
-                raise RunError(f"expected the launcher to fork {name} within {self.wait:.0f} s but it did not")
-            if not self._started:
-                os.close(read_end)
-                raise RunError(f"expected the launcher to fork {name} but it ended: {self._last_words()}")
-            reply = self._started.popleft()
+            arrived = self._ended.wait_for(lambda: bool(self._started) or self._gone, self.wait)
+            reply = self._started.popleft() if self._started else {}
         if "pid" not in reply:
             os.close(read_end)
-            raise RunError(f"expected the launcher to fork {name} but it said: {reply.get('error')}")
+            if not arrived:
+                raise RunError(f"expected the launcher to fork {name} within {self.wait:.0f} s but it did not")
+            said = reply.get("error") if reply else f"it ended: {self._last_words()}"
+            raise RunError(f"expected the launcher to fork {name} but {said}")
         output = open(read_end, encoding="utf-8", errors="replace")  # noqa: SIM115 - closed by its reader
         return self.adopt(Child(name=name, process=Forked(reply["pid"], self._ended, self._codes), output=output))
 
@@ -344,7 +366,9 @@ class ForkLauncher(ProcessLauncher):
 
     def stop_all(self, grace: float = 2.0, step: float = 1.2) -> dict[str, str]:
         how = super().stop_all(grace, step)
-        self.control.close()  # the launcher's end of input: it exits
+        with contextlib.suppress(OSError):  # shut down, not only closed: that also wakes the reply reader
+            self.control.shutdown(socket.SHUT_RDWR)  # the launcher's end of input: it exits
+        self.control.close()
         try:
             self.server.wait(timeout=2.0)
         except subprocess.TimeoutExpired:
