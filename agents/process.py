@@ -31,17 +31,22 @@ from zenfdi.stats import AgentStats
 
 log = logging.getLogger(__name__)
 
-# of the agent period: with tick_phase staggered, robot i ticks (i - 1) / N of this fraction of a period
-# after t = n dt, so that N processes on few cores do not all wake at once, and every Y_j still has at
-# least (1 - STAGGER_SPREAD) of a period to arrive before any receiver's tick that uses it
-STAGGER_SPREAD = 0.5
+# with tick_phase staggered, robot i ticks (i - 1) steps after t = n dt, so that N processes on few
+# cores do not all wake at once: a step of about what one agent tick costs (measured: 0.5 ms of CPU in
+# the step, about as much again in Zenoh's threads; a 0.5 ms step gave a y latency p50 of 7 ms at
+# N = 50 on 2 cores, 1 ms gave 0.8 ms), at most half a period over the whole team. A Y_j then has at
+# least dt minus the spread (>= dt / 2) to reach any receiver before the tick that uses it, and almost
+# dt in a small team.
+STAGGER_STEP = 1e-3  # s between consecutive robots' ticks
+STAGGER_SPREAD = 0.5  # of the agent period, the most the team's phases spread over
 
 
 def tick_phase(scenario: Scenario, robot: int) -> float:
     """s after t = n dt at which robot ``robot`` (1-based) ticks."""
     if scenario.emulator.tick_phase == "aligned":
         return 0.0
-    return (robot - 1) / scenario.robots.count * STAGGER_SPREAD * scenario.agent_dt
+    step = min(STAGGER_STEP, STAGGER_SPREAD * scenario.agent_dt / scenario.robots.count)
+    return (robot - 1) * step
 
 
 def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30.0) -> AgentStats:

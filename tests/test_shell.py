@@ -119,7 +119,7 @@ def test_missed_ticks_are_stepped_late_with_the_data_at_hand():
     assert np.allclose(late.state.observer.y, on_time.state.observer.y, rtol=0, atol=1e-12)
 
 
-def test_staggered_ticks_spread_over_half_a_period_and_aligned_ones_do_not():
+def test_staggered_ticks_spread_over_at_most_half_a_period_and_aligned_ones_do_not():
     from zenfdi.agents.process import tick_phase
 
     staggered = scenario_variant()
@@ -127,5 +127,9 @@ def test_staggered_ticks_spread_over_half_a_period_and_aligned_ones_do_not():
     phases = [tick_phase(staggered, robot) for robot in range(1, 6)]
     assert phases[0] == 0.0 and phases == sorted(set(phases))
     assert phases[-1] < staggered.agent_dt / 2  # every Y has at least half a period to reach any receiver
+    big = scenario_variant(
+        robots__count=200, graph={"kind": "ring"}, task__formation=[{"kind": "line", "spacing": 0.1}]
+    )
+    assert 0.0 < tick_phase(big, 200) < big.agent_dt / 2  # however many robots
     aligned = scenario_variant(emulator__tick_phase="aligned")
     assert {tick_phase(aligned, robot) for robot in range(1, 6)} == {0.0}

@@ -214,9 +214,10 @@ class Emulator(Strict):
     on_agent_loss: Literal["continue", "stop"] = "continue"
     telemetry_every: int = Field(default=5, ge=1, le=10_000)  # ticks per telemetry batch
     start_delay: float = Field(default=0.5, gt=0.0, le=MAX_DELAY)  # s between the start message and t = 0
-    # staggered: robot i ticks at n dt + (i-1)/N * dt/2, so that N processes on few cores do not all
-    # wake at once (robots' clocks are never aligned anyway) and every Y still has half a period to
-    # arrive; aligned: every agent at t = n dt (all wake together: a message waits for its receiver)
+    # staggered: robot i ticks at n dt + (i-1) * min(1 ms, dt / 2N), so that N processes on few cores
+    # do not all wake at once (robots' clocks are never aligned anyway) and every Y still has at least
+    # half a period to arrive; aligned: every agent at t = n dt (all wake together: a message waits for
+    # its receiver to be scheduled)
     tick_phase: Literal["aligned", "staggered"] = "staggered"
 
 
