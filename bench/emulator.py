@@ -199,7 +199,10 @@ def run_case(robots: int, rate: float, duration: float, settings: list[str]) -> 
         f"  agent CPU per tick: p50 {cpu50:.3f} ms, p99 {cpu99:.3f} ms; total CPU {cores:.2f} cores "
         f"(children + orchestrator over the whole command, start-up included)"
     )
-    print(f"  false alarms: {len(summary.false_alarms)}")
+    print(
+        f"  false alarms: {len(summary.false_alarms)}; communication alarms: {len(summary.link_alarms)} "
+        "(a Y or pose older than the age bound at use)"
+    )
 
 
 def launchers_of(orchestrator: int, children: dict[str, int]) -> list[int]:
