@@ -156,7 +156,8 @@ def test_children_exit_by_themselves_when_the_orchestrator_dies(tmp_path, proces
     # leaves as it was): the resolved scenario, and every alarm, flushed as it came
     (partial,) = tmp_path.parent.glob(f".{tmp_path.name}.partial-*")
     assert load_scenario(partial / "scenario.yaml").duration == 60.0
-    alarms = [AlarmRecord.model_validate_json(line) for line in (partial / "alarms.jsonl").read_text().splitlines()]
+    lines = (partial / "alarms.jsonl").read_text().splitlines()  # robot alarms, and link alarms if a Y came late
+    alarms = [AlarmRecord.model_validate_json(line) for line in lines if json.loads(line)["kind"] == "robot"]
     assert {(a.target, a.raised) for a in alarms} >= {(3, True)}
 
 
