@@ -52,7 +52,7 @@ def tick_phase(scenario: Scenario, robot: int) -> float:
 def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30.0) -> AgentStats:
     """Fetch the scenario, precompute this observer's thresholds, hand over the initial estimates,
     declare readiness, wait for the start, run the ticks, publish the final statistics."""
-    watch = OrchestratorWatch(bus, keys, stop)
+    watch = OrchestratorWatch(bus, keys, stop, grace=wait)
     scenario = fetch_scenario(bus, keys, wait, stop)
     if not 1 <= robot <= scenario.robots.count:
         raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")

@@ -21,7 +21,7 @@ from zenfdi.stats import PlantStats
 
 def run_plant(bus: Bus, keys: Keys, stop: StopFlag, wait: float = 30.0) -> PlantStats:
     """Fetch the scenario, declare readiness, wait for the start, integrate to the end, report."""
-    watch = OrchestratorWatch(bus, keys, stop)
+    watch = OrchestratorWatch(bus, keys, stop, grace=wait)
     scenario = fetch_scenario(bus, keys, wait, stop)
     node = PlantNode(bus, scenario, keys, plant_rng(scenario))
     controls = Controls(bus, keys, scenario.robots.count, watch, stop, node, node.drops)

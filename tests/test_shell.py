@@ -133,3 +133,35 @@ def test_staggered_ticks_spread_over_at_most_half_a_period_and_aligned_ones_do_n
     assert 0.0 < tick_phase(big, 200) < big.agent_dt / 2  # however many robots
     aligned = scenario_variant(emulator__tick_phase="aligned")
     assert {tick_phase(aligned, robot) for robot in range(1, 6)} == {0.0}
+
+
+def test_the_orchestrator_counts_as_gone_once_its_token_stays_away_for_the_grace_and_at_once_after_the_start():
+    from zenfdi.shell import OrchestratorWatch, StopFlag
+
+    bus, keys, now = MemoryBus(), Keys("watch"), [0.0]
+    stop = StopFlag()
+    watch = OrchestratorWatch(bus, keys, stop, grace=5.0, clock=lambda: now[0])
+    token = bus.declare_alive(keys.alive_orchestrator)
+    watch.check()
+    token.undeclare()  # a session to the router dropped during the start...
+    now[0] = 4.9
+    watch.check()
+    assert not stop
+    token = bus.declare_alive(keys.alive_orchestrator)  # ...and came back: nothing lost
+    now[0] = 20.0
+    watch.check()
+    assert not stop
+    token.undeclare()  # gone for good
+    watch.check()
+    now[0] = 25.0
+    watch.check()
+    assert stop.reason == "orchestrator gone"
+
+    after = StopFlag()
+    started = OrchestratorWatch(bus, keys, after, grace=5.0, clock=lambda: now[0])
+    token = bus.declare_alive(keys.alive_orchestrator)
+    started.check()
+    started.started()
+    token.undeclare()
+    started.check()
+    assert after.reason == "orchestrator gone"  # after the start: at once

@@ -134,19 +134,43 @@ def fetch_scenario(bus: Bus, keys: Keys, wait: float, stop: StopFlag) -> Scenari
 
 
 class OrchestratorWatch:
-    """Sets the stop flag when the orchestrator's liveliness token goes away (it died or ended)."""
+    """Sets the stop flag when the orchestrator's liveliness token goes away (it died or ended) and stays
+    away ``grace`` s until the start, at once after it (:meth:`started`).
 
-    def __init__(self, bus: Bus, keys: Keys, stop: StopFlag) -> None:
+    Before the start a process waits for the orchestrator as long as for anything else (its ``--wait``):
+    while 200 processes started on 2 busy cores (load 70), clients' sessions to the router dropped and
+    came back, the token gone and back 0.2-9.6 s later (median 4.5 s) for 71 of the 200 agents, and at
+    times longer; stopping at once ended such runs before their start."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        keys: Keys,
+        stop: StopFlag,
+        grace: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self._watch = bus.watch_alive(keys.alive_orchestrator)
         self._stop = stop
         self.seen = False
+        self.grace, self._clock = grace, clock
+        self._gone_since: float | None = None
+
+    def started(self) -> None:
+        """From now on a lost orchestrator stops this process at once."""
+        self.grace = 0.0
 
     def check(self) -> None:
         for _key, alive in self._watch.drain():
             if alive:
                 self.seen = True
-            elif self.seen:
-                self._stop.set("orchestrator gone")
+                if self._gone_since is not None:
+                    log.info("the orchestrator's token is back after %.1f s", self._clock() - self._gone_since)
+                self._gone_since = None
+            elif self.seen and self._gone_since is None:
+                self._gone_since = self._clock()
+        if self._gone_since is not None and self._clock() - self._gone_since >= self.grace:
+            self._stop.set("orchestrator gone")
 
 
 class Controls:
@@ -180,9 +204,12 @@ class Controls:
                     self._early.append((key, payload))
                     continue
                 try:
-                    return decode(Start, payload, self._expect).start_wall
+                    start_wall = decode(Start, payload, self._expect).start_wall
                 except WireError as exc:
                     self.drops.drop("control", str(exc))  # the orchestrator repeats the start
+                    continue
+                self.watch.started()
+                return start_wall
             self.watch.check()
             if time.monotonic() >= deadline:
                 raise RunError(f"no start message within {wait:.0f} s")
