@@ -19,6 +19,7 @@ from zenfdi.errors import RunError
 from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario
 from zenfdi.shell import (
+    WAITING_POLL_S,
     Controls,
     FixedRate,
     OrchestratorWatch,
@@ -92,4 +93,4 @@ def handshake(node: AgentNode, watch: OrchestratorWatch, stop: StopFlag, wait: f
                 else f"no initial estimate from robots {', '.join(missing)}"
             )
             raise RunError(f"agent {node.robot}: expected the start-up handshake within {wait:.0f} s but had {what}")
-        stop.wait(0.02)
+        stop.wait(WAITING_POLL_S)

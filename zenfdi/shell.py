@@ -28,6 +28,12 @@ from zenfdi.stats import DropCounter, LoopTiming, Quantiles
 
 log = logging.getLogger(__name__)
 
+# s between looks at the bus while a process waits for the handshake or the start (it looked every
+# 10-20 ms): each look decodes what came and repeats the handshake when due. At N = 200 each agent had
+# used 0.35 s of CPU by t = 0 (0.05-0.1 s at N = 50-100), waiting for up to a minute; the start comes
+# 0.5 s before t = 0, so a look every 50 ms is soon enough
+WAITING_POLL_S = 0.05
+
 
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by the shell itself); ``wait`` sleeps but wakes at once when set."""
@@ -213,7 +219,7 @@ class Controls:
             self.watch.check()
             if time.monotonic() >= deadline:
                 raise RunError(f"no start message within {wait:.0f} s")
-            self.flag.wait(0.01)
+            self.flag.wait(WAITING_POLL_S)
         raise RunError(f"stopped ({self.flag.reason}) before the start")
 
     def drain(self) -> None:
