@@ -17,7 +17,9 @@ from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError
 from zenfdi.keys import Keys
+from zenfdi.scenario import Scenario
 from zenfdi.shell import (
+    WAITING_POLL_S,
     Controls,
     FixedRate,
     OrchestratorWatch,
@@ -30,11 +32,28 @@ from zenfdi.stats import AgentStats
 
 log = logging.getLogger(__name__)
 
+# with tick_phase staggered, robot i ticks (i - 1) steps after t = n dt, so that N processes on few
+# cores do not all wake at once: a step of about what one agent tick costs (measured: 0.5 ms of CPU in
+# the step, about as much again in Zenoh's threads; a 0.5 ms step gave a y latency p50 of 7 ms at
+# N = 50 on 2 cores, 1 ms gave 0.8 ms), at most half a period over the whole team. A Y_j then has at
+# least dt minus the spread (>= dt / 2) to reach any receiver before the tick that uses it, and almost
+# dt in a small team.
+STAGGER_STEP = 1e-3  # s between consecutive robots' ticks
+STAGGER_SPREAD = 0.5  # of the agent period, the most the team's phases spread over
+
+
+def tick_phase(scenario: Scenario, robot: int) -> float:
+    """s after t = n dt at which robot ``robot`` (1-based) ticks."""
+    if scenario.emulator.tick_phase == "aligned":
+        return 0.0
+    step = min(STAGGER_STEP, STAGGER_SPREAD * scenario.agent_dt / scenario.robots.count)
+    return (robot - 1) * step
+
 
 def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30.0) -> AgentStats:
     """Fetch the scenario, precompute this observer's thresholds, hand over the initial estimates,
     declare readiness, wait for the start, run the ticks, publish the final statistics."""
-    watch = OrchestratorWatch(bus, keys, stop)
+    watch = OrchestratorWatch(bus, keys, stop, grace=wait)
     scenario = fetch_scenario(bus, keys, wait, stop)
     if not 1 <= robot <= scenario.robots.count:
         raise RunError(f"--robot: expected a robot in 1..{scenario.robots.count} but found {robot}")
@@ -47,9 +66,7 @@ def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30
     try:
         start = controls.wait_for_start(wait, between=lambda: node.initialize(time.time()))
         node.start_wall = start
-        staggered = scenario.emulator.tick_phase == "staggered"
-        phase = (robot - 1) / scenario.robots.count * scenario.agent_dt if staggered else 0.0
-        rate = FixedRate(start=start + phase, period=scenario.agent_dt, stop=stop)
+        rate = FixedRate(start=start + tick_phase(scenario, robot), period=scenario.agent_dt, stop=stop)
         log.debug("agent %d starts at %.3f", robot, start)
 
         def step(tick: int) -> None:
@@ -76,4 +93,4 @@ def handshake(node: AgentNode, watch: OrchestratorWatch, stop: StopFlag, wait: f
                 else f"no initial estimate from robots {', '.join(missing)}"
             )
             raise RunError(f"agent {node.robot}: expected the start-up handshake within {wait:.0f} s but had {what}")
-        stop.wait(0.02)
+        stop.wait(WAITING_POLL_S)

@@ -117,3 +117,51 @@ def test_missed_ticks_are_stepped_late_with_the_data_at_hand():
     assert late.ticks == on_time.ticks == 4 and late.catch_up_ticks == 2 and on_time.catch_up_ticks == 0
     assert late.state is not None and on_time.state is not None
     assert np.allclose(late.state.observer.y, on_time.state.observer.y, rtol=0, atol=1e-12)
+
+
+def test_staggered_ticks_spread_over_at_most_half_a_period_and_aligned_ones_do_not():
+    from zenfdi.agents.process import tick_phase
+
+    staggered = scenario_variant()
+    assert staggered.emulator.tick_phase == "staggered"  # the default: processes do not all wake at once
+    phases = [tick_phase(staggered, robot) for robot in range(1, 6)]
+    assert phases[0] == 0.0 and phases == sorted(set(phases))
+    assert phases[-1] < staggered.agent_dt / 2  # every Y has at least half a period to reach any receiver
+    big = scenario_variant(
+        robots__count=200, graph={"kind": "ring"}, task__formation=[{"kind": "line", "spacing": 0.1}]
+    )
+    assert 0.0 < tick_phase(big, 200) < big.agent_dt / 2  # however many robots
+    aligned = scenario_variant(emulator__tick_phase="aligned")
+    assert {tick_phase(aligned, robot) for robot in range(1, 6)} == {0.0}
+
+
+def test_the_orchestrator_counts_as_gone_once_its_token_stays_away_for_the_grace_and_at_once_after_the_start():
+    from zenfdi.shell import OrchestratorWatch, StopFlag
+
+    bus, keys, now = MemoryBus(), Keys("watch"), [0.0]
+    stop = StopFlag()
+    watch = OrchestratorWatch(bus, keys, stop, grace=5.0, clock=lambda: now[0])
+    token = bus.declare_alive(keys.alive_orchestrator)
+    watch.check()
+    token.undeclare()  # a session to the router dropped during the start...
+    now[0] = 4.9
+    watch.check()
+    assert not stop
+    token = bus.declare_alive(keys.alive_orchestrator)  # ...and came back: nothing lost
+    now[0] = 20.0
+    watch.check()
+    assert not stop
+    token.undeclare()  # gone for good
+    watch.check()
+    now[0] = 25.0
+    watch.check()
+    assert stop.reason == "orchestrator gone"
+
+    after = StopFlag()
+    started = OrchestratorWatch(bus, keys, after, grace=5.0, clock=lambda: now[0])
+    token = bus.declare_alive(keys.alive_orchestrator)
+    started.check()
+    started.started()
+    token.undeclare()
+    started.check()
+    assert after.reason == "orchestrator gone"  # after the start: at once
