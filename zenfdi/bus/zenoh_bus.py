@@ -100,8 +100,11 @@ def _insert_tls(conf: zenoh.Config, mode: str, tls: Tls) -> None:
     conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(str(tls.key)))
 
 
-def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> zenoh.Session:
-    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once).
+def open_session(
+    conf: zenoh.Config, wait: float = 10.0, describe: str = "", stopped: Callable[[], bool] | None = None
+) -> zenoh.Session:
+    """``zenoh.open`` retried for up to ``wait`` s (a client started before its router fails at once),
+    or until ``stopped()`` (a process asked to stop while its router is not up yet).
 
     Zenoh's own logs stay off unless ``RUST_LOG`` asks for them (they go to stdout); e.g.
     ``RUST_LOG=warn,zenoh::net::routing::interceptor=trace`` on a router shows every message its
@@ -113,6 +116,8 @@ def open_session(conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> 
         try:
             return zenoh.open(conf)
         except zenoh.ZError as exc:
+            if stopped is not None and stopped():
+                raise RunError(f"zenoh: stopped while opening a session {describe}(no router yet)") from None
             if time.monotonic() >= deadline:
                 first = str(exc).splitlines()[0].split(" at /", 1)[0][:160]
                 hint = "is the router up, and does it know these credentials and certificates?"
@@ -170,8 +175,10 @@ class ZenohBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     @classmethod
-    def open(cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "") -> ZenohBus:
-        return cls(open_session(conf, wait, describe))
+    def open(
+        cls, conf: zenoh.Config, wait: float = 10.0, describe: str = "", stopped: Callable[[], bool] | None = None
+    ) -> ZenohBus:
+        return cls(open_session(conf, wait, describe, stopped))
 
     def advertise(self, key: str, must_arrive: bool = False) -> None:
         if key not in self._publishers:

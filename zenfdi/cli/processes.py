@@ -57,7 +57,7 @@ def _run_role(args: argparse.Namespace, who: str, user: str, body: Callable[...,
     stop = StopFlag()
     install_stop_signals(stop)
     conf = zenoh_config(args.mode, args.listen, args.connect, login=login, tls=tls)
-    with ZenohBus.open(conf, args.wait, describe=f"for {who} ") as bus:
+    with ZenohBus.open(conf, args.wait, describe=f"for {who} ", stopped=lambda: bool(stop)) as bus:
         body(bus, keys, stop)
     return 0
 
