@@ -96,3 +96,19 @@ def test_memory_alive_watch_wakes_a_waiting_thread():
     assert watch.wait(5.0)
     assert watch.drain() == [("live/7", True)]
     assert not watch.wait(0.0)
+
+
+def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
+    import time
+
+    from tests.processes import free_port
+    from zenfdi.bus.zenoh_bus import open_session, zenoh_config
+    from zenfdi.errors import RunError
+
+    conf = zenoh_config("client", connect=[f"tcp/127.0.0.1:{free_port()}"])  # no router there
+    asked = time.monotonic()
+    with pytest.raises(RunError, match="stopped while opening a session"):
+        open_session(conf, wait=60.0, stopped=lambda: time.monotonic() - asked > 0.3)
+    assert time.monotonic() - asked < 10.0  # not the 60 s of --wait
+    with pytest.raises(RunError, match="could not open a session"):
+        open_session(zenoh_config("client", connect=[f"tcp/127.0.0.1:{free_port()}"]), wait=0.2)
