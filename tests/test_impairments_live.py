@@ -43,7 +43,9 @@ def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path,
     assert lossy["dropped_cut"] == 0
     delayed = links["2->3"]
     assert 0.099 <= delayed["delay_s"]["p50"] <= 0.11, delayed["delay_s"]
-    assert 0.1 <= delayed["age_s"]["p50"] <= 0.1 + 0.02 + 0.01, delayed["age_s"]  # + up to one period
+    # at least the delay (within the sketch's 0.1 %: staggered ticks use a Y as soon as it is 5 periods
+    # old, so the age is often exactly the delay) plus up to one period
+    assert 0.1 * (1 - 1e-3) <= delayed["age_s"]["p50"] <= 0.1 + 0.02 + 0.01, delayed["age_s"]
     assert (
         links["3->4"]["configured"]["cut_windows"] == [[3.0, 6.0]] and links["1->2"]["configured"]["cut_windows"] == []
     )
