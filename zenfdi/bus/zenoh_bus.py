@@ -25,6 +25,8 @@ from zenfdi.errors import RunError
 
 log = logging.getLogger(__name__)
 
+CLOSE_WITHIN_S = 5.0  # s a process waits for its session to close before it exits anyway
+
 
 def zenoh_config(
     mode: str = "client",
@@ -234,8 +236,18 @@ class ZenohBus:
 
         self._queryables.append(self.session.declare_queryable(key, on_query))
 
-    def close(self) -> None:
-        self.session.close()
+    def close(self, timeout: float = CLOSE_WITHIN_S) -> None:
+        """Close the session, waiting at most ``timeout`` s: closing says goodbye to every peer, and a
+        peer behind a cut link never answers (the process then exits without waiting for it)."""
+        closed = threading.Event()
+
+        def close_session() -> None:
+            self.session.close()
+            closed.set()
+
+        threading.Thread(target=close_session, name="zenoh-close", daemon=True).start()
+        if not closed.wait(timeout):
+            log.warning("zenoh: the session did not close within %.0f s (a peer out of reach?); leaving it", timeout)
 
     def __enter__(self) -> ZenohBus:
         return self
