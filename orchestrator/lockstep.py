@@ -257,6 +257,11 @@ def simulate(
     team.hand_over_telemetry(recorder)
     team.finish(end)
     plant.finish(end)
+    return write_results(scenario, recorder, out, age, figures)
+
+
+def write_results(scenario: Scenario, recorder: Recorder, out: Path, age: AgeBound, figures: bool) -> Summary:
+    """The end of a lockstep run, whichever runner drove it: traces, summary, figures."""
     recorder.close()
     summary = summarize(scenario, recorder, "lockstep", age=age)
     write_summary(Path(out), summary)

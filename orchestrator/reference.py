@@ -20,9 +20,9 @@ from zenfdi.agents.node import AgentNode
 from zenfdi.agents.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.keys import Keys
-from zenfdi.orchestrator.lockstep import POLL_EVERY, warn_at_start
+from zenfdi.orchestrator.lockstep import POLL_EVERY, warn_at_start, write_results
 from zenfdi.orchestrator.preflight import preflight
-from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
+from zenfdi.orchestrator.recorder import Recorder
 from zenfdi.orchestrator.results import Summary
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import Scenario
@@ -71,11 +71,4 @@ def simulate_with_nodes(
     for agent in agents:
         agent.finish(end)
     plant.finish(end)
-    recorder.close()
-    summary = summarize(scenario, recorder, "lockstep", age=age)
-    write_summary(Path(out), summary)
-    if figures:
-        from zenfdi.orchestrator.analysis.figures import render_figures
-
-        render_figures(Path(out))
-    return summary
+    return write_results(scenario, recorder, out, age, figures)
