@@ -156,6 +156,15 @@ class TaskReference:
                 stage = index
         return stage
 
+    def sigma_at(self, times: np.ndarray) -> np.ndarray:
+        """Desired task ``sigma_d`` (T, N, 2) at each of the times (T,) s: :meth:`at` over an array
+        (stage starts are increasing, so the stage commanded at t is found by bisection)."""
+        times = np.asarray(times, float)
+        stages = np.maximum(np.searchsorted(self.stage_times, times, side="right") - 1, 0)
+        sigma = self.stage_sigma[stages]
+        sigma[:, 0] = [self.centroid(float(t))[0] for t in times] if len(times) else np.empty((0, 2))
+        return sigma
+
     def positions_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Desired positions ``x_d = J^-1 sigma_d`` (N, 2) m and their rate (2,) m/s, the same for every
         robot, at t: the stage's formation about the desired centroid (``J^-1`` is linear and maps a

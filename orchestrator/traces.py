@@ -7,21 +7,26 @@ does so every 10 s); then they go to a numbered chunk, ``traces/<name>.part/<n>.
 leaves its chunks, which :func:`load_trace` reads as one trace. On :meth:`TraceWriter.finish` the
 chunks become the final ``traces/<name>.npz``, sorted by time, and the chunk folder is removed. Chunks
 in time order (the usual case) are copied into the file one at a time, so even then the memory held
-is one chunk's; batches out of order are merged in memory.
+is one chunk's; batches out of order are merged in memory. :func:`iter_trace` reads a final file back
+in blocks of rows, so that what reads it (the figures) holds a block, not the trace.
 """
 
 from __future__ import annotations
 
 import shutil
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import IO
 
 import numpy as np
+
+from zenfdi.errors import ZenfdiError
 
 Batch = dict[str, np.ndarray]
 
 SPOOL_BYTES = 8 * 2**20  # B of batches a trace holds in memory before they go to a chunk on disk (default)
+BLOCK_BYTES = 4 * 2**20  # B of rows :func:`iter_trace` reads at a time (default)
 PART_SUFFIX = ".part"
 
 
@@ -146,3 +151,58 @@ def load_trace(path: Path) -> Batch:
     if not batches:
         raise FileNotFoundError(f"{path}: no trace, and no chunks of one beside it")
     return merge_batches(batches)
+
+
+def trace_rows(path: Path) -> int:
+    """Rows in a final trace file, from the header of its time array alone."""
+    with zipfile.ZipFile(path) as archive, archive.open("t.npy") as member:
+        shape, _, _ = _read_header(member)
+    return shape[0]
+
+
+def _read_header(member: IO[bytes]) -> tuple[tuple[int, ...], bool, np.dtype]:
+    version = np.lib.format.read_magic(member)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(member)
+    return np.lib.format.read_array_header_2_0(member)
+
+
+def iter_trace(path: Path, names: Sequence[str], block_bytes: int = BLOCK_BYTES) -> Iterator[Batch]:
+    """The fields ``names`` of a final trace file, in file (time) order, as batches of about
+    ``block_bytes`` each: memory held is one batch's however long the trace. Raises ``ZenfdiError``
+    when a field is missing or the rows of two fields do not match."""
+    path = Path(path)
+    with zipfile.ZipFile(path) as archive:
+        members, shapes, dtypes = {}, {}, {}
+        try:
+            for name in names:
+                if f"{name}.npy" not in archive.namelist():
+                    raise ZenfdiError(f"{path}: expected a field {name!r} but found {sorted(archive.namelist())}")
+                member = members[name] = archive.open(f"{name}.npy")
+                shapes[name], fortran, dtypes[name] = _read_header(member)
+                if fortran and len(shapes[name]) > 1:
+                    raise ZenfdiError(f"{path}: expected {name!r} in C order but found Fortran order")
+            rows = {shape[0] for shape in shapes.values()}
+            if len(rows) != 1:
+                raise ZenfdiError(f"{path}: expected one row count for {list(names)} but found {shapes}")
+            total = rows.pop()
+            row_bytes = {name: int(np.prod(shapes[name][1:], dtype=np.int64)) * dtypes[name].itemsize for name in names}
+            per_block = max(1, block_bytes // max(1, sum(row_bytes.values())))
+            for start in range(0, total, per_block):
+                count = min(per_block, total - start)
+                yield {
+                    name: np.frombuffer(
+                        _read_exactly(members[name], count * row_bytes[name], path), dtypes[name]
+                    ).reshape((count, *shapes[name][1:]))
+                    for name in names
+                }
+        finally:
+            for member in members.values():
+                member.close()
+
+
+def _read_exactly(member: IO[bytes], size: int, path: Path) -> bytes:
+    data = member.read(size)
+    if len(data) != size:
+        raise ZenfdiError(f"{path}: expected {size} more bytes of a field but found {len(data)} (a truncated file)")
+    return data

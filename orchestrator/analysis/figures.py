@@ -3,12 +3,23 @@
 - ``paths.png``: robot paths and the desired centroid (Figs. 2, 9);
 - ``errors.png``: norm of the estimation error and of the centroid and formation task errors (Figs. 4, 10, 11);
 - ``residuals-robot-<k>.png``: ||Gamma_k r_i|| against mu_ik for every observer i (Figs. 5-7, 12-13).
+
+The traces are read once, in blocks (:func:`~zenfdi.orchestrator.traces.iter_trace`), and every series
+is reduced as it streams past to an :class:`~zenfdi.orchestrator.analysis.reduce.Envelope` of
+:data:`BINS` time bins (finer than the figures' pixel columns, so the lines look as the full series
+would) and paths to at most :data:`PATH_POINTS` points per robot: the memory a figure takes is fixed by
+the figure and the team, not by the length of the run. Figures are drawn in parallel processes where
+the host has the cores.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+import math
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import current_process, get_context
 from pathlib import Path
 from typing import Any
 
@@ -20,12 +31,19 @@ import numpy as np
 
 from zenfdi.agents.tasks import TaskReference, task_jacobian
 from zenfdi.errors import ZenfdiError
+from zenfdi.orchestrator.analysis.reduce import Envelope, LogQuantiles
 from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.traces import Batch, iter_trace, trace_rows
 from zenfdi.scenario import Scenario, load_scenario
 
-Trace = dict[str, np.ndarray]
 MAX_PANELS = 8  # observers shown one per panel; above, overlaid in one panel
 MAX_MONITORED = 12  # robots given a residual figure each; above, the faulty ones and robot 1
+BINS = 2000  # time bins per line: a figure's plot area is narrower than 800 pixel columns
+PATH_POINTS = 4000  # points per robot path at most (every n-th pose, first and last always)
+READ_BYTES = 16 * 2**20  # B of trace rows held at a time while reading
+ALIGN_S = 1e-9  # s: an estimate at t is compared with the first pose at t - ALIGN_S or later
+PLANT_FIELDS = ("t", "points")
+OBSERVER_FIELDS = ("t", "x_hat", "residual", "threshold")
 
 
 @dataclass(frozen=True)
@@ -37,13 +55,6 @@ class Window:
     end: float | None
 
 
-def load_trace(path: Path) -> Trace | None:
-    if not path.exists():
-        return None
-    with np.load(path) as data:
-        return {name: data[name] for name in data.files}
-
-
 def fault_windows(out: Path, scenario: Scenario) -> list[Window]:
     """From the summary (injected faults included) if there is one, else from the scenario."""
     if (out / "summary.json").exists():
@@ -51,40 +62,233 @@ def fault_windows(out: Path, scenario: Scenario) -> list[Window]:
     return [Window(f.robot, f.start, f.end) for f in scenario.faults]
 
 
-def render_figures(out: Path) -> list[Path]:
+def monitored_robots(count: int, windows: Sequence[Window]) -> list[int]:
+    """Every robot for small teams; for large ones robot 1 (healthy reference) and the faulty ones."""
+    if count <= MAX_MONITORED:
+        return list(range(1, count + 1))
+    return sorted({1} | {w.robot for w in windows})
+
+
+@dataclass
+class ObserverSeries:
+    """One observer's series, reduced: residual and threshold of each monitored robot (columns
+    ``2 m`` and ``2 m + 1`` for the m-th monitored robot) and their quantiles, or their ratio when
+    observers are overlaid; and its estimation error, when there is a plant trace to compare with."""
+
+    residuals: Envelope
+    levels: LogQuantiles | None
+    error: Envelope
+
+
+@dataclass
+class Reduced:
+    """What the figures of a run draw, reduced (see the module docstring)."""
+
+    scenario: Scenario
+    monitored: list[int]
+    overlaid: bool
+    observers: dict[int, ObserverSeries] = field(default_factory=dict)
+    task_errors: Envelope | None = None  # columns: ||centroid error||, ||formation error|| (m)
+    path_t: np.ndarray | None = None  # (P,) s
+    path_points: np.ndarray | None = None  # (P, N, 2) m
+
+
+def render_figures(out: Path, workers: int | None = None) -> list[Path]:
+    """Every figure of a results folder, in ``out/figures``. ``workers``: processes drawing them
+    (default: one per core, at most 4; 1 draws in this process)."""
     out = Path(out)
     if not (out / "scenario.yaml").exists():
         raise ZenfdiError(f"{out}: expected a results folder with scenario.yaml but found none")
     scenario = load_scenario(out / "scenario.yaml")
-    count = scenario.robots.count
-    plant = load_trace(out / "traces" / "plant.npz")
-    observers = {i: load_trace(out / "traces" / f"observer-{i}.npz") for i in range(1, count + 1)}
-    present = {i: trace for i, trace in observers.items() if trace is not None and len(trace["t"])}
+    windows = fault_windows(out, scenario)
+    reduced = reduce_traces(out / "traces", scenario, windows)
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
-    windows = fault_windows(out, scenario)
-    written: list[Path] = []
-    if plant is not None and len(plant["t"]):
-        written.append(paths_figure(scenario, plant, figures / "paths.png"))
-        written.append(errors_figure(scenario, plant, present, windows, figures / "errors.png"))
-    if present:
-        for k in monitored_robots(count, windows):
-            path = figures / f"residuals-robot-{k}.png"
-            if len(present) > MAX_PANELS:
-                written.append(overlaid_residuals_figure(scenario, present, k, windows, path))
-            else:
-                written.append(residuals_figure(scenario, present, k, windows, path))
-    return written
+    jobs: list[tuple[str, Path, int]] = []
+    if reduced.task_errors is not None:
+        jobs += [("paths", figures / "paths.png", 0), ("errors", figures / "errors.png", 0)]
+    if reduced.observers:
+        jobs += [("residuals", figures / f"residuals-robot-{k}.png", k) for k in reduced.monitored]
+    workers = min(4, os.cpu_count() or 1) if workers is None else workers
+    if current_process().daemon:  # e.g. a Dask worker: a daemonic process may not have children
+        workers = 1
+    if workers <= 1 or len(jobs) <= 1:
+        return [draw(reduced, windows, job) for job in jobs]
+    # forked workers inherit the reduced series (a forked process's arguments are not pickled)
+    with ProcessPoolExecutor(
+        min(workers, len(jobs)), mp_context=get_context("fork"), initializer=_hold, initargs=(reduced, windows)
+    ) as pool:
+        return list(pool.map(_draw_held, jobs))
 
 
-def paths_figure(scenario: Scenario, plant: Trace, path: Path) -> Path:
+_HELD: dict[str, tuple[Reduced, Sequence[Window]]] = {}
+
+
+def _hold(reduced: Reduced, windows: Sequence[Window]) -> None:
+    _HELD["run"] = (reduced, windows)
+
+
+def _draw_held(job: tuple[str, Path, int]) -> Path:
+    return draw(*_HELD["run"], job)
+
+
+def draw(reduced: Reduced, windows: Sequence[Window], job: tuple[str, Path, int]) -> Path:
+    kind, path, robot = job
+    if kind == "paths":
+        return paths_figure(reduced, path)
+    if kind == "errors":
+        return errors_figure(reduced, windows, path)
+    if reduced.overlaid:
+        return overlaid_residuals_figure(reduced, robot, windows, path)
+    return residuals_figure(reduced, robot, windows, path)
+
+
+# --- reading and reducing -------------------------------------------------------------------------
+
+
+def reduce_traces(traces: Path, scenario: Scenario, windows: Sequence[Window]) -> Reduced:
+    """One pass over the traces of a run, in blocks, into the series the figures draw."""
+    count = scenario.robots.count
+    observer_files = {i: traces / f"observer-{i}.npz" for i in range(1, count + 1)}
+    observer_files = {i: path for i, path in observer_files.items() if path.is_file() and trace_rows(path)}
+    plant_file = traces / "plant.npz"
+    has_plant = plant_file.is_file() and trace_rows(plant_file) > 0
+    reduced = Reduced(scenario, monitored_robots(count, windows), overlaid=len(observer_files) > MAX_PANELS)
+    span = (0.0, scenario.duration)
+    columns = len(reduced.monitored) * (1 if reduced.overlaid else 2)
+    for i in observer_files:
+        reduced.observers[i] = ObserverSeries(
+            residuals=Envelope(*span, BINS, columns),
+            levels=None if reduced.overlaid else LogQuantiles(columns),
+            error=Envelope(*span, BINS, 1),
+        )
+    if not has_plant:
+        for i, path in observer_files.items():
+            for rows in iter_trace(path, OBSERVER_FIELDS[:1] + OBSERVER_FIELDS[2:], READ_BYTES):
+                add_residuals(reduced, i, rows)
+        return reduced
+    plant_bytes, observer_bytes = block_sizes(plant_file, observer_files)
+    cursors = {i: Cursor(path, observer_bytes) for i, path in observer_files.items()}
+    reference = TaskReference.compile(scenario.task, count)
+    reduced.task_errors = Envelope(*span, BINS, 2)
+    total = trace_rows(plant_file)
+    stride = max(1, math.ceil(total / PATH_POINTS))
+    path_t: list[np.ndarray] = []
+    path_points: list[np.ndarray] = []
+    offset = 0
+    for block, last in with_last(iter_trace(plant_file, PLANT_FIELDS, plant_bytes)):
+        t, points = block["t"], block["points"]
+        sigma = task_jacobian(points)
+        sigma_d = reference.sigma_at(t)
+        centroid_error = np.linalg.norm(sigma_d[:, 0] - sigma[:, 0], axis=1)
+        formation_error = np.linalg.norm((sigma_d[:, 1:] - sigma[:, 1:]).reshape(len(t), -1), axis=1)
+        reduced.task_errors.add(t, np.column_stack([centroid_error, formation_error]))
+        index = np.arange(offset, offset + len(t))
+        keep = (index % stride == 0) | (index == total - 1)
+        path_t.append(t[keep])
+        path_points.append(points[keep])
+        offset += len(t)
+        for i, cursor in cursors.items():
+            taken = cursor.take_until(math.inf if last else float(t[-1]))
+            if taken is None:
+                continue
+            at = np.clip(np.searchsorted(t, taken["t"] - ALIGN_S), 0, len(t) - 1)
+            error = np.linalg.norm((taken["x_hat"] - points[at]).reshape(len(at), -1), axis=1)
+            reduced.observers[i].error.add(taken["t"], error)
+            add_residuals(reduced, i, taken)
+    for cursor in cursors.values():
+        cursor.close()
+    reduced.path_t, reduced.path_points = np.concatenate(path_t), np.concatenate(path_points)
+    return reduced
+
+
+def add_residuals(reduced: Reduced, i: int, rows: Batch) -> None:
+    columns = np.asarray(reduced.monitored) - 1
+    residual, threshold = rows["residual"][:, columns], rows["threshold"][:, columns]
+    series = reduced.observers[i]
+    if reduced.overlaid:
+        series.residuals.add(rows["t"], residual / np.maximum(threshold, 1e-12))
+        return
+    paired = np.stack([residual, threshold], axis=2).reshape(len(rows["t"]), -1)
+    series.residuals.add(rows["t"], paired)
+    if series.levels is not None:
+        series.levels.add(paired)
+
+
+def block_sizes(plant: Path, observers: dict[int, Path]) -> tuple[int, int]:
+    """Bytes per block of the plant and of each observer trace so that what is held at once, the
+    plant's block and the estimates of the same span of time, stays near :data:`READ_BYTES`."""
+    plant_rows = trace_rows(plant)
+    plant_row = field_bytes(plant, PLANT_FIELDS)
+    observer_row = {  # B of each observer's rows per plant row
+        i: field_bytes(path, OBSERVER_FIELDS) * trace_rows(path) / plant_rows for i, path in observers.items()
+    }
+    per_plant_row = plant_row + sum(observer_row.values())  # B of everything per plant row
+    rows = max(1, int(READ_BYTES // per_plant_row))
+    largest = max(observer_row.values(), default=0.0)
+    return rows * plant_row, max(1, int(rows * largest))
+
+
+def field_bytes(path: Path, names: Sequence[str]) -> int:
+    """B per row of the named fields of a trace file."""
+    first = next(iter_trace(path, names, block_bytes=1))
+    return sum(array[0].nbytes for array in first.values())
+
+
+class Cursor:
+    """An observer trace read forward in blocks, handing out rows up to a time."""
+
+    def __init__(self, path: Path, block_bytes: int) -> None:
+        self._blocks = iter_trace(path, OBSERVER_FIELDS, block_bytes)
+        self._held: Batch | None = None
+
+    def take_until(self, limit: float) -> Batch | None:
+        """The rows not handed out yet with ``t - ALIGN_S <= limit`` (None if there are none)."""
+        pieces: list[Batch] = []
+        while True:
+            if self._held is None:
+                self._held = next(self._blocks, None)
+                if self._held is None:
+                    break
+            cut = int(np.searchsorted(self._held["t"] - ALIGN_S, limit, side="right"))
+            pieces.append({name: array[:cut] for name, array in self._held.items()})
+            if cut < len(self._held["t"]):
+                self._held = {name: array[cut:] for name, array in self._held.items()}
+                break
+            self._held = None
+        pieces = [piece for piece in pieces if len(piece["t"])]
+        if not pieces:
+            return None
+        return {name: np.concatenate([piece[name] for piece in pieces]) for name in pieces[0]}
+
+    def close(self) -> None:
+        self._blocks.close()  # type: ignore[attr-defined]
+
+
+def with_last(blocks: Iterator[Batch]) -> Iterator[tuple[Batch, bool]]:
+    """Each block with whether it is the last one."""
+    previous = next(blocks, None)
+    for block in blocks:
+        yield previous, False  # type: ignore[misc]
+        previous = block
+    if previous is not None:
+        yield previous, True
+
+
+# --- drawing ----------------------------------------------------------------------------------------
+
+
+def paths_figure(reduced: Reduced, path: Path) -> Path:
+    scenario = reduced.scenario
+    if reduced.path_t is None or reduced.path_points is None:
+        raise ZenfdiError("expected a plant trace for the paths figure but found none")
     count = scenario.robots.count
     reference = TaskReference.compile(scenario.task, count)
     fig, ax = plt.subplots(figsize=(7, 5))
-    centroid = np.array([reference.at(t)[0][0] for t in plant["t"][::10]])
+    centroid = reference.sigma_at(reduced.path_t)[:, 0]
     ax.plot(centroid[:, 0], centroid[:, 1], "k--", lw=1, label="desired centroid")
     for i in range(count):
-        points = plant["points"][:, i]
+        points = reduced.path_points[:, i]
         (line,) = ax.plot(points[:, 0], points[:, 1], lw=1.2, label=f"robot {i + 1}")
         ax.plot(*points[0], "x", color=line.get_color())
         ax.plot(*points[-1], "D", color=line.get_color(), ms=4)
@@ -96,28 +300,20 @@ def paths_figure(scenario: Scenario, plant: Trace, path: Path) -> Path:
     return save(fig, path)
 
 
-def errors_figure(
-    scenario: Scenario, plant: Trace, observers: dict[int, Trace], windows: Sequence[Window], path: Path
-) -> Path:
-    count = scenario.robots.count
-    reference = TaskReference.compile(scenario.task, count)
+def errors_figure(reduced: Reduced, windows: Sequence[Window], path: Path) -> Path:
+    scenario = reduced.scenario
+    if reduced.task_errors is None:
+        raise ZenfdiError("expected a plant trace for the errors figure but found none")
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    t = plant["t"]
-    sigma = np.array([task_jacobian(x) for x in plant["points"]])
-    sigma_d = np.array([reference.at(ti)[0] for ti in t])
-    axes[1].plot(t, np.linalg.norm(sigma_d[:, 0] - sigma[:, 0], axis=1))
+    axes[1].plot(*reduced.task_errors.points(0))
     axes[1].set_ylabel("||centroid error|| [m]")
-    axes[2].plot(t, np.linalg.norm((sigma_d[:, 1:] - sigma[:, 1:]).reshape(len(t), -1), axis=1))
+    axes[2].plot(*reduced.task_errors.points(1))
     axes[2].set_ylabel("||formation error|| [m]")
-    total: tuple[np.ndarray, np.ndarray] | None = None
-    for trace in observers.values():
-        index = np.clip(np.searchsorted(t, trace["t"] - 1e-9), 0, len(t) - 1)
-        error = np.linalg.norm((trace["x_hat"] - plant["points"][index]).reshape(len(index), -1), axis=1)
-        axes[0].plot(trace["t"], error, lw=0.6, alpha=0.6)
-        same_grid = total is not None and len(total[0]) == len(error)
-        total = (total[0], total[1] + error**2) if same_grid and total is not None else (trace["t"], error**2)
+    for series in reduced.observers.values():
+        axes[0].plot(*series.error.points(0), lw=0.6, alpha=0.6)
+    total = all_observers_error(reduced)
     if total is not None:
-        axes[0].plot(total[0], np.sqrt(total[1]), "k", lw=1.4, label="all observers")
+        axes[0].plot(*total, "k", lw=1.4, label="all observers")
         axes[0].legend(fontsize=7)
     axes[0].set_ylabel("||x_hat - x|| [m]")
     axes[0].set_yscale("log")
@@ -126,16 +322,32 @@ def errors_figure(
     return save(fig, path)
 
 
-def residuals_figure(
-    scenario: Scenario, observers: dict[int, Trace], k: int, windows: Sequence[Window], path: Path
-) -> Path:
+def all_observers_error(reduced: Reduced) -> tuple[np.ndarray, np.ndarray] | None:
+    """The team's estimation error sqrt(sum_i ||x_hat_i - x||^2) per bin, drawn from its smallest to
+    its largest value (each observer's extremes in the bin), bin after bin."""
+    envelopes = [series.error for series in reduced.observers.values()]
+    if not envelopes:
+        return None
+    filled = np.any([e.filled() for e in envelopes], axis=0)
+    low = np.sqrt(sum(np.where(e.filled(), e.min_v[:, 0], 0.0) ** 2 for e in envelopes))[filled]
+    high = np.sqrt(sum(np.where(e.filled(), e.max_v[:, 0], 0.0) ** 2 for e in envelopes))[filled]
+    first = envelopes[0]
+    middle = first.start + (np.flatnonzero(filled) + 0.5) * (first.stop - first.start) / first.bins
+    return np.repeat(middle, 2), np.column_stack([low, high]).ravel()
+
+
+def residuals_figure(reduced: Reduced, k: int, windows: Sequence[Window], path: Path) -> Path:
+    scenario, observers = reduced.scenario, reduced.observers
+    column = 2 * reduced.monitored.index(k)
     fig, axes = plt.subplots(len(observers), 1, figsize=(7, 1.6 * len(observers) + 0.8), sharex=True, squeeze=False)
-    for ax, (i, trace) in zip(axes[:, 0], observers.items(), strict=True):
-        residual, threshold = trace["residual"][:, k - 1], trace["threshold"][:, k - 1]
-        ax.plot(trace["t"], residual, lw=0.8, label=f"||r_{k}|| by robot {i}")
-        ax.plot(trace["t"], threshold, "--", lw=0.9, label="threshold")
-        top = max(float(np.percentile(residual, 99.5)), float(np.median(threshold))) * 2.5
-        ax.set_ylim(0, top or 1.0)
+    for ax, (i, series) in zip(axes[:, 0], observers.items(), strict=True):
+        ax.plot(*series.residuals.points(column), lw=0.8, label=f"||r_{k}|| by robot {i}")
+        ax.plot(*series.residuals.points(column + 1), "--", lw=0.9, label="threshold")
+        if series.levels is not None:
+            residual_high = float(series.levels.quantile(0.995)[column])
+            threshold_middle = float(series.levels.quantile(0.5)[column + 1])
+            top = max(residual_high, threshold_middle) * 2.5
+            ax.set_ylim(0, top if math.isfinite(top) and top > 0 else 1.0)
         ax.set_ylabel(f"obs {i} [m]", fontsize=8)
         ax.legend(fontsize=6, loc="upper left")
     shade_faults(axes[:, 0], windows, k, scenario.duration)
@@ -144,21 +356,13 @@ def residuals_figure(
     return save(fig, path)
 
 
-def monitored_robots(count: int, windows: Sequence[Window]) -> list[int]:
-    """Every robot for small teams; for large ones robot 1 (healthy reference) and the faulty ones."""
-    if count <= MAX_MONITORED:
-        return list(range(1, count + 1))
-    return sorted({1} | {w.robot for w in windows})
-
-
-def overlaid_residuals_figure(
-    scenario: Scenario, observers: dict[int, Trace], k: int, windows: Sequence[Window], path: Path
-) -> Path:
+def overlaid_residuals_figure(reduced: Reduced, k: int, windows: Sequence[Window], path: Path) -> Path:
     """Large teams: residual / threshold of every observer, overlaid (above 1 means flagged)."""
+    scenario, observers = reduced.scenario, reduced.observers
+    column = reduced.monitored.index(k)
     fig, ax = plt.subplots(figsize=(7, 3.2))
-    for trace in observers.values():
-        ratio = trace["residual"][:, k - 1] / np.maximum(trace["threshold"][:, k - 1], 1e-12)
-        ax.plot(trace["t"], ratio, lw=0.5, alpha=0.6)
+    for series in observers.values():
+        ax.plot(*series.residuals.points(column), lw=0.5, alpha=0.6)
     ax.axhline(1.0, color="k", ls="--", lw=1, label="threshold")
     ax.set_ylabel(f"||r_{k}|| / mu_i{k}")
     ax.set_xlabel("t [s]")
