@@ -200,7 +200,7 @@ def run_case(robots: int, rate: float, duration: float, settings: list[str]) -> 
         f"(children + orchestrator over the whole command, start-up included)"
     )
     print(
-        f"  false alarms: {len(summary.false_alarms)}; communication alarms: {len(summary.link_alarms)} "
+        f"  false alarms: {len(summary.false_alarms)}; communication alarms: {summary.link_alarm_count} "
         "(a Y or pose older than the age bound at use)"
     )
 

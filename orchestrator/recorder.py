@@ -21,12 +21,13 @@ from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.keys import Keys, robot_of
 from zenfdi.orchestrator.analysis.links import link_statistics
-from zenfdi.orchestrator.analysis.scoring import LinkChangeAt, impairment, link_alarm_spans, score
+from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, impairment, score
 from zenfdi.orchestrator.results import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
 from zenfdi.orchestrator.traces import TraceWriter
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
 
+LISTED_LINK_ALARMS = 1000  # communication alarm spans listed in summary.json (the first; all in alarms.jsonl)
 TRACE_MEMORY_BYTES = 64 * 2**20  # B of telemetry the recorder holds in memory at most, all traces together
 
 
@@ -47,7 +48,7 @@ class Recorder:
         self._robots = msg.Expect.any_robot(count)
         self._process = msg.Expect.process(count)
         self.alarm_events: list[AlarmRecord] = []
-        self.link_alarm_events: list[LinkAlarmRecord] = []
+        self.link_alarm_spans = LinkAlarmSpans()  # communication alarms, compact (events: alarms.jsonl)
         self.flagged: dict[tuple[int, int], bool] = {}  # (observer, target) -> alarm up now
         self.link_alarms_up: dict[tuple[int, int], bool] = {}  # (observer, source) -> communication alarm up
         self.late_ticks: dict[int, int] = {}  # agent -> ticks it stepped late so far (from its telemetry)
@@ -104,7 +105,7 @@ class Recorder:
                 raised=change.raised,
                 age=change.age,
             )
-            self.link_alarm_events.append(record)
+            self.link_alarm_spans.add(record)
             self.link_alarms_up[(record.observer, record.source)] = record.raised
             self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
@@ -212,7 +213,7 @@ def summarize(
     arcs = scenario.listened_arcs()
     impaired = impairment(scenario.network, arcs, link_changes)
     recorded_until = recorder.recorded_until()
-    spans = link_alarm_spans(recorder.link_alarm_events)
+    spans = recorder.link_alarm_spans
     scored = score(
         faults, recorder.alarm_events, recorder.count, scenario.duration, impaired, injected, recorded_until, spans
     )
@@ -227,7 +228,8 @@ def summarize(
         robots=recorder.count,
         age_bound=age_record(age) if age is not None else None,
         **dict(scored),
-        link_alarms=spans,
+        link_alarms=spans.listed(LISTED_LINK_ALARMS),
+        link_alarms_total=len(spans),
         alarms=len(recorder.alarm_events),
         plant_events=recorder.plant_events,
         dropped=DropsByProcess(

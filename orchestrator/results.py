@@ -211,7 +211,8 @@ class Summary(Record):
     alarms_raised: int
     alarms_raised_while_impaired: int
     missed_detections: list[MissedDetection]
-    link_alarms: list[LinkAlarmSpan]
+    link_alarms: list[LinkAlarmSpan]  # the first spans by start (all of them unless link_alarms_total says more)
+    link_alarms_total: int | None = None  # spans in the run (None: a summary from before the count)
     alarms: int
     plant_events: list[PlantEventRecord]
     dropped: DropsByProcess
@@ -226,6 +227,11 @@ class Summary(Record):
     rejoined_agents: list[LostAgent] = []
     process_exit: dict[str, str] = {}
     timing: Timing | None = None
+
+    @property
+    def link_alarm_count(self) -> int:
+        """Communication alarm spans of the run, listed or not."""
+        return len(self.link_alarms) if self.link_alarms_total is None else self.link_alarms_total
 
 
 def read_summary(path: Path) -> Summary:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from zenfdi.orchestrator.analysis.scoring import score
-from zenfdi.orchestrator.results import AlarmRecord
+import tracemalloc
+
+from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, score
+from zenfdi.orchestrator.results import AlarmRecord, LinkAlarmRecord
 from zenfdi.scenario import StopFault
 
 
@@ -48,3 +50,40 @@ def test_alarms_are_marked_when_the_network_was_impaired():
     assert [a.network_impaired for a in result.false_alarms] == [True, False]
     assert result.faults[0].network_impaired_at_detection is True
     assert (result.alarms_raised, result.alarms_raised_while_impaired, result.false_alarms_while_impaired) == (3, 2, 1)
+
+
+def link(t: float, observer: int, source: int, raised: bool, age: float | None = 0.2) -> LinkAlarmRecord:
+    return LinkAlarmRecord(t=t, observer=observer, source=source, raised=raised, age=age)
+
+
+def test_communication_alarm_spans_pair_each_raise_with_its_clearing_and_mark_false_alarms():
+    events = [
+        link(1.0, 1, 2, True),
+        link(1.5, 1, 2, True),  # already up: the same span
+        link(3.0, 1, 2, False),
+        link(2.0, 2, 0, True, age=None),  # never cleared, never heard
+        link(4.0, 1, 2, True),
+    ]
+    spans = LinkAlarmSpans.of(events)
+    assert [(s.observer, s.source, s.start, s.end, s.worst_age) for s in spans.listed(10)] == [
+        (1, 2, 1.0, 3.0, 0.2),
+        (2, 0, 2.0, None, None),
+        (1, 2, 4.0, None, 0.2),
+    ]
+    assert len(spans) == 3 and len(spans.listed(2)) == 2
+    assert spans.first_raised(1, 2, 2.0, 10.0) == 4.0 and spans.first_raised(2, 2, 0.0, 10.0) is None
+    result = score([], [event(2.0, 1, 3, True), event(3.5, 1, 3, True), event(2.5, 3, 3, True)], 3, 10.0,
+                   link_spans=spans)  # fmt: skip
+    held = {(a.observer, a.t): a.age_bound_held for a in result.false_alarms}
+    assert held == {(1, 2.0): False, (3, 2.5): True, (1, 3.5): True}
+    assert not any(a.age_bound_held_everywhere for a in result.false_alarms)
+
+
+def test_a_storm_of_communication_alarms_takes_tens_of_bytes_a_span():
+    spans = LinkAlarmSpans()
+    tracemalloc.start()
+    for n in range(20_000):
+        spans.add(link(float(n), 1 + n % 5, 2, n % 2 == 0))
+    held = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert len(spans) == 10_000 and held / len(spans) < 64

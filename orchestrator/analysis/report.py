@@ -52,7 +52,7 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             "age_proven": summary.age_bound.proven if summary.age_bound else None,
             "false_alarms": len(summary.false_alarms),
             "false_alarms_age_held": sum(a.age_bound_held_everywhere for a in summary.false_alarms),
-            "link_alarms": len(summary.link_alarms),
+            "link_alarms": summary.link_alarm_count,
             "false_alarm_rate_per_robot_hour": summary.false_alarm_rate_per_robot_hour,
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
             "missed_tick_fraction": summary.timing.missed_tick_fraction if summary.timing else None,

@@ -14,9 +14,13 @@
 
 from __future__ import annotations
 
+import math
 import statistics
+from array import array
 from collections.abc import Callable, Iterable, Sequence
 from typing import NamedTuple
+
+import numpy as np
 
 from zenfdi.network import cut_windows
 from zenfdi.orchestrator.results import (
@@ -50,37 +54,76 @@ def alarm_intervals(events: Iterable[AlarmRecord]) -> Spans:
     return intervals
 
 
-def link_alarm_spans(events: Iterable[LinkAlarmRecord]) -> list[LinkAlarmSpan]:
-    """Every raise of a communication alarm, with its clearing (None while still up at the end)."""
-    spans: list[LinkAlarmSpan] = []
-    open_at: dict[tuple[int, int], int] = {}
-    for event in sorted(events, key=lambda e: e.t):
+class LinkAlarmSpans:
+    """Every raise of a communication alarm with its clearing, built as the events arrive, in compact
+    columns (about 32 B a span, where the events themselves would take some 500 B): a run whose
+    links alarm thousands of times holds kilobytes, not the events."""
+
+    def __init__(self) -> None:
+        self.start = array("d")  # s
+        self.end = array("d")  # s; inf while still up
+        self.worst_age = array("d")  # s at the raise; nan: never heard
+        self.observer = array("i")
+        self.source = array("i")  # robot, or 0: the own pose
+        self._open: dict[tuple[int, int], int] = {}
+
+    @classmethod
+    def of(cls, events: Iterable[LinkAlarmRecord]) -> LinkAlarmSpans:
+        spans = cls()
+        for event in sorted(events, key=lambda e: e.t):
+            spans.add(event)
+        return spans
+
+    def add(self, event: LinkAlarmRecord) -> None:
+        """One change; those of one (observer, source) pair must come in time order."""
         pair = (event.observer, event.source)
-        if event.raised and pair not in open_at:
-            open_at[pair] = len(spans)
-            spans.append(
-                LinkAlarmSpan(
-                    observer=event.observer, source=event.source, start=event.t, end=None, worst_age=event.age
-                )
+        if event.raised and pair not in self._open:
+            self._open[pair] = len(self.start)
+            self.start.append(event.t)
+            self.end.append(INF)
+            self.worst_age.append(math.nan if event.age is None else event.age)
+            self.observer.append(event.observer)
+            self.source.append(event.source)
+        elif not event.raised and pair in self._open:
+            self.end[self._open.pop(pair)] = event.t
+
+    def __len__(self) -> int:
+        return len(self.start)
+
+    def listed(self, limit: int) -> list[LinkAlarmSpan]:
+        """The first ``limit`` spans by start time, as records."""
+        order = sorted(range(len(self)), key=lambda n: self.start[n])[:limit]
+        return [
+            LinkAlarmSpan(
+                observer=self.observer[n],
+                source=self.source[n],
+                start=self.start[n],
+                end=None if self.end[n] == INF else self.end[n],
+                worst_age=None if math.isnan(self.worst_age[n]) else self.worst_age[n],
             )
-        elif not event.raised and pair in open_at:
-            index = open_at.pop(pair)
-            spans[index] = spans[index].model_copy(update={"end": event.t})
-    return spans
+            for n in order
+        ]
+
+    def columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of (observer, source, start, end) as arrays."""
+        return np.array(self.observer), np.array(self.source), np.array(self.start), np.array(self.end)
+
+    def first_raised(self, observer: int, source: int, start: float, stop: float) -> float | None:
+        """The earliest raise by ``observer`` about ``source`` in [start, stop), if any."""
+        observers, sources, starts, _ = self.columns()
+        times = starts[(observers == observer) & (sources == source) & (starts >= start) & (starts < stop)]
+        return float(times.min()) if times.size else None
 
 
 class AgeBoundHeld:
     """Whether the age bound held at observer i at time t, and everywhere up to t."""
 
-    def __init__(self, spans: Sequence[LinkAlarmSpan]) -> None:
-        self.spans = spans
-        self.first = min((span.start for span in spans), default=INF)
+    def __init__(self, spans: LinkAlarmSpans | None) -> None:
+        self.observer, _, self.start, self.end = (spans or LinkAlarmSpans()).columns()
+        self.first = float(self.start.min()) if self.start.size else INF
 
     def at(self, observer: int, t: float) -> bool:
-        return not any(
-            span.observer == observer and span.start <= t < (INF if span.end is None else span.end)
-            for span in self.spans
-        )
+        return not bool(np.any((self.observer == observer) & (self.start <= t) & (t < self.end)))
 
     def everywhere_until(self, t: float) -> bool:
         return t < self.first
@@ -167,7 +210,7 @@ def score_message_fault(
     index: int,
     fault: Fault,
     events: Sequence[AlarmRecord],
-    spans: Sequence[LinkAlarmSpan],
+    spans: LinkAlarmSpans,
     count: int,
     recorded_until: float,
     injected: bool = False,
@@ -178,8 +221,7 @@ def score_message_fault(
     observers = range(1, count + 1)
     link_alarmed_by: dict[str, float | None] = {}
     for i in observers:
-        times = [s.start for s in spans if s.observer == i and s.source == fault.robot and start <= s.start < stop]
-        link_alarmed_by[str(i)] = min(times) if times else None
+        link_alarmed_by[str(i)] = spans.first_raised(i, fault.robot, start, stop)
     return MessageFaultScore(
         index=index,
         robot=fault.robot,
@@ -222,7 +264,7 @@ def score(
     impaired: Callable[[float], bool] | None = None,
     injected: frozenset[int] = frozenset(),
     recorded_until: float | None = None,
-    link_spans: Sequence[LinkAlarmSpan] = (),
+    link_spans: LinkAlarmSpans | None = None,
 ) -> Score:
     """Score ``events`` against ``faults`` for a team of ``count`` robots over ``duration`` s;
     ``impaired(t)`` says whether the network was impaired at t; ``injected`` lists the indices of
@@ -232,6 +274,7 @@ def score(
     observer raises an unexplained alarm on another robot during that time.
     """
     impaired = impaired or (lambda t: False)
+    link_spans = link_spans or LinkAlarmSpans()
     recorded = duration if recorded_until is None else recorded_until
     intervals = alarm_intervals(events)
     scored, message_faults = [], []

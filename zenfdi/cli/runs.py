@@ -60,7 +60,7 @@ def print_table(summary: Summary) -> None:
             f"  robot {message_fault.robot} {message_fault.kind} from {message_fault.start} s (message fault): "
             f"robots blamed: {blamed}; {seen}"
         )
-    print(f"  false alarms: {len(summary.false_alarms)}, communication alarms: {len(summary.link_alarms)}")
+    print(f"  false alarms: {len(summary.false_alarms)}, communication alarms: {summary.link_alarm_count}")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
