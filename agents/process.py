@@ -11,6 +11,10 @@ from __future__ import annotations
 import logging
 import time
 
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import reverse_cuthill_mckee
+
 from zenfdi.agents.age import admit
 from zenfdi.agents.node import AgentNode
 from zenfdi.agents.tables import thresholds_for
@@ -32,22 +36,38 @@ from zenfdi.stats import AgentStats
 
 log = logging.getLogger(__name__)
 
-# with tick_phase staggered, robot i ticks (i - 1) steps after t = n dt, so that N processes on few
-# cores do not all wake at once: a step of about what one agent tick costs (measured: 0.5 ms of CPU in
-# the step, about as much again in Zenoh's threads; a 0.5 ms step gave a y latency p50 of 7 ms at
-# N = 50 on 2 cores, 1 ms gave 0.8 ms), at most half a period over the whole team. A Y_j then has at
-# least dt minus the spread (>= dt / 2) to reach any receiver before the tick that uses it, and almost
-# dt in a small team.
-STAGGER_STEP = 1e-3  # s between consecutive robots' ticks
-STAGGER_SPREAD = 0.5  # of the agent period, the most the team's phases spread over
+# With tick_phase staggered, the robots tick one after the other through the period instead of all at
+# t = n dt, so that N processes on few cores do not all wake at once: a step of about what one agent
+# tick costs (measured: 0.5 ms of CPU in the step, about as much again in Zenoh's threads; a 0.5 ms
+# step gave a y latency p50 of 7 ms at N = 50 on 2 cores, 1 ms gave 0.8 ms), over at most the whole
+# period. The order is the graph's reverse Cuthill-McKee order, which keeps every pair of neighbours
+# close in it (a ring's neighbours are at most 2 apart, where numbering order puts robots N and 1 a
+# whole spread apart): a Y_j then has dt minus the phase gap of its link (at least dt / 2, by the step's
+# bound) to reach its receiver before the tick that uses it, and the team can spread over the whole
+# period, which halves the CPU demand at any moment of it against a half-period spread.
+STAGGER_STEP = 1e-3  # s between consecutive robots' ticks, at most
+
+
+def tick_phases(scenario: Scenario) -> np.ndarray:
+    """(N,) s after t = n dt at which each robot ticks (index robot - 1)."""
+    count, dt = scenario.robots.count, scenario.agent_dt
+    if scenario.emulator.tick_phase == "aligned":
+        return np.zeros(count)
+    arcs = scenario.listened_arcs()
+    linked = np.zeros((count, count), bool)
+    for j, i in arcs:
+        linked[j - 1, i - 1] = linked[i - 1, j - 1] = True
+    order = reverse_cuthill_mckee(csr_matrix(linked), symmetric_mode=True)
+    position = np.empty(count, int)
+    position[order] = np.arange(count)
+    widest = max((abs(int(position[j - 1] - position[i - 1])) for j, i in arcs), default=1)
+    step = min(STAGGER_STEP, dt / count, dt / (2 * max(1, widest)))
+    return position * step
 
 
 def tick_phase(scenario: Scenario, robot: int) -> float:
     """s after t = n dt at which robot ``robot`` (1-based) ticks."""
-    if scenario.emulator.tick_phase == "aligned":
-        return 0.0
-    step = min(STAGGER_STEP, STAGGER_SPREAD * scenario.agent_dt / scenario.robots.count)
-    return (robot - 1) * step
+    return float(tick_phases(scenario)[robot - 1])
 
 
 def run_agent(bus: Bus, robot: int, keys: Keys, stop: StopFlag, wait: float = 30.0) -> AgentStats:

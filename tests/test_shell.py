@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.conftest import scenario_variant
 from zenfdi import messages as msg
@@ -119,18 +120,29 @@ def test_missed_ticks_are_stepped_late_with_the_data_at_hand():
     assert np.allclose(late.state.observer.y, on_time.state.observer.y, rtol=0, atol=1e-12)
 
 
-def test_staggered_ticks_spread_over_at_most_half_a_period_and_aligned_ones_do_not():
+@pytest.mark.parametrize(
+    "graph, count", [({"kind": "ring"}, 200), ({"kind": "ring"}, 100), ({"kind": "complete"}, 8), (None, 5)]
+)
+def test_staggered_ticks_leave_every_link_half_a_period_and_spread_over_less_than_one(graph, count):
+    from zenfdi.agents.process import tick_phases
+
+    overrides = {} if graph is None else {"graph": graph, "robots__count": count,
+                                          "task__formation": [{"kind": "line", "spacing": 0.1}]}  # fmt: skip
+    scenario = scenario_variant(**overrides)
+    assert scenario.emulator.tick_phase == "staggered"  # the default: processes do not all wake at once
+    phases, dt = tick_phases(scenario), scenario.agent_dt
+    assert len(set(phases)) == count and phases.min() == 0.0 and phases.max() < dt  # one by one, within a period
+    for j, i in scenario.listened_arcs():
+        # Y_j of tick n, sent at n dt + phase_j, is used at tick n + 1, at (n + 1) dt + phase_i
+        assert dt + phases[i - 1] - phases[j - 1] >= dt / 2
+    if graph == {"kind": "ring"}:
+        gaps = [abs(phases[i - 1] - phases[j - 1]) for j, i in scenario.listened_arcs()]
+        assert max(gaps) <= 2 * min(1e-3, dt / count) + 1e-12  # neighbours are close in the order
+
+
+def test_aligned_ticks_all_fall_on_the_period():
     from zenfdi.agents.process import tick_phase
 
-    staggered = scenario_variant()
-    assert staggered.emulator.tick_phase == "staggered"  # the default: processes do not all wake at once
-    phases = [tick_phase(staggered, robot) for robot in range(1, 6)]
-    assert phases[0] == 0.0 and phases == sorted(set(phases))
-    assert phases[-1] < staggered.agent_dt / 2  # every Y has at least half a period to reach any receiver
-    big = scenario_variant(
-        robots__count=200, graph={"kind": "ring"}, task__formation=[{"kind": "line", "spacing": 0.1}]
-    )
-    assert 0.0 < tick_phase(big, 200) < big.agent_dt / 2  # however many robots
     aligned = scenario_variant(emulator__tick_phase="aligned")
     assert {tick_phase(aligned, robot) for robot in range(1, 6)} == {0.0}
 

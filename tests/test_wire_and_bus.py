@@ -112,3 +112,39 @@ def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
     assert time.monotonic() - asked < 10.0  # not the 60 s of --wait
     with pytest.raises(RunError, match="could not open a session"):
         open_session(zenoh_config("client", connect=[f"tcp/127.0.0.1:{free_port()}"]), wait=0.2)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("stamped", [True, False])
+def test_a_zenoh_subscription_keeps_the_newest_depth_samples_in_order_stamped_or_queued(stamped):
+    import time
+
+    from tests.processes import free_port
+    from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohBus.open(zenoh_config("router", listen=[endpoint])) as router,
+        ZenohBus.open(zenoh_config("client", connect=[endpoint])) as client,
+    ):
+        sub = client.subscribe("a/*", depth=3, stamped=stamped)
+        marker = client.subscribe("done", depth=1)
+        router.advertise("a/x")
+        before = time.time()
+        deadline = time.monotonic() + 30
+        while not marker.drain():  # the subscriptions are in place once a marker gets through
+            router.publish("done", b"")
+            if time.monotonic() > deadline:
+                pytest.fail("no sample reached the client within 30 s")
+            time.sleep(0.01)
+        sub.drain()
+        for i in range(5):
+            router.publish(f"a/{i}", bytes([i]))
+        router.publish("done", b"")
+        while not marker.drain():  # the router sends in order: a/0..a/4 came before this marker
+            if time.monotonic() > deadline:
+                pytest.fail("the samples did not reach the client within 30 s")
+            time.sleep(0.01)
+        drained = sub.drain()
+    assert [(key, payload) for key, payload, _ in drained] == [("a/2", b"\x02"), ("a/3", b"\x03"), ("a/4", b"\x04")]
+    assert all(before <= received <= time.time() for _, _, received in drained)
