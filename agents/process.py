@@ -38,14 +38,16 @@ log = logging.getLogger(__name__)
 
 # With tick_phase staggered, the robots tick one after the other through the period instead of all at
 # t = n dt, so that N processes on few cores do not all wake at once: a step of about what one agent
-# tick costs (measured: 0.5 ms of CPU in the step, about as much again in Zenoh's threads; a 0.5 ms
-# step gave a y latency p50 of 7 ms at N = 50 on 2 cores, 1 ms gave 0.8 ms), over at most the whole
-# period. The order is the graph's reverse Cuthill-McKee order, which keeps every pair of neighbours
-# close in it (a ring's neighbours are at most 2 apart, where numbering order puts robots N and 1 a
-# whole spread apart): a Y_j then has dt minus the phase gap of its link (at least dt / 2, by the step's
-# bound) to reach its receiver before the tick that uses it, and the team can spread over the whole
-# period, which halves the CPU demand at any moment of it against a half-period spread.
+# tick costs (0.5 ms of CPU in the step, about as much again in Zenoh's threads), over at most
+# STAGGER_SPREAD of the period. Measured at N = 100, 10 Hz, on 2 cores (bench/emulator.py): over half
+# the period, y latency p99 of the median link 7.7-12 ms at 0.96-1.04 cores; three quarters, 2.8 ms
+# at 1.05 cores; the whole period, 1.7-4.4 ms at 1.13-1.32 cores (fewer messages wait together, so
+# fewer are handled per wake-up). The order is the graph's reverse Cuthill-McKee order, which keeps
+# every pair of neighbours close in it (a ring's neighbours are at most 2 apart, where numbering order
+# puts robots N and 1 a whole spread apart): a Y_j then has dt minus the phase gap of its link (at
+# least dt / 2, by the step's bound) to reach its receiver before the tick that uses it.
 STAGGER_STEP = 1e-3  # s between consecutive robots' ticks, at most
+STAGGER_SPREAD = 0.75  # of the period, the most the team's ticks spread over (wider: lower latency, more CPU)
 
 
 def tick_phases(scenario: Scenario) -> np.ndarray:
@@ -61,7 +63,7 @@ def tick_phases(scenario: Scenario) -> np.ndarray:
     position = np.empty(count, int)
     position[order] = np.arange(count)
     widest = max((abs(int(position[j - 1] - position[i - 1])) for j, i in arcs), default=1)
-    step = min(STAGGER_STEP, dt / count, dt / (2 * max(1, widest)))
+    step = min(STAGGER_STEP, STAGGER_SPREAD * dt / count, dt / (2 * max(1, widest)))
     return position * step
 
 
