@@ -128,7 +128,7 @@ class Orchestrator:
         if self.figures:
             from zenfdi.orchestrator.analysis.figures import render_figures
 
-            render_figures(self.out)
+            render_figures(self.out, workers=1)  # not forked: this process still runs a Zenoh session
         log.info("results recorded%s", f" (interrupted: {interrupted})" if interrupted else "")
         return summary
 
