@@ -12,8 +12,6 @@ import logging
 import time
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from zenfdi.agents.age import admit
 from zenfdi.agents.node import AgentNode
@@ -42,12 +40,36 @@ log = logging.getLogger(__name__)
 # STAGGER_SPREAD of the period. Measured at N = 100, 10 Hz, on 2 cores (bench/emulator.py): over half
 # the period, y latency p99 of the median link 7.7-12 ms at 0.96-1.04 cores; three quarters, 2.8 ms
 # at 1.05 cores; the whole period, 1.7-4.4 ms at 1.13-1.32 cores (fewer messages wait together, so
-# fewer are handled per wake-up). The order is the graph's reverse Cuthill-McKee order, which keeps
+# fewer are handled per wake-up). The order is the graph's Cuthill-McKee order, which keeps
 # every pair of neighbours close in it (a ring's neighbours are at most 2 apart, where numbering order
 # puts robots N and 1 a whole spread apart): a Y_j then has dt minus the phase gap of its link (at
 # least dt / 2, by the step's bound) to reach its receiver before the tick that uses it.
 STAGGER_STEP = 1e-3  # s between consecutive robots' ticks, at most
 STAGGER_SPREAD = 0.75  # of the period, the most the team's ticks spread over (wider: lower latency, more CPU)
+
+
+def neighbour_order(arcs: list[tuple[int, int]], count: int) -> list[int]:
+    """Robots (1-based) in Cuthill-McKee order: breadth first from a robot of least degree, each
+    robot's unvisited neighbours by increasing degree, which keeps neighbours close in the order (a
+    ring comes out as 1, 2, N, 3, N - 1, ...: neighbours at most 2 apart)."""
+    neighbours: dict[int, set[int]] = {i: set() for i in range(1, count + 1)}
+    for j, i in arcs:
+        if i != j:
+            neighbours[i].add(j)
+            neighbours[j].add(i)
+    order: list[int] = []
+    seen: set[int] = set()
+    for root in sorted(neighbours, key=lambda r: (len(neighbours[r]), r)):  # every component
+        if root in seen:
+            continue
+        seen.add(root)
+        queue = [root]
+        for robot in queue:
+            order.append(robot)
+            for nearby in sorted(neighbours[robot] - seen, key=lambda r: (len(neighbours[r]), r)):
+                seen.add(nearby)
+                queue.append(nearby)
+    return order
 
 
 def tick_phases(scenario: Scenario) -> np.ndarray:
@@ -56,12 +78,8 @@ def tick_phases(scenario: Scenario) -> np.ndarray:
     if scenario.emulator.tick_phase == "aligned":
         return np.zeros(count)
     arcs = scenario.listened_arcs()
-    linked = np.zeros((count, count), bool)
-    for j, i in arcs:
-        linked[j - 1, i - 1] = linked[i - 1, j - 1] = True
-    order = reverse_cuthill_mckee(csr_matrix(linked), symmetric_mode=True)
     position = np.empty(count, int)
-    position[order] = np.arange(count)
+    position[np.array(neighbour_order(arcs, count)) - 1] = np.arange(count)
     widest = max((abs(int(position[j - 1] - position[i - 1])) for j, i in arcs), default=1)
     step = min(STAGGER_STEP, STAGGER_SPREAD * dt / count, dt / (2 * max(1, widest)))
     return position * step

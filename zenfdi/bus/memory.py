@@ -85,8 +85,7 @@ class MemoryBus:
         for subscription in route:
             subscription.deliver(key, payload, now)
 
-    def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> MemorySubscription:
-        """Every sample is stamped with the bus clock at its (synchronous) delivery, ``stamped`` or not."""
+    def subscribe(self, key_expr: str, depth: int = 64) -> MemorySubscription:
         subscription = MemorySubscription(key_expr, depth)
         with self._lock:
             self._subscriptions.append(subscription)

@@ -150,7 +150,7 @@ def open_session(
 
 
 class ZenohSubscription:
-    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time, stamped by a callback."""
+    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
@@ -164,22 +164,6 @@ class ZenohSubscription:
         popleft = self._samples.popleft
         while self._samples:
             out.append(popleft())
-        return out
-
-
-class QueuedSubscription:
-    """Up to ``depth`` samples (oldest dropped) queued inside Zenoh until drained: no Python callback
-    per sample; each gets the drain's wall time."""
-
-    def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
-        self._subscriber = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(depth))
-
-    def drain(self) -> list[tuple[str, bytes, float]]:
-        now = time.time()
-        out = []
-        receive = self._subscriber.try_recv
-        while (sample := receive()) is not None:
-            out.append((str(sample.key_expr), sample.payload.to_bytes(), now))
         return out
 
 
@@ -230,10 +214,8 @@ class ZenohBus:
             publisher = self._publishers[key]
         publisher.put(payload)
 
-    def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> ZenohSubscription | QueuedSubscription:
-        if stamped:
-            return ZenohSubscription(self.session, key_expr, depth)
-        return QueuedSubscription(self.session, key_expr, depth)
+    def subscribe(self, key_expr: str, depth: int = 64) -> ZenohSubscription:
+        return ZenohSubscription(self.session, key_expr, depth)
 
     def declare_alive(self, key: str) -> zenoh.LivelinessToken:
         return self.session.liveliness().declare_token(key)
