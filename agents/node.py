@@ -119,8 +119,8 @@ class AgentNode:
         self._frozen_y: dict[int, np.ndarray] = {}  # fault index -> Y held
         self._expect_pose = msg.Expect.process(self.count)
         self._expect_y = {j: msg.Expect.robot(self.count, j) for j in self.neighbours}
-        self._pose_sub = bus.subscribe(keys.pose(robot), depth=8)
-        self._y_subs = {j: bus.subscribe(keys.y(j), depth=64) for j in self.neighbours}
+        self._pose_sub = bus.subscribe(keys.pose(robot), depth=8, stamped=False)
+        self._y_subs = {j: bus.subscribe(keys.y(j), depth=64, stamped=True) for j in self.neighbours}
         self.state: AgentState | None = None
         self.seq = 0
         self.drops = DropCounter()

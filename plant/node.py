@@ -89,7 +89,7 @@ class PlantNode:
         ]
         self._frozen_pose: dict[int, np.ndarray] = {}  # measurement fault index -> measured pose held
         self._expect_cmd = {i: msg.Expect.robot(count, i) for i in range(1, count + 1)}
-        self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16) for i in range(1, count + 1)}
+        self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16, stamped=False) for i in range(1, count + 1)}
         self.drops = DropCounter()
         self.events: list[PlantEventRecord] = []
         self.seq = 0

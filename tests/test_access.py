@@ -71,9 +71,9 @@ class AuditedBus:
         self._note("publish", key)
         self.inner.publish(key, payload)
 
-    def subscribe(self, key_expr: str, depth: int = 64):
+    def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True):
         self._note("subscribe", key_expr)
-        return self.inner.subscribe(key_expr, depth)
+        return self.inner.subscribe(key_expr, depth, stamped)
 
     def declare_alive(self, key: str):
         self._note("alive", key)

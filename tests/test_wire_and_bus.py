@@ -115,7 +115,8 @@ def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
 
 
 @pytest.mark.timeout(60)
-def test_a_zenoh_subscription_keeps_the_newest_depth_samples_in_order_with_receipt_times():
+@pytest.mark.parametrize("stamped", [True, False])
+def test_a_zenoh_subscription_keeps_the_newest_depth_samples_in_order_stamped_or_queued(stamped):
     import time
 
     from tests.processes import free_port
@@ -126,7 +127,7 @@ def test_a_zenoh_subscription_keeps_the_newest_depth_samples_in_order_with_recei
         ZenohBus.open(zenoh_config("router", listen=[endpoint])) as router,
         ZenohBus.open(zenoh_config("client", connect=[endpoint])) as client,
     ):
-        sub = client.subscribe("a/*", depth=3)
+        sub = client.subscribe("a/*", depth=3, stamped=stamped)
         marker = client.subscribe("done", depth=1)
         router.advertise("a/x")
         before = time.time()

@@ -195,7 +195,7 @@ class Controls:
     ) -> None:
         self.keys, self.watch, self.flag, self.node, self.drops = keys, watch, flag, node, drops
         self._expect = Expect.process(count)
-        self._subscription = bus.subscribe(keys.controls, depth=512)
+        self._subscription = bus.subscribe(keys.controls, depth=512, stamped=False)
         self._early: list[tuple[str, bytes]] = []  # fault/link messages that came before the start
 
     def wait_for_start(self, wait: float, between: Callable[[], object] | None = None) -> float:

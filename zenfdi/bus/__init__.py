@@ -7,6 +7,10 @@
 Every process shell and the orchestrator take a :class:`Bus`; only the CLI decides which one.
 Receiving is pull-based so that a fixed-rate loop decides when to look: a subscription keeps up to
 ``depth`` samples (oldest dropped first) and :meth:`Subscription.drain` returns and forgets them.
+A subscription is ``stamped`` when each sample's receipt time matters (link latency, emulated delays):
+on Zenoh a callback then stamps every sample as it arrives, which costs a Python thread wake-up and
+the GIL per sample; an unstamped one leaves the samples queued inside Zenoh until the drain, whose
+time they get.
 """
 
 from __future__ import annotations
@@ -44,7 +48,10 @@ class Bus(Protocol):
 
     def publish(self, key: str, payload: bytes) -> None: ...
 
-    def subscribe(self, key_expr: str, depth: int = 64) -> Subscription: ...
+    def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> Subscription:
+        """Samples on ``key_expr``, at most ``depth`` held; ``stamped``: each with its own receipt time
+        (else the time of the drain)."""
+        ...
 
     def declare_alive(self, key: str) -> AliveToken: ...
 

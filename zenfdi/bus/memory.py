@@ -85,7 +85,8 @@ class MemoryBus:
         for subscription in route:
             subscription.deliver(key, payload, now)
 
-    def subscribe(self, key_expr: str, depth: int = 64) -> MemorySubscription:
+    def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> MemorySubscription:
+        """Every sample is stamped with the bus clock at its (synchronous) delivery, ``stamped`` or not."""
         subscription = MemorySubscription(key_expr, depth)
         with self._lock:
             self._subscriptions.append(subscription)

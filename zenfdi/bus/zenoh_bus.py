@@ -26,6 +26,7 @@ from zenfdi.errors import RunError
 log = logging.getLogger(__name__)
 
 CLOSE_WITHIN_S = 5.0  # s a process waits for its session to close before it exits anyway
+QUEUE_CAPACITY = 10_000  # samples a queued subscription holds before its session's delivery blocks
 
 
 def zenoh_config(
@@ -150,7 +151,7 @@ def open_session(
 
 
 class ZenohSubscription:
-    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time."""
+    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time, stamped by a callback."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
@@ -165,6 +166,27 @@ class ZenohSubscription:
         while self._samples:
             out.append(popleft())
         return out
+
+
+class QueuedSubscription:
+    """Samples queued inside Zenoh until drained, without a Python callback per sample; each gets the
+    drain's wall time, and a drain returns the newest ``depth``. The queue is a FIFO channel of
+    :data:`QUEUE_CAPACITY` samples at least (it takes memory only as it fills): Zenoh's ring channel,
+    which would drop the oldest by itself, leaks in zenoh-python 1.10.2 (docs/zenoh.md); a FIFO
+    channel blocks the session's delivery once full, which only a process that stopped draining for
+    that many samples would see."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
+        self._depth = depth
+        self._subscriber = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(max(depth, QUEUE_CAPACITY)))
+
+    def drain(self) -> list[tuple[str, bytes, float]]:
+        now = time.time()
+        receive = self._subscriber.try_recv
+        samples: deque[zenoh.Sample] = deque(maxlen=self._depth)
+        while (sample := receive()) is not None:
+            samples.append(sample)
+        return [(str(sample.key_expr), sample.payload.to_bytes(), now) for sample in samples]
 
 
 class ZenohAliveWatch:
@@ -214,8 +236,10 @@ class ZenohBus:
             publisher = self._publishers[key]
         publisher.put(payload)
 
-    def subscribe(self, key_expr: str, depth: int = 64) -> ZenohSubscription:
-        return ZenohSubscription(self.session, key_expr, depth)
+    def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> ZenohSubscription | QueuedSubscription:
+        if stamped:
+            return ZenohSubscription(self.session, key_expr, depth)
+        return QueuedSubscription(self.session, key_expr, depth)
 
     def declare_alive(self, key: str) -> zenoh.LivelinessToken:
         return self.session.liveliness().declare_token(key)
