@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tests.conftest import scenario_variant
 from zenfdi import messages as msg
@@ -177,3 +179,17 @@ def test_the_orchestrator_counts_as_gone_once_its_token_stays_away_for_the_grace
     token.undeclare()
     started.check()
     assert after.reason == "orchestrator gone"  # after the start: at once
+
+
+@settings(max_examples=40, deadline=None)
+@given(count=st.integers(2, 40), extra=st.lists(st.tuples(st.integers(1, 40), st.integers(1, 40)), max_size=30))
+def test_the_tick_order_lists_every_robot_once_and_keeps_a_ring_within_two(count, extra):
+    from zenfdi.agents.process import neighbour_order
+    from zenfdi.graph import named_arcs
+
+    ring = named_arcs("ring", count)
+    arcs = ring + [(j, i) for j, i in extra if j <= count and i <= count]
+    order = neighbour_order(arcs, count)
+    assert sorted(order) == list(range(1, count + 1))
+    position = {robot: n for n, robot in enumerate(neighbour_order(ring, count))}
+    assert max(abs(position[j] - position[i]) for j, i in ring) <= 2
