@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Any
 
@@ -8,6 +9,12 @@ import pytest
 from zenfdi.scenario import Scenario, read_yaml, scenario_from_dict, set_dotted
 
 ROOT = Path(__file__).resolve().parent.parent
+
+# A pytest started in the background by a non-interactive shell (`cmd &`) ignores SIGINT, and an
+# ignored signal stays ignored across exec: every process a test starts would then ignore the Ctrl-C
+# the test sends it. A handled signal is reset to its default at exec, so handle it here.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 CONFIGS = ROOT / "configs"
 
 
