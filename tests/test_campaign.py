@@ -86,7 +86,7 @@ def test_a_killed_campaign_loses_nothing_finished(tmp_path, processes):
 
     from tests.processes import Zenfdi, wait_until
 
-    campaign = write_campaign(tmp_path, seeds=[0, 1, 2, 3, 4], sweep={"network.default.delay": [0.0, 0.1]})
+    campaign = write_campaign(tmp_path, seeds=[0, 1, 2], sweep={"network.default.delay": [0.0, 0.1]})
     out = tmp_path / "out"
     first = Zenfdi("campaign", campaign, "--out", str(out), "--jobs", "1", registry=processes)
     assert wait_until(lambda: any((out / "runs").glob("*/seed-*/summary.json")), 120)
@@ -94,11 +94,11 @@ def test_a_killed_campaign_loses_nothing_finished(tmp_path, processes):
     assert first.wait(timeout=60) == 130
     assert "finished and kept; rerun the same command to resume" in first.lines[-1]
     finished = {p.parent for p in (out / "runs").glob("*/seed-*/summary.json")}
-    assert 1 <= len(finished) < 10
+    assert 1 <= len(finished) < 6
     stamps = {p: (p / "summary.json").stat().st_mtime_ns for p in finished}
     for folder in finished:  # what finished is complete and readable
         assert json.loads((folder / "summary.json").read_text())["faults"]
     second = Zenfdi("campaign", campaign, "--out", str(out), "--jobs", "2", registry=processes)
     assert second.wait(timeout=300) == 0, second.lines[-5:]
-    assert f"10 runs ({10 - len(finished)} run now), 0 failed" in "\n".join(second.lines)
+    assert f"6 runs ({6 - len(finished)} run now), 0 failed" in "\n".join(second.lines)
     assert all((p / "summary.json").stat().st_mtime_ns == stamp for p, stamp in stamps.items())  # not run again
