@@ -50,9 +50,9 @@ class Envelope:
         values = np.asarray(values, float).reshape(len(t), self.columns)
         if not len(t):
             return
-        order = np.argsort(self.bin_of(t), kind="stable")
-        t, values = t[order], values[order]
         bins = self.bin_of(t)
+        order = np.argsort(bins, kind="stable")
+        t, values, bins = t[order], values[order], bins[order]
         starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
         touched = bins[starts]
         segment = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(t)]))
@@ -95,12 +95,6 @@ class Envelope:
         )
         order = np.argsort(t, axis=1, kind="stable")
         return np.take_along_axis(t, order, axis=1).ravel(), np.take_along_axis(v, order, axis=1).ravel()
-
-    def extremes(self, column: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per filled bin: its middle time (s), smallest and largest value of one column."""
-        keep = self.filled()
-        middle = self.start + (np.flatnonzero(keep) + 0.5) * (self.stop - self.start) / self.bins
-        return middle, self.min_v[keep, column], self.max_v[keep, column]
 
 
 class LogQuantiles:
