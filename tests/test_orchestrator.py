@@ -14,6 +14,7 @@ from tests.threads import ThreadLauncher
 from zenfdi import messages as msg
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import RunError
+from zenfdi.keys import Keys
 from zenfdi.orchestrator.results import read_summary
 from zenfdi.orchestrator.run import Orchestrator
 from zenfdi.orchestrator.status import StatusLine, status_text
@@ -140,3 +141,20 @@ def test_the_status_line_shows_run_time_flagged_robots_and_processes_on_a_termin
     status.show(status_text(1.0, 3.0, {3: 5}, 0, 0, 6, 6), now=1.0)
     status.close()
     assert quiet.getvalue() == ""
+
+
+@pytest.mark.parametrize("poses", ["ticks", "steps"])
+def test_the_plant_sends_the_poses_the_agents_use_or_every_step(tmp_path, poses):
+    # plant at 4x the agent rate: "ticks" sends only the poses stamped on the agents' grid (the newest
+    # at or before a tick, the one an agent uses), "steps" one after every plant step
+    orchestrator, _, bus = orchestrate(tmp_path, duration=1.0, plant__rate=200.0, agents__rate=50.0, plant__poses=poses)
+    sent = bus.subscribe(Keys("threads").pose(2), depth=10_000)
+    summary = orchestrator.run()
+    assert summary.interrupted is None
+    stamps = sorted({msg.decode(msg.Pose, payload, msg.Expect.process(5)).header.t for _k, payload, _r in sent.drain()})
+    in_periods = [round(t / 0.02, 6) for t in stamps]
+    on_grid = [p == round(p) for p in in_periods]
+    if poses == "ticks":
+        assert all(on_grid) and len(stamps) >= 45, stamps
+    else:
+        assert on_grid.count(False) > 2 * on_grid.count(True) and len(stamps) >= 180, stamps

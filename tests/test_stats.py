@@ -8,6 +8,14 @@ from ddsketch import DDSketch
 from zenfdi.stats import Quantiles
 
 
+def bin_edges_and_their_neighbours() -> np.ndarray:
+    """Values on bin edges of the sketch and one ulp either side: where a logarithm one ulp off
+    would file a value under the next key."""
+    scale = Quantiles.MAPPING._multiplier  # keys are ceil(log2(v) * scale)
+    edges = 2.0 ** (np.arange(-4000, 4000) / scale)
+    return np.concatenate([edges, np.nextafter(edges, 0.0), np.nextafter(edges, np.inf)])
+
+
 def test_tallied_quantiles_are_those_of_the_sketch_fed_value_by_value():
     rng = np.random.default_rng(4)
     streams = {
@@ -18,6 +26,7 @@ def test_tallied_quantiles_are_those_of_the_sketch_fed_value_by_value():
             [np.zeros(300), -rng.exponential(0.01, 700), rng.normal(0, 1, 9000)]
         ),
         "many bins": np.exp(rng.uniform(-30, 30, 20_000)),  # more bins than are tallied before a flush
+        "bin edges": bin_edges_and_their_neighbours(),
     }
     for name, values in streams.items():
         tallied, direct = Quantiles(), DDSketch(relative_accuracy=Quantiles.RELATIVE_ACCURACY)
@@ -28,3 +37,10 @@ def test_tallied_quantiles_are_those_of_the_sketch_fed_value_by_value():
         assert summary.count == len(values) and summary.max == float(values.max()), name
         for quantile, got in ((0.5, summary.p50), (0.99, summary.p99)):
             assert got == min(direct.get_quantile_value(quantile), float(values.max())), (name, quantile)
+
+
+def test_values_are_keyed_as_the_sketch_keys_them_to_the_bit():
+    # numpy's logarithm is an ulp off the C library's for some of these (one in 24 000 here)
+    values = bin_edges_and_their_neighbours()
+    expected = [Quantiles.MAPPING.key(value) for value in values.tolist()]
+    assert Quantiles._keys(values).tolist() == expected

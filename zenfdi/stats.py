@@ -11,6 +11,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 
+import numpy as np
 from ddsketch import DDSketch
 from ddsketch.mapping import LogarithmicMapping
 from pydantic import BaseModel, ConfigDict, Field
@@ -42,35 +43,63 @@ class Quantiles:
     RELATIVE_ACCURACY = 0.001
     MAPPING = LogarithmicMapping(RELATIVE_ACCURACY)  # the mapping a DDSketch of this accuracy bins with
     TALLY = 4096  # bins tallied before they go to the sketch
+    BUFFER = 512  # values held as they came before they are binned (a list append per value)
 
     def __init__(self) -> None:
         self._sketch = DDSketch(relative_accuracy=self.RELATIVE_ACCURACY)
-        self._above: dict[int, int] = {}  # key -> count, of the positive values
-        self._below: dict[int, int] = {}  # key of -value -> count, of the negative values
+        self._values: list[float] = []  # added, not binned yet
+        self._above: Counter[int] = Counter()  # key -> count, of the positive values
+        self._below: Counter[int] = Counter()  # key of -value -> count, of the negative values
         self._zeros = 0  # values too small for a bin: the sketch counts them as zeros
-        self.count = 0
-        self.largest = -math.inf
+        self._count = 0  # binned
+        self._largest = -math.inf  # of the binned
 
     def add(self, value: float) -> None:
-        self.count += 1
-        if value > self.largest:  # noqa: PLR1730 (max() would cost a call per value)
-            self.largest = value
-        mapping = self.MAPPING
-        if value > mapping.min_possible:
-            bins, key = self._above, mapping.key(value)
-        elif value < -mapping.min_possible:
-            bins, key = self._below, mapping.key(-value)
-        else:
-            self._zeros += 1
+        values = self._values
+        values.append(value)
+        if len(values) >= self.BUFFER:
+            self._bin()
+
+    @property
+    def count(self) -> int:
+        return self._count + len(self._values)
+
+    @property
+    def largest(self) -> float:
+        return max(self._largest, max(self._values, default=-math.inf))
+
+    def _bin(self) -> None:
+        """The values held, filed under their keys, by the very arithmetic of the sketch's mapping."""
+        values, self._values = self._values, []
+        if not values:
             return
-        if key in bins:
-            bins[key] += 1
-        else:
-            bins[key] = 1
-            if len(bins) >= self.TALLY:
-                self._flush()
+        self._count += len(values)
+        array = np.asarray(values, dtype=float)
+        self._largest = max(self._largest, float(np.fmax.reduce(array)))  # fmax: a NaN is not the largest
+        smallest = self.MAPPING.min_possible
+        above, below = array[array > smallest], -array[array < -smallest]
+        self._above.update(self._keys(above).tolist())
+        self._below.update(self._keys(below).tolist())
+        self._zeros += len(array) - len(above) - len(below)
+        if len(self._above) + len(self._below) >= self.TALLY:
+            self._flush()
+
+    @classmethod
+    def _keys(cls, values: np.ndarray) -> np.ndarray:
+        """``MAPPING.key(v)`` of each of ``values`` (M,) > 0, to the bit: numpy's logarithm may differ
+        from the C library's by an ulp, which changes a key only when the scaled logarithm is within
+        rounding of an integer; those few are keyed one by one, by the mapping itself."""
+        mapping = cls.MAPPING
+        scaled = np.log(values) / math.log(2.0) * mapping._multiplier  # the key's own terms
+        keys = np.ceil(scaled) + mapping._offset
+        near = np.flatnonzero(np.abs(scaled - np.rint(scaled)) < 1e-6 * np.maximum(1.0, np.abs(scaled)))
+        keys = keys.astype(np.int64)
+        for k in near.tolist():
+            keys[k] = mapping.key(float(values[k]))
+        return keys
 
     def _flush(self) -> None:
+        self._bin()
         value = self.MAPPING.value
         for key, times in self._above.items():
             self._sketch.add(value(key), float(times))
@@ -83,9 +112,9 @@ class Quantiles:
         self._zeros = 0
 
     def summary(self) -> Percentiles:
+        self._flush()
         if not self.count:
             return Percentiles(count=0)
-        self._flush()
         p50, p99 = self._sketch.get_quantile_value(0.5), self._sketch.get_quantile_value(0.99)
         return Percentiles(
             count=self.count,

@@ -30,6 +30,10 @@ from zenfdi.scenario.base import (
 from zenfdi.scenario.faults import BiasedYFault, Fault
 from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
 
+# s of ticks per agent telemetry batch unless emulator.telemetry_every says: a message per agent per
+# half second keeps the recorder's traces and the status line current at a few messages per second
+TELEMETRY_PERIOD = 0.5
+
 Length = Annotated[float, Field(gt=0.0, le=MAX_LENGTH)]  # m (or m/s): positive and of a robot team's size
 Time = Annotated[float, Field(ge=0.0, le=MAX_DURATION)]  # s
 
@@ -89,7 +93,12 @@ class Graph(Strict):
 class Plant(Strict):
     model: Literal["single_integrator", "unicycle"] = "single_integrator"
     offset: Length = 0.05  # m, near-identity point ahead of a unicycle's axle
-    rate: float = Field(default=200.0, gt=0.0, le=MAX_PLANT_RATE)  # Hz, integration and pose publication
+    rate: float = Field(default=200.0, gt=0.0, le=MAX_PLANT_RATE)  # Hz, integration
+    # which poses the plant process sends: "ticks", those stamped on the agents' tick grid (the ones an
+    # agent uses: the newest at or before its tick), as the lockstep runner hands them over; "steps",
+    # one after every plant step (plant.rate / agents.rate times the messages, for a late agent to
+    # fall back on a pose younger than a whole period)
+    poses: Literal["ticks", "steps"] = "ticks"
     measurement_noise: float = Field(default=0.05, ge=0.0, le=MAX_LENGTH)  # m, bound nu_bar on ||nu_i||
     model_uncertainty: float = Field(default=0.05, ge=0.0, le=MAX_LENGTH)  # m/s, bound eta_bar on ||eta_i||
     command_timeout: float = Field(default=0.5, gt=0.0, le=MAX_DURATION)  # s without a command: the robot stops
@@ -212,7 +221,8 @@ class Thresholds(Strict):
 
 class Emulator(Strict):
     on_agent_loss: Literal["continue", "stop"] = "continue"
-    telemetry_every: int = Field(default=5, ge=1, le=10_000)  # ticks per telemetry batch
+    # agent ticks per telemetry batch; None: the ticks of TELEMETRY_PERIOD s (5 at 10 Hz, 25 at 50 Hz)
+    telemetry_every: int | None = Field(default=None, ge=1, le=10_000)
     start_delay: float = Field(default=0.5, gt=0.0, le=MAX_DELAY)  # s between the start message and t = 0
     # staggered: robot i ticks at n dt + (i-1) * min(1 ms, dt / 2N), so that N processes on few cores
     # do not all wake at once (robots' clocks are never aligned anyway) and every Y still has at least
@@ -289,6 +299,12 @@ class Scenario(Strict):
     @property
     def plant_steps_per_tick(self) -> int:
         return round(self.plant.rate / self.agents.rate)
+
+    @property
+    def telemetry_ticks(self) -> int:
+        """Agent ticks per telemetry batch."""
+        every = self.emulator.telemetry_every
+        return every if every is not None else max(1, round(TELEMETRY_PERIOD * self.agents.rate))
 
     @property
     def ticks(self) -> int:
