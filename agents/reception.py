@@ -118,11 +118,11 @@ class Reception:
 
     def pose_at(self, t: float) -> msg.Pose | None:
         """The newest pose stamped at or before run time t (else the oldest held)."""
-        newest = None
-        for pose in self.poses:
-            if pose.header.t <= t + TICK:
-                newest = pose
-        return newest if newest is not None else (self.poses[0] if self.poses else None)
+        latest = t + TICK
+        for pose in reversed(self.poses):  # received in increasing sequence, so stamps increase too
+            if pose.header.t <= latest:
+                return pose
+        return self.poses[0] if self.poses else None
 
     def receive_estimate(self, j: int, estimate: msg.Estimate, received: float) -> None:
         """A valid Y_j received at wall time ``received``: the initial estimate is held at once, any

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
@@ -24,8 +23,7 @@ MAX_PAYLOAD_BYTES = 8 * 1024 * 1024  # far above the largest message of a 500-ro
 _FLOAT = np.dtype("<f8")
 
 
-@dataclass(frozen=True, slots=True)
-class Header:
+class Header(NamedTuple):  # a named tuple: built for every message, at a third of a frozen dataclass's cost
     """Who sent a message and when: ``sender`` is a robot number 1..N, or 0 for the plant and the
     orchestrator; ``seq`` counts the sender's messages; ``t`` is the sender's run time (s) and ``wall``
     its wall-clock time (s since the epoch) when it published."""
@@ -118,14 +116,15 @@ class Body:
         raw = self._data.get(name)
         if type(raw) is not bytes:
             raise WireError(f"{name}: expected float64 bytes but found {_type_name(raw)}")
-        size = math.prod(shape)
+        flat = len(shape) == 1
+        size = shape[0] if flat else math.prod(shape)
         if len(raw) != 8 * size:
             raise WireError(f"{name}: expected {8 * size} bytes (shape {shape}) but found {len(raw)}")
         array = np.frombuffer(raw, dtype=_FLOAT)
         finite = all(map(math.isfinite, array.tolist())) if size <= 32 else bool(np.isfinite(array).all())
         if not finite:
             raise WireError(f"{name}: expected finite numbers but found NaN or inf")
-        return array.reshape(shape)
+        return array if flat else array.reshape(shape)
 
 
 def unpack(payload: bytes, kind: str) -> tuple[Header, Body]:
