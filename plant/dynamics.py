@@ -36,10 +36,10 @@ class PlantModel:
 
 def acting(fault: Fault, times: np.ndarray) -> np.ndarray | slice | None:
     """Where in ``times`` (S,) s the fault acts: every step (a slice), none (None), or a mask (S,)."""
-    flags = [fault.active(t) for t in times.tolist()]
-    if all(flags):
+    flags = fault.active_at(times)
+    if flags.all():
         return slice(None)
-    return np.array(flags) if any(flags) else None
+    return flags if flags.any() else None
 
 
 def faulty_input(commands: np.ndarray, faults: Sequence[Fault], times: np.ndarray) -> np.ndarray:

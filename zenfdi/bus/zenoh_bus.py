@@ -25,6 +25,25 @@ from zenfdi.errors import RunError
 
 log = logging.getLogger(__name__)
 
+# Zenoh runs its work on tokio runtimes, by default six threads per process (app, acc, tx, net and two
+# rx); ZENOH_RUNTIME, read once when a process's first session starts them, can hand them all to one.
+ONE_THREAD_RUNTIME = (
+    "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), acc: (handover: app), net: (handover: app))"
+)
+
+
+def use_one_runtime_thread() -> None:
+    """Run this process's Zenoh on one worker thread (unless the user set ZENOH_RUNTIME), before its
+    first session: for the robots' and the plant's clients, which handle a few hundred small messages a
+    second each. With a hundred of them on 2 cores the hand-offs between six threads cost more than the
+    work: at N = 100 and 10 Hz (bench/emulator.py, one run each) 1.20 cores in all instead of 1.40, y
+    latency p99 of the median link 5.8 ms instead of 11.8. Not for a router: it forwards on its rx
+    threads, and a message with congestion control BLOCK bound for a dead link holds its thread until
+    Zenoh gives up on that link, so with one thread every other link would stall too (docs/zenoh.md,
+    "Threads")."""
+    os.environ.setdefault("ZENOH_RUNTIME", ONE_THREAD_RUNTIME)
+
+
 CLOSE_WITHIN_S = 5.0  # s a process waits for its session to close before it exits anyway
 QUEUE_CAPACITY = 10_000  # samples a queued subscription holds before its session's delivery blocks
 

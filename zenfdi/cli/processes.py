@@ -52,11 +52,13 @@ def _run_role(args: argparse.Namespace, who: str, user: str, body: Callable[...,
         described = {"role": who, "run": args.run, "connect": args.connect, "mode": args.mode}
         print(json.dumps({**described, "user": login.user if login else None, "tls": tls is not None}))
         return 0
-    from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+    from zenfdi.bus.zenoh_bus import ZenohBus, use_one_runtime_thread, zenoh_config
 
     stop = StopFlag()
     install_stop_signals(stop)
     conf = zenoh_config(args.mode, args.listen, args.connect, login=login, tls=tls)
+    if args.mode == "client":
+        use_one_runtime_thread()
     with ZenohBus.open(conf, args.wait, describe=f"for {who} ", stopped=stop.__bool__) as bus:
         body(bus, keys, stop)
     return 0

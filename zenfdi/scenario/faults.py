@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import Field, model_validator
 
 from zenfdi.scenario.base import MAX_DURATION, Strict, Vector
@@ -30,7 +31,11 @@ class FaultWindow(Strict):
 
     def active(self, t: float) -> bool:
         """Whether the fault acts at run time ``t`` s: ``start <= t < end``."""
-        return self.start <= t and (self.end is None or t < self.end)
+        return self.start <= t < self.stop_time
+
+    def active_at(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`active` at each of ``times`` (S,) s: (S,) bool."""
+        return (self.start <= times) & (times < self.stop_time)
 
     @property
     def stop_time(self) -> float:
