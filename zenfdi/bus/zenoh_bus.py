@@ -170,11 +170,18 @@ def open_session(
 
 
 class ZenohSubscription:
-    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time, stamped by a callback."""
+    """Keeps up to ``depth`` samples (oldest dropped) with their receipt wall time, stamped by a callback.
+
+    The callback runs in the Zenoh thread that received the sample (``indirect=False``) instead of
+    zenoh-python's default hop to a Python thread of its own: it only appends to a deque, and the hop
+    cost a thread wake-up per sample (docs/zenoh.md, "Threads"). The session's other work waits
+    meanwhile for the GIL, as long as the main thread keeps it between two of its calls into Zenoh (which
+    release it)."""
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
-        self._subscriber = session.declare_subscriber(key_expr, self._on_sample)
+        callback = zenoh.handlers.Callback(self._on_sample, indirect=False)
+        self._subscriber = session.declare_subscriber(key_expr, callback)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         self._samples.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
