@@ -29,7 +29,8 @@ def initial_alarm_state(shape: int | tuple[int, ...]) -> AlarmState:
 def decide_alarms(
     state: AlarmState, residuals: np.ndarray, thresholds: np.ndarray, dt: float, clear_hold: float
 ) -> tuple[AlarmState, np.ndarray, np.ndarray]:
-    """Returns the new state and the masks (..., N) of the alarms raised and cleared at this tick."""
+    """Returns the new state and the masks (..., N) of the alarms raised and cleared at this tick; the
+    very ``state`` given when no residual is over its threshold and no alarm is active."""
     over = residuals > thresholds
     if not np.count_nonzero(over) and not np.count_nonzero(state.active):  # the common case (over all False)
         return state, over, over

@@ -30,6 +30,7 @@ class AgentParams:
     """The frozen parameters of a batch of B observers (one in an agent process, all in the lockstep runner)."""
 
     index: np.ndarray  # (B,) 0-based robot of each observer
+    rows: np.ndarray  # (B,) 0 .. B - 1, the batch's rows
     own_block: np.ndarray  # (B, N, 1): 1 on each observer's own robot (Pi_i), 0 elsewhere
     count: int
     k_o: float
@@ -44,6 +45,7 @@ class AgentParams:
         index = np.asarray(observers, dtype=np.intp)
         return cls(
             index=index,
+            rows=np.arange(len(index)),
             own_block=np.eye(scenario.robots.count)[index][:, :, None],
             count=scenario.robots.count,
             k_o=scenario.agents.k_o,
@@ -73,6 +75,7 @@ class AgentOutputs:
     thresholds: np.ndarray  # (B, N) m: mu_ik(t)
     raised: np.ndarray  # (B, N) bool: alarms raised at this tick
     cleared: np.ndarray  # (B, N) bool: alarms cleared at this tick
+    quiet: bool  # True: no residual over its threshold and no alarm active, so none raised or cleared
 
 
 def initial_agent_state(params: AgentParams, own_y: np.ndarray) -> AgentState:
@@ -108,7 +111,7 @@ def agent_step(
     observer = observer_step(state.observer, r, u_hat, params.k_o, dt)
     outputs = AgentOutputs(
         y=observer.y,
-        command=u_hat[np.arange(len(params.index)), params.index],
+        command=u_hat[params.rows, params.index],
         x_hat=x_hat,
         u_hat=u_hat,
         residual=r,
@@ -116,5 +119,6 @@ def agent_step(
         thresholds=mu,
         raised=raised,
         cleared=cleared,
+        quiet=alarms is state.alarms,  # decide_alarms hands the state back as it was only then
     )
     return AgentState(observer=observer, alarms=alarms), outputs

@@ -232,7 +232,8 @@ class AgentNode:
         header = Header(self.robot, self.seq, t, wall)
         if publish:
             self._publish_estimate_and_command(header, out.y[0], out.command[0])
-        self.publish_alarms(header, out.raised[0], out.cleared[0], out.residuals[0], out.thresholds[0])
+        if not out.quiet:
+            self.publish_alarms(header, out.raised[0], out.cleared[0], out.residuals[0], out.thresholds[0])
         self._telemetry.add(t, out.residuals[0], out.thresholds[0], out.x_hat[0])
         if len(self._telemetry) >= self.scenario.telemetry_ticks:
             self.flush_telemetry(wall)

@@ -166,7 +166,7 @@ class Team:
             self.state, self.params, own, np.stack(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
         )
         self.ticks += 1
-        alarms = out.raised.any() or out.cleared.any()
+        alarms = not out.quiet and (out.raised.any() or out.cleared.any())
         for b, member in enumerate(self.members):
             member.seq += 1
             header = Header(member.robot, member.seq, t, t)

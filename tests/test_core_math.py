@@ -154,6 +154,20 @@ def test_alarm_raises_at_once_and_clears_after_the_hold():
     assert cleared.tolist() == [True, False] and not state.active[0]
 
 
+def test_a_quiet_tick_is_one_that_raises_and_clears_nothing():
+    # quiet (the agents skip alarm messages then) exactly when no residual is over and no alarm is up
+    rng = np.random.default_rng(7)
+    state = initial_alarm_state((3, 4))
+    for _ in range(300):
+        residuals, thresholds = rng.random((3, 4)), np.full((3, 4), 0.97)
+        new, raised, cleared = decide_alarms(state, residuals, thresholds, 0.1, 0.25)
+        quiet = new is state
+        assert quiet == (not (residuals > thresholds).any() and not state.active.any())
+        if quiet:
+            assert not raised.any() and not cleared.any()
+        state = new
+
+
 def test_bounded_noise_stays_in_the_disc_and_fills_it():
     noise = bounded_noise(np.random.default_rng(0), 0.05, 20000)
     radius = np.linalg.norm(noise, axis=1)

@@ -140,15 +140,18 @@ def unpack(payload: bytes, kind: str) -> tuple[Header, Body]:
         ) from None
     if type(data) is not dict:
         raise WireError(f"expected a msgpack map but found {_type_name(data)}")
-    body = Body(data)
-    version, found_kind = data.get("v"), data.get("k")
+    get = data.get
+    version, found_kind = get("v"), get("k")
     if type(version) is not int or version != SCHEMA_VERSION or found_kind != kind:
         raise WireError(
             f"expected a {kind!r} message of schema {SCHEMA_VERSION} but found {found_kind!r:.40} of {version!r:.20}"
         )
-    sender = body.integer("s", low=0)
-    seq = body.integer("q", low=0)
-    t, wall = data.get("t"), data.get("w")
+    body = Body(data)
+    sender, seq = get("s"), get("q")
+    if type(sender) is not int or type(seq) is not int or sender < 0 or seq < 0:  # checked at once: every message
+        body.integer("s", low=0)  # says which, and how
+        body.integer("q", low=0)
+    t, wall = get("t"), get("w")
     if type(t) is not float or type(wall) is not float or not (math.isfinite(t) and math.isfinite(wall)):
         raise WireError(f"expected finite float times t and w but found {t!r:.40} and {wall!r:.40}")
-    return Header(sender=sender, seq=seq, t=t, wall=wall), body
+    return Header(sender, seq, t, wall), body
