@@ -2,7 +2,8 @@
 
     python bench/lockstep.py [--repeats 3] [--skip-campaign]
 
-Prints, with the machine: the whole ``zenfdi simulate configs/paper-simulation.yaml`` command
+Prints, with the machine: the floor of any such command (the interpreter's start and the imports,
+measured alone); the whole ``zenfdi simulate configs/paper-simulation.yaml`` command
 (interpreter start and imports included) with and without figures, its real-time factor; the same
 at N = 50 (bench ring, 10 Hz, 60 s); the wall time of ``zenfdi campaign configs/campaigns/delay-loss.yaml
 --runner lockstep``; and the exact-threshold precompute of one agent at N = 100 (its own row, what
@@ -34,6 +35,15 @@ def command_seconds(argv: list[str], env: dict[str, str] | None = None) -> float
     return elapsed
 
 
+FLOOR_IMPORTS = "import zenfdi.cli, zenfdi.cli.runs, zenfdi.orchestrator.lockstep, zenfdi.orchestrator.folders"
+
+
+def python_seconds(code: str) -> float:
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True)
+    return time.perf_counter() - started
+
+
 def median_seconds(argv: list[str], repeats: int, env: dict[str, str] | None = None) -> tuple[float, float, float]:
     walls = [command_seconds(argv, env) for _ in range(repeats)]
     return statistics.median(walls), min(walls), max(walls)
@@ -61,6 +71,14 @@ def main() -> None:
     parser.add_argument("--skip-campaign", action="store_true")
     args = parser.parse_args()
     print(describe())
+    floors = []
+    for code in ("pass", "import numpy, pydantic, yaml, msgpack, ddsketch", FLOOR_IMPORTS):
+        walls = [python_seconds(code) for _ in range(args.repeats)]
+        floors.append(f"{statistics.median(walls):.2f} s")
+    print(
+        f"floor of the whole command: interpreter start {floors[0]}, with the third-party imports {floors[1]}, "
+        f"with everything zenfdi simulate imports before it simulates {floors[2]} (medians of {args.repeats})"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         out = ["--out", f"{tmp}/out", "--force"]
         for label, extra, scenario_s in (
