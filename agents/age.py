@@ -70,8 +70,11 @@ def transport_allowance(scenario: Scenario, runner: Runner) -> float:
 
 def pose_age_bound(scenario: Scenario, runner: Runner) -> float:
     """s: the lockstep runner's agents use the pose stamped at their tick; the emulator's the newest one
-    stamped at or before the tick: one plant period old, plus one agent period for a late plant step
-    (it only adds ``eta_bar`` times this to the measurement noise bound)."""
+    stamped at or before the tick, which is the tick's own or, when that one is not there yet, the one
+    before: a plant period old with ``plant.poses: steps``, an agent period with ``ticks`` (the plant
+    then sends only the poses stamped on ticks); the bound is a plant period plus an agent period, which
+    covers both and a late plant step (it only adds ``eta_bar`` times this to the measurement noise
+    bound)."""
     return scenario.plant_dt + scenario.agent_dt if runner == "emulator" else 0.0
 
 
