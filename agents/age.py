@@ -70,12 +70,14 @@ def transport_allowance(scenario: Scenario, runner: Runner) -> float:
 
 def pose_age_bound(scenario: Scenario, runner: Runner) -> float:
     """s: the lockstep runner's agents use the pose stamped at their tick; the emulator's the newest one
-    stamped at or before the tick, which is the tick's own or, when that one is not there yet, the one
-    before: a plant period old with ``plant.poses: steps``, an agent period with ``ticks`` (the plant
-    then sends only the poses stamped on ticks); the bound is a plant period plus an agent period, which
-    covers both and a late plant step (it only adds ``eta_bar`` times this to the measurement noise
-    bound)."""
-    return scenario.plant_dt + scenario.agent_dt if runner == "emulator" else 0.0
+    stamped at or before the tick: one pose period old when the tick's own pose is not there yet (the
+    plant period with ``plant.poses: steps``, the agent period with ``ticks``, where the plant sends
+    only the poses stamped on ticks), plus one agent period for a late plant step (it only adds
+    ``eta_bar`` times this to the measurement noise bound)."""
+    if runner != "emulator":
+        return 0.0
+    pose_period = scenario.agent_dt if scenario.plant.poses == "ticks" else scenario.plant_dt
+    return pose_period + scenario.agent_dt
 
 
 def derived_max_age(scenario: Scenario, runner: Runner) -> tuple[float, str, tuple[str, ...]]:

@@ -128,6 +128,10 @@ class AgentNode:
         self.catch_up_ticks = 0  # ticks stepped late, after the process missed their deadline
         self.published_y = 0
         self._telemetry = TelemetryRows()
+        # the first batch is cut short by the robot's number, so that the team's batches (a few kB each)
+        # spread over the ticks instead of all going through the router on the same one
+        every = scenario.emulator.telemetry_every
+        self._telemetry_due = 1 + (robot - 1) % every
         self._last_tick = -1
         self._last_handshake = -float("inf")
         self._now = 0.0
@@ -235,8 +239,9 @@ class AgentNode:
         if not out.quiet:
             self.publish_alarms(header, out.raised[0], out.cleared[0], out.residuals[0], out.thresholds[0])
         self._telemetry.add(t, out.residuals[0], out.thresholds[0], out.x_hat[0])
-        if len(self._telemetry) >= self.scenario.telemetry_ticks:
+        if len(self._telemetry) >= self._telemetry_due:
             self.flush_telemetry(wall)
+            self._telemetry_due = self.scenario.emulator.telemetry_every
         return out
 
     def publish_link_alarms(self, events: list[LinkAlarmEvent]) -> None:

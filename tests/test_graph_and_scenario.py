@@ -87,9 +87,3 @@ def test_seeded_placement_is_reproducible_and_inside_the_box():
     assert not np.array_equal(initial_positions(a.robots, 3), initial_positions(a.robots, 4))
     positions = initial_positions(a.robots, 3)
     assert (positions >= [0.5, 1.0]).all() and (positions <= [2.5, 3.0]).all()
-
-
-def test_telemetry_batches_span_half_a_second_and_at_least_five_ticks_unless_set():
-    assert [scenario_variant(agents__rate=rate).telemetry_ticks for rate in (10.0, 50.0, 100.0)] == [5, 25, 50]
-    assert scenario_variant(agents__rate=6.0, plant__rate=6.0).telemetry_ticks == 5  # a batch every 5 ticks at least
-    assert scenario_variant(emulator__telemetry_every=2).telemetry_ticks == 2

@@ -7,6 +7,7 @@ import io
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
@@ -158,3 +159,17 @@ def test_the_plant_sends_the_poses_the_agents_use_or_every_step(tmp_path, poses)
         assert all(on_grid) and len(stamps) >= 45, stamps
     else:
         assert on_grid.count(False) > 2 * on_grid.count(True) and len(stamps) >= 180, stamps
+
+
+def test_the_teams_telemetry_batches_leave_on_different_ticks(tmp_path):
+    # robot i's first batch holds 1 + (i - 1) mod 5 ticks, every later one 5: at most a fifth of the
+    # team sends a batch on any tick, instead of everyone on the same one
+    orchestrator, _, bus = orchestrate(tmp_path, duration=1.0)
+    keys = Keys("threads")
+    subscriptions = {i: bus.subscribe(keys.telemetry(i), depth=1000) for i in range(1, 6)}
+    assert orchestrator.run().interrupted is None
+    for i, subscription in subscriptions.items():
+        batches = [msg.decode(msg.AgentTelemetry, p, msg.Expect.robot(5, i)) for _k, p, _r in subscription.drain()]
+        sizes = [len(batch.time) for batch in batches]
+        assert sizes[0] == i and set(sizes[1:-1]) == {5}, (i, sizes)
+        assert np.array_equal(np.concatenate([b.time for b in batches]), np.arange(sum(sizes)) * 0.02)

@@ -30,11 +30,6 @@ from zenfdi.scenario.base import (
 from zenfdi.scenario.faults import BiasedYFault, Fault
 from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
 
-# ticks per agent telemetry batch unless emulator.telemetry_every says: those of half a second, and at
-# least 5 (a batch a second at 5 Hz), which keeps the recorder's traces and the status line current
-TELEMETRY_PERIOD = 0.5  # s
-TELEMETRY_TICKS = 5
-
 Length = Annotated[float, Field(gt=0.0, le=MAX_LENGTH)]  # m (or m/s): positive and of a robot team's size
 Time = Annotated[float, Field(ge=0.0, le=MAX_DURATION)]  # s
 
@@ -222,8 +217,9 @@ class Thresholds(Strict):
 
 class Emulator(Strict):
     on_agent_loss: Literal["continue", "stop"] = "continue"
-    # agent ticks per telemetry batch; None: half a second of ticks, at least 5 (5 at 10 Hz, 25 at 50 Hz)
-    telemetry_every: int | None = Field(default=None, ge=1, le=10_000)
+    # agent ticks per telemetry batch (each robot's batches are offset by its number, so that the team's
+    # do not all leave on the same tick)
+    telemetry_every: int = Field(default=5, ge=1, le=10_000)
     start_delay: float = Field(default=0.5, gt=0.0, le=MAX_DELAY)  # s between the start message and t = 0
     # staggered: robot i ticks at n dt + (i-1) * min(1 ms, dt / 2N), so that N processes on few cores
     # do not all wake at once (robots' clocks are never aligned anyway) and every Y still has at least
@@ -300,12 +296,6 @@ class Scenario(Strict):
     @property
     def plant_steps_per_tick(self) -> int:
         return round(self.plant.rate / self.agents.rate)
-
-    @property
-    def telemetry_ticks(self) -> int:
-        """Agent ticks per telemetry batch."""
-        every = self.emulator.telemetry_every
-        return every if every is not None else max(TELEMETRY_TICKS, round(TELEMETRY_PERIOD * self.agents.rate))
 
     @property
     def ticks(self) -> int:
