@@ -147,10 +147,10 @@ def unpack(payload: bytes, kind: str) -> tuple[Header, Body]:
             f"expected a {kind!r} message of schema {SCHEMA_VERSION} but found {found_kind!r:.40} of {version!r:.20}"
         )
     body = Body(data)
-    sender, seq = get("s"), get("q")
-    if type(sender) is not int or type(seq) is not int or sender < 0 or seq < 0:  # checked at once: every message
-        body.integer("s", low=0)  # says which, and how
-        body.integer("q", low=0)
+    sender: Any = get("s")  # checked at once, as every message passes here
+    seq: Any = get("q")
+    if type(sender) is not int or type(seq) is not int or sender < 0 or seq < 0:
+        sender, seq = body.integer("s", low=0), body.integer("q", low=0)  # raises, saying which and how
     t, wall = get("t"), get("w")
     if type(t) is not float or type(wall) is not float or not (math.isfinite(t) and math.isfinite(wall)):
         raise WireError(f"expected finite float times t and w but found {t!r:.40} and {wall!r:.40}")
