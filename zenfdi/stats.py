@@ -82,7 +82,7 @@ class Quantiles:
         self._below.update(self._keys(below).tolist())
         self._zeros += len(array) - len(above) - len(below)
         if len(self._above) + len(self._below) >= self.TALLY:
-            self._flush()
+            self._hand_over()
 
     @classmethod
     def _keys(cls, values: np.ndarray) -> np.ndarray:
@@ -99,7 +99,12 @@ class Quantiles:
         return keys
 
     def _flush(self) -> None:
+        """Everything added, in the sketch."""
         self._bin()
+        self._hand_over()
+
+    def _hand_over(self) -> None:
+        """The bins tallied so far to the sketch, one representative per bin weighted by its count."""
         value = self.MAPPING.value
         for key, times in self._above.items():
             self._sketch.add(value(key), float(times))
