@@ -76,6 +76,24 @@ def test_a_reduced_line_draws_the_pixels_the_whole_line_draws():
     assert (whole != reduced).sum() / whole.sum() < 0.02
 
 
+def test_a_saved_figure_is_byte_for_byte_the_figure_matplotlib_saves_after_tight_layout(tmp_path):
+    def figure() -> plt.Figure:
+        fig, axes = plt.subplots(3, 1, figsize=(7, 5), sharex=True)
+        for k, ax in enumerate(axes):
+            ax.plot(np.arange(50.0), np.sin(np.arange(50.0) / (k + 2)), label=f"line {k}")
+            ax.set_ylabel(f"axis {k} [m]")
+            ax.legend(fontsize=6, loc="upper left")
+        fig.suptitle("a title")
+        return fig
+
+    ours = figures.save(figure(), tmp_path / "ours.png")
+    theirs = figure()
+    theirs.tight_layout()
+    theirs.savefig(tmp_path / "theirs.png", dpi=110)  # which renders the figure twice
+    plt.close(theirs)
+    assert ours.read_bytes() == (tmp_path / "theirs.png").read_bytes()
+
+
 def test_quantiles_from_log_buckets_are_within_their_accuracy():
     rng = np.random.default_rng(4)
     values = np.column_stack([rng.lognormal(-3, 2, 50_000), np.r_[np.zeros(1000), rng.uniform(0, 5, 49_000)]])
