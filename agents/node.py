@@ -277,9 +277,9 @@ class AgentNode:
         batch = msg.AgentTelemetry(
             Header(self.robot, self.seq, rows.time[-1], wall),
             time=np.array(rows.time),
-            residual=np.stack(rows.residual),
-            threshold=np.stack(rows.threshold),
-            x_hat=np.stack(rows.x_hat),
+            residual=np.array(rows.residual),
+            threshold=np.array(rows.threshold),
+            x_hat=np.array(rows.x_hat),
             late_ticks=self.catch_up_ticks,
         )
         self.bus.publish(self.keys.telemetry(self.robot), msg.encode(batch))

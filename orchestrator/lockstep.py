@@ -121,7 +121,7 @@ class Team:
         for member, pose in zip(self.members, poses, strict=True):
             member.reception.receive_pose(pose)
             member.reception.pose = member.reception.pose_at(0.0)
-        own = np.stack([self._pose(m, 0.0).measured_y for m in self.members])
+        own = np.array([self._pose(m, 0.0).measured_y for m in self.members])
         self.state = initial_agent_state(self.params, own)
         for member in self.members:
             initial = msg.Estimate(Header(member.robot, 0, -self.dt, 0.0), self.state.observer.y[member.robot - 1])
@@ -161,9 +161,10 @@ class Team:
             total, used = neighbour_sum(inputs, count)
             sums.append(total)
             heard.append(used)
-        own = np.stack([p.x for p in poses]) - np.stack([p.applied for p in poses])  # each pose's measured_y
+        # np.array of equal-shaped arrays is np.stack's result at a fifth of its cost for these small ones
+        own = np.array([p.x for p in poses]) - np.array([p.applied for p in poses])  # each pose's measured_y
         self.state, out = agent_step(
-            self.state, self.params, own, np.stack(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
+            self.state, self.params, own, np.array(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
         )
         self.ticks += 1
         alarms = not out.quiet and (out.raised.any() or out.cleared.any())

@@ -135,7 +135,7 @@ def plant_steps(
         states = [state]
         for velocity in applied:
             states.append(unicycle_step(states[-1], velocity, model.offset, dt))
-        return Trajectory(np.stack([s.points for s in states]), np.stack([s.heading for s in states]))
+        return Trajectory(np.array([s.points for s in states]), np.array([s.heading for s in states]))
     moves = np.concatenate([state.points[None], dt * applied])
     heading = np.repeat(state.heading[None], len(times) + 1, axis=0)
     return Trajectory(points=np.cumsum(moves, axis=0), heading=heading)
