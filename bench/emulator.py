@@ -113,7 +113,7 @@ def by_kind(seconds: dict[str, float]) -> dict[str, float]:
     return kinds
 
 
-def run_case(robots: int, rate: float, duration: float, settings: list[str]) -> None:
+def run_case(robots: int, rate: float, duration: float, settings: list[str], listen: str | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="zenfdi-bench-") as tmp:
         path = Path(tmp) / "scenario.yaml"
         spec = scenario(robots, rate, duration)
@@ -122,6 +122,8 @@ def run_case(robots: int, rate: float, duration: float, settings: list[str]) -> 
         sets = [arg for setting in settings for arg in ("--set", setting)]
         argv = [sys.executable, "-m", "zenfdi", "run", str(path), "--out", str(out), "--wait", "300", *sets]
         argv.append("--no-figures")
+        if listen is not None:
+            argv += ["--listen", listen.replace("{tmp}", tmp)]
         load = os.getloadavg()[0]
         launched = time.time()
         process = subprocess.Popen(
@@ -234,13 +236,16 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--repeat", type=int, default=1, help="runs of each case")
     parser.add_argument("--set", action="append", default=[], help="KEY=VALUE handed to zenfdi run --set")
+    parser.add_argument(
+        "--listen", help="the router's endpoint, handed to zenfdi run; {tmp} is the run's temporary folder"
+    )
     args = parser.parse_args()
     print(f"machine: {machine()}")
     print(f"command: {' '.join(['python', *sys.argv])}")
     for case in args.case or ["5:50", "50:10"]:
         robots, rate = case.split(":")
         for _ in range(args.repeat):
-            run_case(int(robots), float(rate), args.duration, args.set)
+            run_case(int(robots), float(rate), args.duration, args.set, args.listen)
 
 
 if __name__ == "__main__":
