@@ -36,7 +36,7 @@ class PlantModel:
 
 def acting(fault: Fault, times: np.ndarray) -> np.ndarray | slice | None:
     """Where in ``times`` (S,) s the fault acts: every step (a slice), none (None), or a mask (S,)."""
-    flags = fault.active_at(times)
+    flags = fault.active(times)
     if flags.all():
         return slice(None)
     return flags if flags.any() else None

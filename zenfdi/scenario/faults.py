@@ -10,7 +10,7 @@ Three families, acting in three places:
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, overload
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -29,13 +29,14 @@ class FaultWindow(Strict):
             raise ValueError(f"end: expected a time after start={self.start} but found {self.end}")
         return self
 
-    def active(self, t: float) -> bool:
-        """Whether the fault acts at run time ``t`` s: ``start <= t < end``."""
-        return self.start <= t < self.stop_time
-
-    def active_at(self, times: np.ndarray) -> np.ndarray:
-        """:meth:`active` at each of ``times`` (S,) s: (S,) bool."""
-        return (self.start <= times) & (times < self.stop_time)
+    @overload
+    def active(self, t: float) -> bool: ...
+    @overload
+    def active(self, t: np.ndarray) -> np.ndarray: ...
+    def active(self, t: float | np.ndarray) -> bool | np.ndarray:
+        """Whether the fault acts at run time ``t`` s, ``start <= t < end``: a bool for a time, (S,) bool
+        for times (S,) s (one expression for both, so the plant's batches and a single tick agree)."""
+        return (self.start <= t) & (t < self.stop_time)
 
     @property
     def stop_time(self) -> float:
