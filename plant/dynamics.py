@@ -35,10 +35,17 @@ class PlantModel:
 
 
 def acting(fault: Fault, times: np.ndarray) -> np.ndarray | slice | None:
-    """Where in ``times`` (S,) s the fault acts: every step (a slice), none (None), or a mask (S,)."""
-    flags = fault.active(times)
-    if flags.all():
+    """Where in ``times`` (S,) s, ascending, the fault acts: every step (a slice), none (None), or a
+    mask (S,). A fault window is an interval, so its two ends decide every batch but one that holds
+    an edge of the window, at a few scalar comparisons instead of five array operations."""
+    if not len(times):
+        return None
+    first, last = float(times[0]), float(times[-1])
+    if fault.active(first) and fault.active(last):
         return slice(None)
+    if last < fault.start or first >= fault.stop_time:
+        return None
+    flags = fault.active(times)
     return flags if flags.any() else None
 
 

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tests.conftest import scenario_variant
 from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.plant.dynamics import faulty_input
-from zenfdi.scenario import EffectivenessFault, IntermittentFault, RampFault
+from zenfdi.plant.dynamics import acting, faulty_input
+from zenfdi.scenario import EffectivenessFault, IntermittentFault, RampFault, StopFault
 
 
 def residual_traces(path) -> np.ndarray:
@@ -61,6 +63,25 @@ def test_actuator_fault_shapes():
     assert np.allclose(on, [1.5, -0.5]) and np.allclose(off, u[1])
     weak = EffectivenessFault(robot=1, kind="effectiveness", factor=0.25, start=0.0)
     assert np.allclose(faulty_input(u, [weak], np.array([1.0]))[0], [[0.25, 0.5], [0.5, -0.5]])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    start=st.integers(0, 40),
+    length=st.one_of(st.none(), st.integers(1, 12)),
+    first=st.integers(0, 50),
+    steps=st.integers(1, 8),
+)
+def test_where_a_fault_acts_in_a_batch_is_its_window_at_every_step(start, length, first, steps):
+    dt = 0.005  # s, the batch is a plant period's steps, as the plant integrates them
+    fault = StopFault(kind="stop", robot=1, start=start * dt, end=None if length is None else (start + length) * dt)
+    times = (first + np.arange(steps)) * dt
+    found = np.zeros(steps, bool)
+    where = acting(fault, times)
+    if where is not None:
+        found[where] = True
+    expected = np.array([fault.start <= t < fault.stop_time for t in times])
+    assert np.array_equal(found, expected)
 
 
 def test_biased_y_from_one_robot_points_at_the_biased_block_not_at_the_sender(tmp_path, noise_free):
