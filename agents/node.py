@@ -29,10 +29,9 @@ from zenfdi.errors import WireError
 from zenfdi.keys import Keys
 from zenfdi.network import LinkModel
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
+from zenfdi.shell import handshake_every
 from zenfdi.stats import AgentStats, DropCounter, LoopTiming
 from zenfdi.wire import Header
-
-HANDSHAKE_EVERY = 0.1  # s between repeats of the initial estimate before the start
 
 
 @dataclass
@@ -134,6 +133,7 @@ class AgentNode:
         self._telemetry_due = 1 + (robot - 1) % every
         self._last_tick = -1
         self._last_handshake = -float("inf")
+        self._handshake_every = handshake_every(self.count)
         self._now = 0.0
         for key in (keys.y(robot), keys.cmd(robot), keys.telemetry(robot)):
             bus.advertise(key)
@@ -187,7 +187,7 @@ class AgentNode:
 
     def initialize(self, wall: float) -> bool:
         """Before the start: set Y_i(0) from the first pose and (re)publish it every
-        ``HANDSHAKE_EVERY`` s; True once every in-neighbour's initial estimate is held too."""
+        :func:`zenfdi.shell.handshake_every` s; True once every in-neighbour's initial estimate is held too."""
         self._receive_pose()
         self._receive_estimates()
         pose = self.reception.pose = self.reception.pose_at(0.0)
@@ -195,7 +195,7 @@ class AgentNode:
             return False
         if self.state is None:
             self.state = initial_agent_state(self.params, pose.measured_y[None])
-        if wall - self._last_handshake >= HANDSHAKE_EVERY or wall < self._last_handshake:
+        if wall - self._last_handshake >= self._handshake_every or wall < self._last_handshake:
             self._last_handshake = wall
             header = Header(self.robot, 0, -self.dt, wall)  # tick -1: Y_i(0) is what tick 0 will use
             self.bus.publish(self.keys.y(self.robot), msg.encode(msg.Estimate(header, self.state.observer.y[0])))

@@ -31,11 +31,11 @@ from zenfdi.scenario import (
     Scenario,
 )
 from zenfdi.seeding import Stream, generator
+from zenfdi.shell import handshake_every
 from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats
 from zenfdi.wire import Header
 
 TELEMETRY_EVERY = 20  # plant steps per telemetry batch
-HANDSHAKE_EVERY = 0.1  # s between repeats of the initial poses before the start
 
 
 def plant_rng(scenario: Scenario) -> np.random.Generator:
@@ -104,6 +104,7 @@ class PlantNode:
         self._telemetry = PlantRows()
         self._initial: list[tuple[str, bytes]] | None = None  # the poses of t = 0, as sent
         self._last_handshake = -float("inf")
+        self._handshake_every = handshake_every(count)
         # where telemetry batches go: published on the bus, or handed over as they are (lockstep runner)
         self.telemetry_sink: Callable[[msg.PlantTelemetry], None] = self._publish_telemetry
 
@@ -111,13 +112,13 @@ class PlantNode:
         return Header(msg.PROCESS, self.seq if seq is None else seq, t, wall)
 
     def publish_initial_poses(self, wall: float) -> None:
-        """Before the start: the poses of t = 0, measured once and repeated every ``HANDSHAKE_EVERY`` s
-        until the agents have them (the same messages each time)."""
+        """Before the start: the poses of t = 0, measured once and repeated every
+        :func:`zenfdi.shell.handshake_every` s until the agents have them (the same messages each time)."""
         if self._initial is None:
             self.publish_poses(0.0, wall)
             self._last_handshake = wall
             return
-        if wall - self._last_handshake >= HANDSHAKE_EVERY:
+        if wall - self._last_handshake >= self._handshake_every:
             self._last_handshake = wall
             for key, payload in self._initial:
                 self.bus.publish(key, payload)

@@ -18,7 +18,7 @@ from zenfdi.keys import Keys
 from zenfdi.orchestrator.inject import InjectionDesk
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import LinkSettings
-from zenfdi.shell import FixedRate
+from zenfdi.shell import FixedRate, handshake_every
 
 
 class FakeTime:
@@ -193,3 +193,28 @@ def test_the_tick_order_lists_every_robot_once_and_keeps_a_ring_within_two(count
     assert sorted(order) == list(range(1, count + 1))
     position = {robot: n for n, robot in enumerate(neighbour_order(ring, count))}
     assert max(abs(position[j] - position[i]) for j, i in ring) <= 2
+
+
+@pytest.mark.parametrize("count", [5, 200])
+def test_before_the_start_a_team_repeats_its_initial_messages_at_most_500_times_a_second(count):
+    # every agent repeats Y_i(0) and the plant the N poses of t = 0 for whoever subscribes late; a
+    # large team spaces its repeats out so that they do not swamp a start-up that is already CPU-bound
+    overrides = {} if count == 5 else {"graph": {"kind": "ring"}, "robots__count": count,
+                                       "thresholds__mode": "paper",
+                                       "task__formation": [{"kind": "line", "spacing": 0.1}]}  # fmt: skip
+    scenario = scenario_variant(**overrides)
+    bus, keys = MemoryBus(), Keys("repeats")
+    poses = bus.subscribe(keys.pose(1), depth=1000)
+    ys = bus.subscribe(keys.y(1), depth=1000)
+    plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
+    age = admit(scenario, "lockstep")
+    agent = AgentNode(bus, scenario, 1, thresholds_for(scenario, [0], age).row(0), keys, age)
+    every, poll = handshake_every(count), 0.05  # s; the shells look at the bus every 50 ms
+    for k in range(int(10.0 / poll)):  # 10 s of waiting for the start
+        plant.publish_initial_poses(1000.0 + k * poll)
+        agent.initialize(1000.0 + k * poll)
+    pose_copies, y_copies = len(poses.drain()), len(ys.drain())
+    assert every == (0.1 if count == 5 else 0.4) and every <= 1.0
+    for copies in (pose_copies, y_copies):  # one copy of each every `every` s, rounded up to the polls
+        assert 10.0 / (every + poll) <= copies <= 10.0 / every + 1
+    assert count * y_copies / 10.0 <= 500.0 + count  # the whole team's Y repeats a second, the first copies included
