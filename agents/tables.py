@@ -54,6 +54,14 @@ def continuous_terms(
     return _terms(cached("exact-terms", inputs, compute))
 
 
+def lyapunov_decays(laplacian_matrix: np.ndarray, k_o: float) -> np.ndarray:
+    """:func:`thresholds.lyapunov_decays`, through the host's cache, computed by one process of the host
+    while the others wait for it: every agent of a run needs the same (N, 2), and at N = 200 it takes
+    about 18 s (an N x N Lyapunov equation per target)."""
+    compute = lambda: {"decay": th.lyapunov_decays(laplacian_matrix, k_o)}  # noqa: E731
+    return cached("lyapunov-decays", {"laplacian": laplacian_matrix, "k_o": k_o}, compute, shared=True)["decay"]
+
+
 def every_tick(values: np.ndarray, ticks: int) -> np.ndarray:
     """A table (T, ...) whose last row holds for every later tick, written out to ``ticks`` rows."""
     return values[np.minimum(np.arange(ticks), len(values) - 1)]
@@ -85,7 +93,7 @@ def threshold_table(
     dt = scenario.agent_dt
     mode = scenario.thresholds.mode
     if mode == "paper":
-        values = th.paper_threshold(lap, k_o, nu, eta, y0, np.arange(ticks) * dt, observers)
+        values = th.paper_threshold(lap, k_o, nu, eta, y0, np.arange(ticks) * dt, observers, lyapunov_decays(lap, k_o))
     elif mode == "calibrated":
         if steady is None:
             raise CalibrationError("thresholds.calibration: calibrated mode needs a calibration but none was given")

@@ -56,6 +56,13 @@ def lyapunov_decay(grounded: np.ndarray, k_o: float) -> tuple[float, float]:
     return math.sqrt(eigenvalues[-1] / eigenvalues[0]), 1.0 / eigenvalues[-1]
 
 
+def lyapunov_decays(laplacian: np.ndarray, k_o: float) -> np.ndarray:
+    """:func:`lyapunov_decay` of every ``L_bar_k``: (N, 2), kappa and lambda (1/s) of target k at row k.
+    One Lyapunov equation of N x N per target, O(N^4) in all; the same for every observer."""
+    grounded = grounded_laplacians(laplacian)
+    return np.array([lyapunov_decay(grounded[k], k_o) for k in range(laplacian.shape[0])])
+
+
 def paper_threshold(
     laplacian: np.ndarray,
     k_o: float,
@@ -64,15 +71,15 @@ def paper_threshold(
     initial_error_bound: float,
     times: np.ndarray,
     observers: Sequence[int],
+    decay: np.ndarray | None = None,
 ) -> np.ndarray:
     """Eq. (35): ``(sqrt(n) d_i + delta_ik) [kappa y0 e^{-lt} + kappa (k_o nu + sqrt(N) eta)(1 - e^{-lt}) / l]
-    + delta_ik nu``.
+    + delta_ik nu``, with ``decay`` the (N, 2) of :func:`lyapunov_decays` (computed here if None).
 
     Returns (T, O, N) m for ``times`` (T,) s.
     """
     count = laplacian.shape[0]
-    grounded = grounded_laplacians(laplacian)
-    decay = np.array([lyapunov_decay(grounded[k], k_o) for k in range(count)])  # (N, 2): kappa, lambda
+    decay = lyapunov_decays(laplacian, k_o) if decay is None else decay
     kappa, lam = decay[:, 0], decay[:, 1]
     e = np.exp(-np.outer(times, lam))  # (T, N)
     lumped_noise = k_o * measurement_noise + math.sqrt(count) * model_uncertainty

@@ -91,3 +91,35 @@ def test_concurrent_writers_leave_one_valid_entry(folder):
     with np.load(entry) as data:
         assert data["x"][-1] == 199999.0
     assert not list(folder.glob(".*"))
+
+
+SHARER = """
+import sys, time
+from pathlib import Path
+import numpy as np
+from zenfdi.cache import cached
+arrivals, log = Path(sys.argv[1]), Path(sys.argv[2])
+def compute():
+    with log.open("a") as out:
+        out.write("computed\\n")
+    deadline = time.monotonic() + 60  # until every process has asked (then, without the lock, all would compute)
+    while len(list(arrivals.iterdir())) < 4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return {"x": np.arange(10.0)}
+(arrivals / str(Path("/proc/self").resolve().name)).touch()
+assert cached("decays", {"n": 1}, compute, shared=True)["x"][-1] == 9.0
+"""
+
+
+def test_a_shared_entry_asked_for_by_many_processes_at_once_is_computed_by_one(folder, tmp_path):
+    arrivals, log = tmp_path / "arrivals", tmp_path / "computed.log"
+    arrivals.mkdir()
+    env = {"ZENFDI_CACHE_DIR": str(folder), "PATH": "/usr/bin:/bin"}
+    askers = [subprocess.Popen([sys.executable, "-c", SHARER, str(arrivals), str(log)], env=env) for _ in range(4)]
+    try:
+        assert [a.wait(timeout=120) for a in askers] == [0, 0, 0, 0]
+    finally:
+        for a in askers:
+            a.kill()
+    assert log.read_text() == "computed\n"
+    assert len(list(folder.glob("decays-*.npz"))) == 1

@@ -14,13 +14,14 @@ a debug line); removing the folder is always safe.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import logging
 import os
 import secrets
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -65,8 +66,12 @@ def _canonical(value: Any) -> Any:
     raise TypeError(f"cannot key a cache entry on {type(value).__name__}")  # internal: callers pass plain values
 
 
-def cached(kind: str, inputs: Mapping[str, Any], compute: Callable[[], Arrays]) -> Arrays:
-    """``compute()`` for these ``inputs``, from the cache when an entry holds it (and into it when not)."""
+def cached(kind: str, inputs: Mapping[str, Any], compute: Callable[[], Arrays], shared: bool = False) -> Arrays:
+    """``compute()`` for these ``inputs``, from the cache when an entry holds it (and into it when not).
+
+    ``shared``: an entry many processes of the host need at once (every agent of a run): one computes
+    it while the others wait on a lock and then read it, instead of all computing it side by side.
+    """
     folder = cache_folder()
     if folder is None:
         return compute()
@@ -76,9 +81,29 @@ def cached(kind: str, inputs: Mapping[str, Any], compute: Callable[[], Arrays]) 
     found = _read(path, described)
     if found is not None:
         return found
-    arrays = compute()
-    _write(folder, path, described, arrays)
+    with _exclusive(folder, path) if shared else contextlib.nullcontext():
+        found = _read(path, described) if shared else None  # written while this process waited
+        if found is not None:
+            return found
+        arrays = compute()
+        _write(folder, path, described, arrays)
     return arrays
+
+
+@contextlib.contextmanager
+def _exclusive(folder: Path, path: Path) -> Iterator[None]:
+    """Held by one process of the host at a time for ``path`` (an advisory lock, which the system
+    releases when its holder ends, however it ends); nothing is held if the folder cannot be written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        handle = (folder / f".{path.stem}.lock").open("a")
+    except OSError as exc:
+        log.debug("cache folder %s not writable (%s): not locked", folder, exc)
+        yield
+        return
+    with handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        yield
 
 
 def _read(path: Path, described: str) -> Arrays | None:
