@@ -94,11 +94,13 @@ def cached(kind: str, inputs: Mapping[str, Any], compute: Callable[[], Arrays], 
 def _exclusive(folder: Path, path: Path) -> Iterator[None]:
     """Held by one process of the host at a time for ``path`` (an advisory lock, which the system
     releases when its holder ends, however it ends); nothing is held if the folder cannot be written."""
+    handle = None
     try:
         folder.mkdir(parents=True, exist_ok=True)
         handle = (folder / f".{path.stem}.lock").open("a")
     except OSError as exc:
         log.debug("cache folder %s not writable (%s): not locked", folder, exc)
+    if handle is None:
         yield
         return
     with handle:
