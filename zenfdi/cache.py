@@ -4,7 +4,9 @@ process and run that asks for the same thing.
 An entry is named by the SHA-256 of everything its computation depends on (what it is, a version,
 every input, arrays by dtype, shape and bytes) and holds those inputs beside the arrays; an entry
 that does not load or whose inputs differ is ignored and computed anew. Writers write aside and
-rename (atomic on one file system), so concurrent processes at worst compute the same entry twice.
+rename (atomic on one file system), so concurrent processes at worst compute the same entry twice;
+an entry marked shared (one that every process of a run needs at the same moment) is computed by
+one of them under an advisory lock (``.<entry>.lock``) while the others wait and then read it.
 
 Location: ``$ZENFDI_CACHE_DIR``, else ``$XDG_CACHE_HOME/zenfdi``, else ``~/.cache/zenfdi``.
 ``ZENFDI_CACHE=off`` turns it off. A folder that cannot be written turns it off for that process (with
