@@ -199,8 +199,7 @@ def test_the_tick_order_lists_every_robot_once_and_keeps_a_ring_within_two(count
 def test_before_the_start_a_team_repeats_its_initial_messages_at_most_500_times_a_second(count):
     # every agent repeats Y_i(0) and the plant the N poses of t = 0 for whoever subscribes late; a
     # large team spaces its repeats out so that they do not swamp a start-up that is already CPU-bound
-    overrides = {} if count == 5 else {"graph": {"kind": "ring"}, "robots__count": count,
-                                       "thresholds__mode": "paper",
+    overrides = {} if count == 5 else {"graph": {"kind": "ring"}, "robots__count": count, "duration": 2.0,
                                        "task__formation": [{"kind": "line", "spacing": 0.1}]}  # fmt: skip
     scenario = scenario_variant(**overrides)
     bus, keys = MemoryBus(), Keys("repeats")
