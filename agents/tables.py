@@ -57,7 +57,7 @@ def continuous_terms(
 def lyapunov_decays(laplacian_matrix: np.ndarray, k_o: float) -> np.ndarray:
     """:func:`thresholds.lyapunov_decays`, through the host's cache, computed by one process of the host
     while the others wait for it: every agent of a run needs the same (N, 2), and at N = 200 it takes
-    about 18 s (an N x N Lyapunov equation per target)."""
+    about 18 s on a directed graph (an N x N Lyapunov equation per target; 1.5 s undirected)."""
     compute = lambda: {"decay": th.lyapunov_decays(laplacian_matrix, k_o)}  # noqa: E731
     return cached("lyapunov-decays", {"laplacian": laplacian_matrix, "k_o": k_o}, compute, shared=True)["decay"]
 

@@ -47,8 +47,19 @@ def grounded_laplacians(laplacian: np.ndarray) -> np.ndarray:
 def lyapunov_decay(grounded: np.ndarray, k_o: float) -> tuple[float, float]:
     """Remark 3.2: ``(kappa, lambda)`` with ``||exp(-k_o L_bar_k t)|| <= kappa exp(-lambda t)``.
 
-    H solves ``k_o (L_bar^T H + H L_bar) = 2 I``; kappa = sqrt(lmax/lmin), lambda = 1/lmax.
+    H solves ``k_o (L_bar^T H + H L_bar) = 2 I``; kappa = sqrt(lmax/lmin), lambda = 1/lmax. For a
+    symmetric ``L_bar`` (an undirected graph) H is ``L_bar^-1 / k_o``, so with mu the eigenvalues of
+    ``L_bar``: kappa = sqrt(mu_max/mu_min) and lambda = k_o mu_min, from one symmetric eigenvalue problem
+    instead of a Schur decomposition (8 ms against 195 ms a target on a ring of 200).
     """
+    if np.array_equal(grounded, grounded.T):
+        mu = np.linalg.eigvalsh(grounded)  # ascending
+        return math.sqrt(mu[-1] / mu[0]), k_o * float(mu[0])
+    return lyapunov_solution_decay(grounded, k_o)
+
+
+def lyapunov_solution_decay(grounded: np.ndarray, k_o: float) -> tuple[float, float]:
+    """:func:`lyapunov_decay` by solving the Lyapunov equation, for any ``L_bar`` (directed graphs)."""
     from scipy.linalg import solve_continuous_lyapunov  # only this mode needs scipy: imported when used
 
     h = solve_continuous_lyapunov(grounded.T, (2.0 / k_o) * np.eye(grounded.shape[0]))
@@ -58,7 +69,7 @@ def lyapunov_decay(grounded: np.ndarray, k_o: float) -> tuple[float, float]:
 
 def lyapunov_decays(laplacian: np.ndarray, k_o: float) -> np.ndarray:
     """:func:`lyapunov_decay` of every ``L_bar_k``: (N, 2), kappa and lambda (1/s) of target k at row k.
-    One Lyapunov equation of N x N per target, O(N^4) in all; the same for every observer."""
+    One N x N problem per target, O(N^4) in all; the same for every observer."""
     grounded = grounded_laplacians(laplacian)
     return np.array([lyapunov_decay(grounded[k], k_o) for k in range(laplacian.shape[0])])
 

@@ -105,6 +105,15 @@ def test_lyapunov_constants_bound_the_matrix_exponential():
             assert np.linalg.norm(expm(-2.0 * grounded * t), 2) <= kappa * np.exp(-lam * t) + 1e-12
 
 
+@pytest.mark.parametrize("kind, count", [("ring", 7), ("complete", 5), ("line", 6), ("star", 6)])
+def test_an_undirected_graphs_decay_in_closed_form_is_the_lyapunov_equations(kind, count):
+    lap = laplacian(adjacency(named_arcs(kind, count), count))
+    for grounded in th.grounded_laplacians(lap):
+        closed = th.lyapunov_decay(grounded, 1.7)  # symmetric: from the eigenvalues of L_bar_k
+        solved = th.lyapunov_solution_decay(grounded, 1.7)
+        assert np.allclose(closed, solved, rtol=1e-9, atol=0)
+
+
 def test_exact_terms_match_a_direct_evaluation():
     lap = laplacian(adjacency([(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)], 5))  # the paper-simulation graph
     terms = th.exact_terms(lap, 2.0, 0.02, 501, range(5), substeps=20)
