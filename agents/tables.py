@@ -54,12 +54,16 @@ def continuous_terms(
     return _terms(cached("exact-terms", inputs, compute))
 
 
+DECAYS_VERSION = 2  # of thresholds.lyapunov_decays: 2, in closed form on an undirected graph
+
+
 def lyapunov_decays(laplacian_matrix: np.ndarray, k_o: float) -> np.ndarray:
     """:func:`thresholds.lyapunov_decays`, through the host's cache, computed by one process of the host
     while the others wait for it: every agent of a run needs the same (N, 2), and at N = 200 it takes
     about 18 s on a directed graph (an N x N Lyapunov equation per target; 1.5 s undirected)."""
+    inputs = {"algorithm": DECAYS_VERSION, "laplacian": laplacian_matrix, "k_o": k_o}
     compute = lambda: {"decay": th.lyapunov_decays(laplacian_matrix, k_o)}  # noqa: E731
-    return cached("lyapunov-decays", {"laplacian": laplacian_matrix, "k_o": k_o}, compute, shared=True)["decay"]
+    return cached("lyapunov-decays", inputs, compute, shared=True)["decay"]
 
 
 def every_tick(values: np.ndarray, ticks: int) -> np.ndarray:

@@ -86,7 +86,9 @@ def test_a_saved_figure_is_byte_for_byte_the_figure_matplotlib_saves_after_tight
         fig.suptitle("a title")
         return fig
 
-    ours = figures.save(figure(), tmp_path / "ours.png")
+    drawn = figure()
+    ours = figures.save(drawn, tmp_path / "ours.png")
+    assert drawn.get_layout_engine() is None  # so savefig made no layout pass of its own
     theirs = figure()
     theirs.tight_layout()
     theirs.savefig(tmp_path / "theirs.png", dpi=110)  # which renders the figure twice

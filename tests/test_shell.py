@@ -216,4 +216,6 @@ def test_before_the_start_a_team_repeats_its_initial_messages_at_most_500_times_
     assert every == (0.1 if count == 5 else 0.4) and every <= 1.0
     for copies in (pose_copies, y_copies):  # one copy of each every `every` s, rounded up to the polls
         assert 10.0 / (every + poll) <= copies <= 10.0 / every + 1
-    assert count * y_copies / 10.0 <= 500.0 + count  # the whole team's Y repeats a second, the first copies included
+    for team in range(1, 2001):  # every team size: at most 500 Y a second up to 500 robots, at most 1 s apart
+        assert 0.1 <= handshake_every(team) <= 1.0
+        assert team / handshake_every(team) <= max(500.0, team / 1.0) + 1e-9

@@ -6,7 +6,8 @@ every input, arrays by dtype, shape and bytes) and holds those inputs beside the
 that does not load or whose inputs differ is ignored and computed anew. Writers write aside and
 rename (atomic on one file system), so concurrent processes at worst compute the same entry twice;
 an entry marked shared (one that every process of a run needs at the same moment) is computed by
-one of them under an advisory lock (``.<entry>.lock``) while the others wait and then read it.
+one of them under an advisory lock (``.<entry>.lock``, left in place) while the others wait and then
+read it; where no lock can be taken they compute it side by side.
 
 Location: ``$ZENFDI_CACHE_DIR``, else ``$XDG_CACHE_HOME/zenfdi``, else ``~/.cache/zenfdi``.
 ``ZENFDI_CACHE=off`` turns it off. A folder that cannot be written turns it off for that process (with
@@ -106,7 +107,10 @@ def _exclusive(folder: Path, path: Path) -> Iterator[None]:
         yield
         return
     with handle:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        except OSError as exc:  # e.g. ENOLCK on a network file system without a lock service
+            log.debug("cache entry %s not lockable (%s): computed unlocked", path, exc)
         yield
 
 

@@ -35,19 +35,19 @@ log = logging.getLogger(__name__)
 WAITING_POLL_S = 0.05
 
 # Before the start every agent repeats its Y_i(0) and the plant the poses of t = 0, for the processes
-# that subscribe after the first copy went out. Every 0.1 s, a team of 200 sent 4000 repeats a second
-# through the router, decoded and dropped by their receivers: the slower the start, the more repeats,
-# and the slower still (N = 200 at 5 Hz: 29.7 and 15.3 s launch -> t = 0, the agents 48.6 and 21.6 s of
-# CPU by then; every 0.4 s: 13.3 and 14.0 s, 17.6 and 19.0 s). So a team repeats at most this many a second.
+# that subscribe after the first copy went out. Every 0.1 s, a team of 200 sent 2000 Y and 2000 poses a
+# second through the router, decoded and dropped by their receivers: the slower the start, the more
+# repeats, and the slower still (N = 200 at 5 Hz: 29.7 and 15.3 s launch -> t = 0, the agents 48.6 and
+# 21.6 s of CPU by then; every 0.4 s: 13.3 and 14.0 s, 17.6 and 19.0 s). So the repeats are spaced out.
 HANDSHAKE_EVERY_S = 0.1  # s between repeats in a small team
-HANDSHAKE_REPEATS_PER_S = 500  # repeats a second the team sends at most (N each time: N agents, N poses)
+HANDSHAKE_REPEATS_PER_S = 500  # Y repeats a second of the whole team at most (and as many poses), up to the cap
 HANDSHAKE_EVERY_MAX_S = 1.0  # s, the longest a process joining late may wait for a repeat
 
 
 def handshake_every(count: int) -> float:
     """s between repeats of a process's initial messages before the start, in a team of ``count``
-    robots: 0.1 s up to 50 robots, then as long as the team's repeats stay at 500 a second (0.4 s at
-    200 robots), at most 1 s."""
+    robots: 0.1 s up to 50 robots, then as long as the team's Y repeats stay at 500 a second and the
+    plant's pose repeats too (0.4 s at 200 robots), at most 1 s (above 500 robots, N of each a second)."""
     return min(HANDSHAKE_EVERY_MAX_S, max(HANDSHAKE_EVERY_S, count / HANDSHAKE_REPEATS_PER_S))
 
 

@@ -387,9 +387,11 @@ def shade_faults(axes: Any, windows: Sequence[Window], robot: int | None, durati
 
 def save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    # tight_layout leaves a placeholder layout engine behind, for which savefig renders the whole figure
-    # once more (to a PNG in memory) before the real one; with none the file is the same, byte for byte
-    fig.set_layout_engine(None)
+    # tight_layout leaves a placeholder layout engine behind, for which savefig makes a pass over the
+    # whole figure (a draw with drawing disabled) before the real one; with none the file is the same,
+    # byte for byte. None means none only while the rc asks for no automatic layout.
+    with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
