@@ -1,16 +1,26 @@
-"""The layering of docs/architecture.md, enforced: which package may import which.
+"""The rooms of docs/architecture.md, enforced: the test reads the room table of that page.
 
-- the shared modules (``zenfdi.*`` but the CLI) import no role package;
-- agents and plant never import each other, the orchestrator or the CLI; the orchestrator not the CLI;
+Each row of the table names a room (one or more module prefixes), its floor and the rooms it must
+never import. The rules:
+
+- every module of the package lies in exactly one room (the longest prefix wins), and every room
+  holds a module;
+- a module imports only its own room or rooms on a lower floor, never one the table forbids it
+  ("analysis reads results, runs nothing": no bus, no shell, no processes);
 - only ``zenfdi.bus.zenoh_bus`` imports ``zenoh``; only the Dask campaign modules import ``distributed``;
-- nothing imports a private name (``_x``) from another package.
+- nothing imports a private name (``_x``) from another room; no relative imports;
+- unit tests are laid out like the package: ``tests/unit/<room path>/``, live Zenoh tests in
+  ``tests/live/``, helpers in ``tests/support/``.
 
-``__main__`` modules are entry points (``python -m zenfdi.agents``) and may import the CLI.
+``__main__`` modules are entry points (``python -m zenfdi.agents``) and may import the CLI. The
+package containers ``zenfdi`` (its version) and ``zenfdi.orchestrator`` belong to no room.
 """
 
 from __future__ import annotations
 
 import ast
+import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -23,14 +33,47 @@ PACKAGE_DIRS = {
     "zenfdi.plant": ROOT / "plant",
     "zenfdi.orchestrator": ROOT / "orchestrator",
 }
-ROLES = ("zenfdi.agents", "zenfdi.plant", "zenfdi.orchestrator", "zenfdi.cli")
-FORBIDDEN = {
-    "shared": ROLES,
-    "zenfdi.agents": ("zenfdi.plant", "zenfdi.orchestrator", "zenfdi.cli"),
-    "zenfdi.plant": ("zenfdi.agents", "zenfdi.orchestrator", "zenfdi.cli"),
-    "zenfdi.orchestrator": ("zenfdi.cli",),
-    "zenfdi.cli": (),
+CONTAINERS = {"zenfdi", "zenfdi.orchestrator"}
+ZENOH_IMPORTERS = {"zenfdi.bus.zenoh_bus"}
+DASK_IMPORTERS = {
+    "zenfdi.orchestrator.campaign.cluster",
+    "zenfdi.orchestrator.campaign.worker_task",
+    "zenfdi.orchestrator.campaign.loopback",
 }
+
+
+@dataclass(frozen=True)
+class Room:
+    """One row of the room table: its module prefixes, floor and forbidden rooms."""
+
+    prefixes: tuple[str, ...]
+    floor: int
+    never: tuple[str, ...]
+
+    @property
+    def name(self) -> str:
+        return self.prefixes[0]
+
+
+def read_rooms(page: Path = ROOT / "docs" / "architecture.md") -> list[Room]:
+    """The rows of the table under the ``## Rooms`` heading of the page."""
+    text = page.read_text()
+    section = text.split("\n## Rooms", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    rooms = []
+    for row in rows:
+        cells = [cell.strip() for cell in row.strip().strip("|").split("|")]
+        rooms.append(
+            Room(
+                prefixes=tuple(re.findall(r"`([\w.]+)`", cells[0])),
+                floor=int(cells[1]),
+                never=tuple(re.findall(r"`([\w.]+)`", cells[3])),
+            )
+        )
+    return rooms
+
+
+ROOMS = read_rooms()
 
 
 def modules() -> dict[str, Path]:
@@ -47,66 +90,134 @@ def modules() -> dict[str, Path]:
     return found
 
 
-def layer(module: str) -> str:
-    for role in ROLES:
-        if module == role or module.startswith(role + "."):
-            return role
-    return "shared"
-
-
-def imports(path: Path) -> list[tuple[str, list[str]]]:
-    """(imported module, names) for every import in the file, at any depth."""
-    out = []
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            out += [(alias.name, []) for alias in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.append((node.module, [alias.name for alias in node.names]))
-    return out
-
-
 ALL = modules()
 
 
-def test_every_package_folder_is_seen():
+def within(module: str, prefix: str) -> bool:
+    return module == prefix or module.startswith(prefix + ".")
+
+
+def room_of(module: str) -> Room | None:
+    """The room of the longest prefix that holds ``module``."""
+    best: tuple[int, Room] | None = None
+    for room in ROOMS:
+        for prefix in room.prefixes:
+            if within(module, prefix) and (best is None or len(prefix) > best[0]):
+                best = (len(prefix), room)
+    return best[1] if best else None
+
+
+def imports(path: Path) -> list[tuple[str, list[str], int]]:
+    """(imported module, names, level) for every import in the file, at any depth; ``from P import m``
+    of a module ``m`` counts as importing ``P.m``."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(alias.name, [], 0) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            names = [alias.name for alias in node.names]
+            submodules = [n for n in names if f"{module}.{n}" in ALL]
+            out += [(f"{module}.{n}", [], node.level) for n in submodules]
+            rest = [n for n in names if n not in submodules]
+            if rest or not submodules:
+                out.append((module, rest, node.level))
+    return out
+
+
+CHECKED = sorted(m for m in ALL if not m.endswith("__main__") and m not in CONTAINERS)
+
+
+def test_the_room_table_is_read_and_names_the_main_rooms():
+    names = {room.name for room in ROOMS}
     assert {
         "zenfdi.wire",
-        "zenfdi.agents.core",
-        "zenfdi.plant.dynamics",
+        "zenfdi.bus",
+        "zenfdi.processes",
+        "zenfdi.agents.thresholds",
+        "zenfdi.agents",
+        "zenfdi.plant",
         "zenfdi.orchestrator.run",
-        "zenfdi.orchestrator.analysis.scoring",
+        "zenfdi.orchestrator.lockstep",
+        "zenfdi.orchestrator.campaign",
+        "zenfdi.orchestrator.analysis",
         "zenfdi.cli",
-        "zenfdi.bus.zenoh_bus",
-    } <= set(ALL)
+    } <= names
 
 
-@pytest.mark.parametrize("module", sorted(m for m in ALL if not m.endswith("__main__")))
-def test_imports_follow_the_layers(module):
-    own = layer(module)
-    for imported, names in imports(ALL[module]):
-        if not imported.startswith("zenfdi"):
+def test_every_module_is_in_a_room_and_every_room_holds_a_module():
+    homeless = [m for m in CHECKED if room_of(m) is None]
+    assert not homeless, f"modules in no room of docs/architecture.md: {homeless}"
+    for room in ROOMS:
+        for prefix in room.prefixes:
+            assert any(within(m, prefix) for m in ALL), f"room {prefix} of docs/architecture.md holds no module"
+
+
+def test_containers_import_nothing_of_the_package():
+    for module in CONTAINERS:
+        assert not [i for i, _, _ in imports(ALL[module]) if i.startswith("zenfdi")], module
+
+
+@pytest.mark.parametrize("module", CHECKED)
+def test_imports_follow_the_floors(module):
+    own = room_of(module)
+    assert own is not None
+    for imported, names, level in imports(ALL[module]):
+        assert level == 0, f"{module} has a relative import"
+        if not imported.startswith("zenfdi") or imported == "zenfdi":
             continue
-        target = layer(imported)
-        assert target == own or target not in FORBIDDEN[own], f"{module} ({own}) imports {imported} ({target})"
-        if layer(imported) != own or imported.split(".")[:2] != module.split(".")[:2]:
+        target = room_of(imported)
+        assert target is not None, f"{module} imports {imported}, which is in no room"
+        if target != own:
+            assert target.floor < own.floor, (
+                f"{module} ({own.name}, floor {own.floor}) imports {imported} ({target.name}, floor {target.floor})"
+            )
             private = [n for n in names if n.startswith("_") and n != "__version__"]
             assert not private, f"{module} imports private {private} from {imported}"
+        for forbidden in own.never:
+            assert not within(imported, forbidden), f"{module} ({own.name}) must never import {forbidden}"
+
+
+def test_analysis_reads_results_and_runs_nothing():
+    analysis = next(room for room in ROOMS if room.name == "zenfdi.orchestrator.analysis")
+    assert {"zenfdi.bus", "zenfdi.shell", "zenfdi.processes"} <= set(analysis.never)
 
 
 def test_only_the_zenoh_bus_imports_zenoh():
-    importers = {m for m, path in ALL.items() for imported, _ in imports(path) if imported.split(".")[0] == "zenoh"}
-    assert importers == {"zenfdi.bus.zenoh_bus"}
+    importers = {m for m, path in ALL.items() for imported, _, _ in imports(path) if imported.split(".")[0] == "zenoh"}
+    assert importers == ZENOH_IMPORTERS
 
 
 def test_only_the_cluster_modules_import_dask():
     importers = {
         m
         for m, path in ALL.items()
-        for imported, _ in imports(path)
+        for imported, _, _ in imports(path)
         if imported.split(".")[0] in ("dask", "distributed")
     }
-    assert importers == {
-        "zenfdi.orchestrator.cluster",
-        "zenfdi.orchestrator.worker_task",
-        "zenfdi.orchestrator.loopback",
-    }
+    assert importers == DASK_IMPORTERS
+
+
+def package_folders() -> set[Path]:
+    """Every folder of the package, relative to its role folder's parent (``agents/thresholds``)."""
+    folders = set()
+    for package, folder in PACKAGE_DIRS.items():
+        for init in folder.rglob("__init__.py"):
+            relative = init.parent.relative_to(ROOT)
+            if package == "zenfdi" and len(relative.parts) > 1 and f"zenfdi.{relative.parts[1]}" in PACKAGE_DIRS:
+                continue
+            folders.add(relative)
+    return folders
+
+
+def test_tests_are_laid_out_like_the_package():
+    tests = ROOT / "tests"
+    folders = package_folders()
+    for path in tests.rglob("test_*.py"):
+        relative = path.relative_to(tests)
+        if relative.parts[0] == "unit":
+            assert Path(*relative.parts[1:-1]) in folders, f"{relative}: expected under tests/unit/<package folder>"
+        else:
+            assert relative.parts[0] == "live" or relative == Path("test_architecture.py"), (
+                f"{relative}: expected under tests/unit/<package folder>/ or tests/live/"
+            )
