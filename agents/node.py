@@ -18,20 +18,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from zenfdi import messages as msg
-from zenfdi.agents.age import AgeBound
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.message_faults import published_y
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.reception import LinkAlarmEvent, NeighbourLink, Reception
+from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
-from zenfdi.keys import Keys
 from zenfdi.network import LinkModel
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
 from zenfdi.shell import handshake_every
 from zenfdi.stats import AgentStats, DropCounter, LoopTiming
-from zenfdi.wire import Header
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 
 @dataclass

@@ -13,12 +13,11 @@ import time
 
 import numpy as np
 
-from zenfdi.agents.age import admit
 from zenfdi.agents.node import AgentNode
-from zenfdi.agents.tables import thresholds_for
+from zenfdi.agents.thresholds.age import admit
+from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario
 from zenfdi.shell import (
     WAITING_POLL_S,
@@ -31,6 +30,7 @@ from zenfdi.shell import (
     loop_timing,
 )
 from zenfdi.stats import AgentStats
+from zenfdi.wire.keys import Keys
 
 log = logging.getLogger(__name__)
 

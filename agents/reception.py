@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from zenfdi import messages as msg
-from zenfdi.agents.age import TICK, AgeBound
+from zenfdi.agents.thresholds.age import TICK, AgeBound
 from zenfdi.network import LinkModel
 from zenfdi.scenario import Scenario
 from zenfdi.stats import LinkStats, Quantiles
+from zenfdi.wire import messages as msg
 
 POSE = 0  # source number of a communication alarm on the own pose
 HELD = 64  # released Y_j kept per link beyond those fixed-lag reception holds back

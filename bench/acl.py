@@ -35,7 +35,7 @@ from pathlib import Path
 import yaml
 from emulator import scenario  # bench/emulator.py: the same scenarios as the emulator benchmark
 
-from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.results.summary import read_summary
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ def echo(endpoint: str, acl_dir: str) -> None:
     """``--echo``: robot 2 sends every Y_1 it gets straight back as its own Y_2 (1 -> 2 and 2 -> 3 are arcs)."""
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
     from zenfdi.deployment import read_acl
-    from zenfdi.keys import Keys
+    from zenfdi.wire.keys import Keys
 
     keys = Keys("rtt")
     login = read_acl(Path(acl_dir)).login("robot-2") if acl_dir else None
@@ -132,8 +132,8 @@ def round_trip(acl: bool, seconds: float, rate: float) -> tuple[list[float], flo
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
     from zenfdi.deployment import write_acl
     from zenfdi.endpoints import loopback_endpoint
-    from zenfdi.keys import Keys
     from zenfdi.scenario import load_scenario
+    from zenfdi.wire.keys import Keys
 
     with tempfile.TemporaryDirectory(prefix="zenfdi-bench-rtt-") as tmp:
         folder = write_acl(Path(tmp) / "acl", load_scenario(ROUND_TRIP_SCENARIO), "rtt", Mesh())

@@ -24,15 +24,15 @@ import time
 
 import numpy as np
 
-from zenfdi.agents.age_limits import lower_bound
-from zenfdi.agents.discrete import (
+from tests.support.age_limits import lower_bound
+from zenfdi.agents.thresholds.continuous import exact_threshold
+from zenfdi.agents.thresholds.discrete import (
     bootstrapped_threshold,
     lag_gain,
     lagged_terms,
     largest_admissible_lags,
     residual_kernels,
 )
-from zenfdi.agents.thresholds import exact_threshold
 from zenfdi.graph import adjacency, laplacian, named_arcs
 
 PAPER_ARCS = [(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)]

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-from zenfdi.orchestrator.loopback import LoopbackCluster
+from zenfdi.orchestrator.campaign.loopback import LoopbackCluster
 
 ROOT = Path(__file__).resolve().parent.parent
 FAULTS = [

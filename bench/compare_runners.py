@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from zenfdi.orchestrator.results import FaultScore, Summary, read_summary
+from zenfdi.orchestrator.results.summary import FaultScore, Summary, read_summary
 
 
 def run(command: str, scenario: str, seed: int, out: Path, threshold: str) -> Summary:

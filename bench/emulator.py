@@ -37,7 +37,7 @@ from pathlib import Path
 import psutil
 import yaml
 
-from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.results.summary import read_summary
 
 WARMUP_S = 3.0  # s after t = 0 before the steady CPU window opens
 END_MARGIN_S = 1.0  # s before the end of the run where it closes

@@ -35,7 +35,9 @@ def command_seconds(argv: list[str], env: dict[str, str] | None = None) -> float
     return elapsed
 
 
-FLOOR_IMPORTS = "import zenfdi.cli, zenfdi.cli.runs, zenfdi.orchestrator.lockstep, zenfdi.orchestrator.folders"
+FLOOR_IMPORTS = (
+    "import zenfdi.cli, zenfdi.cli.runs, zenfdi.orchestrator.lockstep.runner, zenfdi.orchestrator.run.folders"
+)
 
 
 def python_seconds(code: str) -> float:
@@ -52,8 +54,8 @@ def median_seconds(argv: list[str], repeats: int, env: dict[str, str] | None = N
 def precompute_seconds(robots: int, rate: float, duration: float, cache: str | None) -> float:
     code = (
         "import time\n"
-        "from zenfdi.agents.age import admit\n"
-        "from zenfdi.agents.tables import thresholds_for\n"
+        "from zenfdi.agents.thresholds.age import admit\n"
+        "from zenfdi.agents.thresholds.tables import thresholds_for\n"
         "from zenfdi.scenario import load_scenario\n"
         f"s = load_scenario({str(PAPER)!r}, overrides={{'robots.count': {robots}, 'graph': {{'kind': 'ring'}}, "
         f"'agents.rate': {rate}, 'duration': {duration}, 'faults': []}})\n"

@@ -13,10 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from zenfdi import messages as msg
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
-from zenfdi.keys import Keys
 from zenfdi.placement import initial_positions
 from zenfdi.plant.dynamics import PlantModel, PlantState, acting, plant_steps
 from zenfdi.plant.measurement import measure
@@ -33,7 +31,9 @@ from zenfdi.scenario import (
 from zenfdi.seeding import Stream, generator
 from zenfdi.shell import handshake_every
 from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats
-from zenfdi.wire import Header
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 TELEMETRY_EVERY = 20  # plant steps per telemetry batch
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 
 from zenfdi.bus import Bus
-from zenfdi.keys import Keys
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.shell import (
     Controls,
@@ -17,6 +16,7 @@ from zenfdi.shell import (
     loop_timing,
 )
 from zenfdi.stats import PlantStats
+from zenfdi.wire.keys import Keys
 
 
 def run_plant(bus: Bus, keys: Keys, stop: StopFlag, wait: float = 30.0) -> PlantStats:

@@ -44,7 +44,7 @@ def noise_free() -> dict[str, Any]:
 @pytest.fixture
 def processes():
     """PIDs a test starts; at the end every one must be gone by itself (then they are killed anyway)."""
-    from tests.processes import reap
+    from tests.support.processes import reap
 
     pids: list[int] = []
     yield pids

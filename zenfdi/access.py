@@ -4,7 +4,7 @@ routers, the users of its processes and their fresh passwords. Pure: no file, no
 Every process is a client of a router and authenticates as itself (usrpwd): ``robot-<i>``,
 ``plant``, ``orchestrator`` (when it is a client, not the router itself), ``inject``, and
 ``router-<name>`` for a router that connects to another. What each may do is listed once, as key
-expressions from :mod:`zenfdi.keys` (:func:`process_grants`), and turned into Zenoh rules by
+expressions from :mod:`zenfdi.wire.keys` (:func:`process_grants`), and turned into Zenoh rules by
 :func:`router_access`. How Zenoh 1.10.2 applies them (verified on the development machine, see
 docs/zenoh.md):
 
@@ -32,8 +32,8 @@ from typing import Any, Literal
 
 from zenfdi.bus import key_matches
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys
 from zenfdi.scenario import Scenario
+from zenfdi.wire.keys import Keys
 
 PLANT = "plant"
 ORCHESTRATOR = "orchestrator"

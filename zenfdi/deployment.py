@@ -40,8 +40,8 @@ from zenfdi.access import (
     users,
 )
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys, check_run_id
 from zenfdi.scenario import Scenario
+from zenfdi.wire.keys import Keys, check_run_id
 
 log = logging.getLogger(__name__)
 

@@ -11,9 +11,9 @@ from typing import Any, Protocol
 from pydantic import TypeAdapter, ValidationError
 
 from zenfdi.errors import WireError
-from zenfdi.messages import FaultChange, LinkChange
 from zenfdi.scenario import Fault, LinkSettings
 from zenfdi.validation import describe_validation_error
+from zenfdi.wire.messages import FaultChange, LinkChange
 
 FAULT: TypeAdapter[Fault] = TypeAdapter(Fault)
 

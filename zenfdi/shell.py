@@ -21,10 +21,10 @@ from types import FrameType
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError, WireError
 from zenfdi.injection import Injectable, apply_change
-from zenfdi.keys import Keys
-from zenfdi.messages import Expect, FaultChange, LinkChange, ScenarioAnswer, Start, Stop, decode
 from zenfdi.scenario import Scenario, scenario_from_yaml
 from zenfdi.stats import DropCounter, LoopTiming, Quantiles
+from zenfdi.wire.keys import Keys
+from zenfdi.wire.messages import Expect, FaultChange, LinkChange, ScenarioAnswer, Start, Stop, decode
 
 log = logging.getLogger(__name__)
 

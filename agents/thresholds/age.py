@@ -135,7 +135,7 @@ def obstacles(scenario: Scenario) -> list[str]:
 def admissible_lags(scenario: Scenario) -> int:
     """The largest lag D (whole agent periods) the bootstrapped bound admits on the scenario's graph
     with its k_o and agent rate (docs/math.md, "small gain")."""
-    from zenfdi.agents.discrete import lag_gain, largest_admissible_lags, residual_kernels
+    from zenfdi.agents.thresholds.discrete import lag_gain, largest_admissible_lags, residual_kernels
     from zenfdi.graph import laplacian
 
     adjacency = scenario.adjacency()

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from zenfdi.agents.thresholds import ExactTerms, grounded_laplacians
+from zenfdi.agents.thresholds.continuous import ExactTerms, grounded_laplacians
 from zenfdi.graph import laplacian
 
 

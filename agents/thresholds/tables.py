@@ -6,10 +6,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from zenfdi.agents import thresholds as th
-from zenfdi.agents.age import AgeBound
-from zenfdi.agents.calibration import load_calibration
-from zenfdi.agents.discrete import TERMS_VERSION, Weights, bootstrapped_threshold, lagged_terms, residual_kernels
+from zenfdi.agents.thresholds import continuous as th
+from zenfdi.agents.thresholds.age import AgeBound
+from zenfdi.agents.thresholds.calibration import load_calibration
+from zenfdi.agents.thresholds.discrete import (
+    TERMS_VERSION,
+    Weights,
+    bootstrapped_threshold,
+    lagged_terms,
+    residual_kernels,
+)
 from zenfdi.cache import cached
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import laplacian

@@ -4,7 +4,7 @@
 - ``errors.png``: norm of the estimation error and of the centroid and formation task errors (Figs. 4, 10, 11);
 - ``residuals-robot-<k>.png``: ||Gamma_k r_i|| against mu_ik for every observer i (Figs. 5-7, 12-13).
 
-The traces are read once, in blocks (:func:`~zenfdi.orchestrator.traces.iter_trace`), and every series
+The traces are read once, in blocks (:func:`~zenfdi.orchestrator.results.traces.iter_trace`), and every series
 is reduced as it streams past to an :class:`~zenfdi.orchestrator.analysis.reduce.Envelope` of
 :data:`BINS` time bins (finer than the figures' pixel columns, so the lines look as the full series
 would) and paths to at most :data:`PATH_POINTS` points per robot: the memory a figure takes is fixed by
@@ -32,8 +32,8 @@ import numpy as np
 from zenfdi.agents.tasks import TaskReference, task_jacobian
 from zenfdi.errors import ZenfdiError
 from zenfdi.orchestrator.analysis.reduce import Envelope, LogQuantiles
-from zenfdi.orchestrator.results import read_summary
-from zenfdi.orchestrator.traces import Batch, iter_trace, trace_rows
+from zenfdi.orchestrator.results.summary import read_summary
+from zenfdi.orchestrator.results.traces import Batch, iter_trace, trace_rows
 from zenfdi.scenario import Scenario, load_scenario
 
 MAX_PANELS = 8  # observers shown one per panel; above, overlaid in one panel

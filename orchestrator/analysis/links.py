@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from zenfdi.network import cut_windows
-from zenfdi.orchestrator.results import LinkFigures, NetworkFigures
+from zenfdi.orchestrator.results.summary import LinkFigures, NetworkFigures
 from zenfdi.scenario import Scenario
 from zenfdi.stats import AgentStats
 

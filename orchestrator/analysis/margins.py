@@ -12,7 +12,7 @@ import numpy as np
 
 from zenfdi.agents.alarms import decide_alarms, initial_alarm_state
 from zenfdi.orchestrator.analysis.scoring import score
-from zenfdi.orchestrator.results import AlarmRecord
+from zenfdi.orchestrator.results.summary import AlarmRecord
 from zenfdi.scenario import Scenario
 
 

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from zenfdi.network import cut_windows
-from zenfdi.orchestrator.results import (
+from zenfdi.orchestrator.results.summary import (
     AlarmRecord,
     Delay,
     FalseAlarm,

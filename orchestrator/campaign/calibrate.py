@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from zenfdi.agents.calibration import FORMAT, fingerprint
+from zenfdi.agents.thresholds.calibration import FORMAT, fingerprint
 from zenfdi.errors import CalibrationError
-from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.scenario import Scenario
 
 CALIBRATION_SEED_BASE = 1_000_000

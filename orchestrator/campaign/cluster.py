@@ -1,6 +1,6 @@
 """Campaign runs on a Dask cluster: ``zenfdi campaign CAMPAIGN --out DIR --scheduler tcp://HOST:PORT``.
 
-Every run is a task (:func:`zenfdi.orchestrator.worker_task.run_on_worker`) that takes one unit of
+Every run is a task (:func:`zenfdi.orchestrator.campaign.worker_task.run_on_worker`) that takes one unit of
 the workers' ``runs`` resource, so a worker started with ``--resources runs=1`` runs one at a time
 (a 50-robot emulator run needs the worker's cores to itself). The worker runs it in a scratch
 folder of its own and sends the run folder's files back; this client writes them into
@@ -32,8 +32,8 @@ import yaml
 
 from zenfdi import __version__
 from zenfdi.errors import RunError
-from zenfdi.orchestrator.campaign import CampaignSpec, Run, interruption, run_dir, temporary_run_dir
-from zenfdi.orchestrator.worker_task import CALIBRATION_NAME, RUN_RESOURCE, RunJob, RunOutcome, run_on_worker
+from zenfdi.orchestrator.campaign.runner import CampaignSpec, Run, interruption, run_dir, temporary_run_dir
+from zenfdi.orchestrator.campaign.worker_task import CALIBRATION_NAME, RUN_RESOURCE, RunJob, RunOutcome, run_on_worker
 from zenfdi.scenario import scenario_to_yaml
 
 if TYPE_CHECKING:

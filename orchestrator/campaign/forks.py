@@ -1,7 +1,7 @@
 """Lockstep runs of a campaign forked from one server process that has imported the runner once, so
 that each run costs its computation and not the interpreter's start and imports again.
 
-The server (``python -c 'from zenfdi.orchestrator.forks import serve; serve()'``) reads one JSON
+The server (``python -c 'from zenfdi.orchestrator.campaign.forks import serve; serve()'``) reads one JSON
 request a line on stdin, forks a child for it and answers ``{"started": pid}``, then
 ``{"ended": pid, "code": c}`` when the child exits. It ignores Ctrl-C (the campaign interrupts its
 runs itself, by PID); at the end of its input it waits for its children and exits. Each child
@@ -25,8 +25,8 @@ from zenfdi.errors import ZenfdiError
 def lockstep_run(source: str, out: str, output: str) -> int:
     """What ``zenfdi simulate SOURCE --out OUT --no-figures`` does, with every message into ``output``:
     0, 2 (an error, said in one line) or 130 (interrupted)."""
-    from zenfdi.orchestrator.folders import ResultsFolder
-    from zenfdi.orchestrator.lockstep import simulate
+    from zenfdi.orchestrator.lockstep.runner import simulate
+    from zenfdi.orchestrator.run.folders import ResultsFolder
     from zenfdi.scenario import load_scenario
 
     with open(output, "w") as sink:
@@ -48,8 +48,8 @@ def lockstep_run(source: str, out: str, output: str) -> int:
 
 def serve() -> None:
     """The server's loop (see the module's docstring)."""
-    import zenfdi.orchestrator.folders
-    import zenfdi.orchestrator.lockstep  # noqa: F401 - what every child needs, imported once here
+    import zenfdi.orchestrator.lockstep.runner
+    import zenfdi.orchestrator.run.folders  # noqa: F401 - what every child needs, imported once here
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     lock = threading.Lock()
@@ -87,7 +87,7 @@ class ForkServer:
 
     def __init__(self) -> None:
         self.process = subprocess.Popen(
-            [sys.executable, "-c", "from zenfdi.orchestrator.forks import serve; serve()"],
+            [sys.executable, "-c", "from zenfdi.orchestrator.campaign.forks import serve; serve()"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,

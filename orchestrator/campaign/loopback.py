@@ -25,8 +25,8 @@ from types import TracebackType
 import psutil
 
 from zenfdi.errors import RunError
-from zenfdi.orchestrator.supervise import set_parent_death_signal
-from zenfdi.orchestrator.worker_task import RUN_RESOURCE
+from zenfdi.orchestrator.campaign.worker_task import RUN_RESOURCE
+from zenfdi.processes.supervise import set_parent_death_signal
 
 START_TIMEOUT_S = 60.0  # for the scheduler file and the workers to register (a loaded 2-core machine: ~6 s)
 STOP_TIMEOUT_S = 15.0  # per process, after SIGTERM, before SIGKILL

@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from zenfdi.orchestrator.analysis.margins import MarginPoint, margin_sweep
-from zenfdi.orchestrator.results import Summary, read_summary
+from zenfdi.orchestrator.results.summary import Summary, read_summary
 
 if TYPE_CHECKING:
-    from zenfdi.orchestrator.campaign import CampaignSpec, Run
+    from zenfdi.orchestrator.campaign.runner import CampaignSpec, Run
 
 Row = dict[str, Any]
 

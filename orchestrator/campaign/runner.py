@@ -4,8 +4,8 @@ Every grid point and seed is validated before the first run starts. Each run goe
 ``DIR/runs/<point>/seed-<s>`` through a temporary folder renamed when the run has finished, so a
 killed campaign loses nothing finished and a rerun skips what is done. Then ``DIR/campaign.csv``
 (one row per run and fault) and ``DIR/report.md`` with ``DIR/figures/*.png``
-(:mod:`zenfdi.orchestrator.analysis.report`). The runs go to a local pool of child processes
-(:class:`RunPool`) or, with a scheduler address, to a Dask cluster (:mod:`zenfdi.orchestrator.cluster`).
+(:mod:`zenfdi.orchestrator.campaign.report`). The runs go to a local pool of child processes
+(:class:`RunPool`) or, with a scheduler address, to a Dask cluster (:mod:`zenfdi.orchestrator.campaign.cluster`).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import yaml
 from pydantic import Field, ValidationError
 
 from zenfdi.errors import ScenarioError, ZenfdiError
-from zenfdi.orchestrator.forks import ForkServer
-from zenfdi.orchestrator.preflight import preflight
+from zenfdi.orchestrator.campaign.forks import ForkServer
+from zenfdi.orchestrator.run.preflight import preflight
 from zenfdi.scenario import Scenario, Strict, read_yaml, scenario_from_dict, set_dotted
 from zenfdi.validation import describe_validation_error
 
@@ -130,7 +130,7 @@ def interruption(runs: list[Run], out: Path) -> CampaignInterrupted:
 
 class Child:
     """A run in flight: a ``python -m zenfdi run`` subprocess (emulator), or a lockstep run forked from
-    the campaign's fork server (:mod:`zenfdi.orchestrator.forks`)."""
+    the campaign's fork server (:mod:`zenfdi.orchestrator.campaign.forks`)."""
 
     def __init__(self, runner: str, source: Path, out: Path, forks: Callable[[], ForkServer]) -> None:
         self.output = out.parent / f".output-{out.name}.txt"
@@ -238,7 +238,7 @@ def run_campaign(
     """The campaign at ``path`` into ``out``: ``jobs`` local runs at once (default: one per core for lockstep
     runs, which each use one core; one for emulator runs, which use several in real time), or on the Dask ``scheduler``
     (``tcp://HOST:PORT``), there without the traces unless ``traces``."""
-    from zenfdi.orchestrator.analysis.report import report, table_rows, write_csv
+    from zenfdi.orchestrator.campaign.report import report, table_rows, write_csv
 
     spec, runs = load_campaign(path, runner)
     runner = runner or spec.runner
@@ -248,7 +248,7 @@ def run_campaign(
     if not todo:
         failures = []
     elif scheduler:
-        from zenfdi.orchestrator.cluster import run_on_cluster
+        from zenfdi.orchestrator.campaign.cluster import run_on_cluster
 
         failures = run_on_cluster(scheduler, spec, runs, todo, runner, out, traces=traces, progress=progress)
     else:

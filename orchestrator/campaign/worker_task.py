@@ -1,7 +1,7 @@
 """What a Dask worker does for one campaign run (:func:`run_on_worker`) and what it sends back.
 
 The run is the same ``python -m zenfdi simulate|run INPUT --out OUT --no-figures`` as a local
-campaign's, started through :mod:`zenfdi.orchestrator.supervise` so that its processes end with the
+campaign's, started through :mod:`zenfdi.processes.supervise` so that its processes end with the
 worker, in a scratch folder of its own under the worker's ``--local-directory`` (removed when the
 task ends; a killed worker's leftovers are purged by the next worker started there). It sends back
 the files of the run folder; the client writes them.
@@ -91,7 +91,7 @@ def run_supervised(job: RunJob, scratch: Path, stop_requested: Callable[[], bool
         (scratch / CALIBRATION_NAME).write_bytes(job.calibration)
     out = scratch / "out"
     command = [sys.executable, "-m", "zenfdi", job.command, str(source), "--out", str(out), "--no-figures"]
-    supervised = [sys.executable, "-m", "zenfdi.orchestrator.supervise", "--parent", str(os.getpid()), "--", *command]
+    supervised = [sys.executable, "-m", "zenfdi.processes.supervise", "--parent", str(os.getpid()), "--", *command]
     stdout, stderr = scratch / "stdout.txt", scratch / "stderr.txt"
     deadline = time.monotonic() + job.timeout_s
     with stdout.open("wb") as out_file, stderr.open("wb") as err_file:

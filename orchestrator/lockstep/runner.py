@@ -8,8 +8,9 @@ faults, and the plant node (its dynamics batched over the steps of an agent peri
 themselves are handed over undecoded; alarms, statistics and plant events still go over an in-memory
 bus to the recorder, which writes the same results layout as the emulator's.
 
-Order within an agent period, as in the reference runner (:mod:`zenfdi.orchestrator.reference`, the
-nodes of the emulator one by one, which ``tests/test_lockstep_equivalence.py`` compares it with):
+Order within an agent period, as in the reference runner (:mod:`tests.support.reference`, the
+nodes of the emulator one by one, which
+``tests/unit/orchestrator/lockstep/test_lockstep_equivalence.py`` compares it with):
 every agent ticks on the poses stamped t_n and the Y_j its neighbours published at t_(n-1)
 (synchronous update, one period of message age); then the plant integrates the period in
 ``plant_steps_per_tick`` steps with the commands just sent.
@@ -24,23 +25,23 @@ from pathlib import Path
 
 import numpy as np
 
-from zenfdi import messages as msg
-from zenfdi.agents.age import AgeBound
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.message_faults import published_y
 from zenfdi.agents.node import agent_stats, alarm_changes, link_alarm_changes
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.reception import Reception
-from zenfdi.agents.tables import thresholds_for
+from zenfdi.agents.thresholds.age import AgeBound
+from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.preflight import preflight
-from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
-from zenfdi.orchestrator.results import Summary
+from zenfdi.orchestrator.results.summary import Summary
+from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, MessageFault, Scenario
 from zenfdi.stats import DropCounter
-from zenfdi.wire import Header
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
 log = logging.getLogger(__name__)

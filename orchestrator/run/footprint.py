@@ -6,7 +6,7 @@ T agent ticks of the run, and building it takes up to :data:`TABLE_PEAK` tables'
 1.2 GB in ``exact`` mode, a 240 MB table set). The lockstep runner builds every row in one process;
 the emulator builds one row per agent process (all rows in each, for the bootstrapped age-aware
 bound), and the agents run on this host unless they are launched elsewhere. Traces held in memory
-are bounded (:data:`zenfdi.orchestrator.recorder.TRACE_MEMORY_BYTES`). Disk is the traces: per
+are bounded (:data:`zenfdi.orchestrator.run.recorder.TRACE_MEMORY_BYTES`). Disk is the traces: per
 observer T × (1 + 4N) floats, for the plant (plant steps) × (1 + 6N).
 
 A run whose estimate exceeds what this host has is refused with one line, the same at ``--check`` as
@@ -20,9 +20,9 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from zenfdi.agents.age import AgeBound
+from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.errors import RunError
-from zenfdi.orchestrator.recorder import TRACE_MEMORY_BYTES
+from zenfdi.orchestrator.run.recorder import TRACE_MEMORY_BYTES
 from zenfdi.scenario import Scenario
 
 FLOAT_BYTES = 8

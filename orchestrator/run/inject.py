@@ -8,12 +8,12 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from zenfdi import messages as msg
 from zenfdi.errors import WireError
 from zenfdi.injection import parse_fault, parse_link
-from zenfdi.keys import Keys
 from zenfdi.orchestrator.analysis.scoring import LinkChangeAt
 from zenfdi.scenario import Fault, Scenario
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys
 
 
 class InjectionDesk:

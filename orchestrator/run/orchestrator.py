@@ -15,20 +15,20 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from zenfdi import messages as msg
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys, check_run_id, robot_of, run_id_from
-from zenfdi.orchestrator.children import Launcher, NoLauncher
-from zenfdi.orchestrator.inject import InjectionDesk
-from zenfdi.orchestrator.lockstep import warn_at_start
-from zenfdi.orchestrator.preflight import preflight
-from zenfdi.orchestrator.recorder import Recorder, summarize, write_summary
-from zenfdi.orchestrator.results import CpuSeconds, LostAgent, Summary, Timing
-from zenfdi.orchestrator.status import StatusLine, status_text
+from zenfdi.orchestrator.lockstep.runner import warn_at_start
+from zenfdi.orchestrator.results.summary import CpuSeconds, LostAgent, Summary, Timing
+from zenfdi.orchestrator.run.inject import InjectionDesk
+from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
+from zenfdi.orchestrator.run.status import StatusLine, status_text
+from zenfdi.processes.children import Launcher, NoLauncher
 from zenfdi.scenario import Scenario, scenario_to_yaml
 from zenfdi.shell import StopFlag
 from zenfdi.stats import AgentStats
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys, check_run_id, robot_of, run_id_from
 
 log = logging.getLogger(__name__)
 

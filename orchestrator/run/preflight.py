@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from zenfdi.agents.age import AgeBound, Runner, admit
-from zenfdi.agents.calibration import load_calibration
-from zenfdi.orchestrator.footprint import check_footprint
+from zenfdi.agents.thresholds.age import AgeBound, Runner, admit
+from zenfdi.agents.thresholds.calibration import load_calibration
+from zenfdi.orchestrator.run.footprint import check_footprint
 from zenfdi.scenario import Scenario
 
 

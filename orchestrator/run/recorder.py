@@ -15,17 +15,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from zenfdi import messages as msg
-from zenfdi.agents.age import AgeBound
+from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
-from zenfdi.keys import Keys, robot_of
 from zenfdi.orchestrator.analysis.links import link_statistics
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, impairment, score
-from zenfdi.orchestrator.results import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
-from zenfdi.orchestrator.traces import TraceWriter
+from zenfdi.orchestrator.results.summary import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
+from zenfdi.orchestrator.results.traces import TraceWriter
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys, robot_of
 
 LISTED_LINK_ALARMS = 1000  # communication alarm spans listed in summary.json (the first; all in alarms.jsonl)
 TRACE_MEMORY_BYTES = 64 * 2**20  # B of telemetry the recorder holds in memory at most, all traces together

@@ -12,17 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.certs import make_team
 from tests.conftest import CONFIGS, scenario_variant
-from tests.processes import Zenfdi, free_port
-from zenfdi import messages as msg
+from tests.support.certs import make_team
+from tests.support.processes import Zenfdi, free_port
 from zenfdi.access import INJECT, Login, robot_user
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.deployment import CREDENTIALS_ENV, read_acl, tls_files
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.wire import Header
+from zenfdi.orchestrator.lockstep.runner import simulate
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 pytestmark = pytest.mark.integration
 

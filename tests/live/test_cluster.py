@@ -23,12 +23,12 @@ import pytest
 import yaml
 
 from tests.conftest import CONFIGS
-from tests.processes import Zenfdi, pid_alive, reap, wait_until
+from tests.support.processes import Zenfdi, pid_alive, reap, wait_until
 from zenfdi.cli import main
-from zenfdi.orchestrator.campaign import load_campaign
-from zenfdi.orchestrator.cluster import job_for
-from zenfdi.orchestrator.loopback import LoopbackCluster
-from zenfdi.orchestrator.worker_task import CALIBRATION_NAME
+from zenfdi.orchestrator.campaign.cluster import job_for
+from zenfdi.orchestrator.campaign.loopback import LoopbackCluster
+from zenfdi.orchestrator.campaign.runner import load_campaign
+from zenfdi.orchestrator.campaign.worker_task import CALIBRATION_NAME
 
 pytestmark = pytest.mark.integration
 
@@ -90,7 +90,7 @@ def runs_on(worker: psutil.Process) -> list[psutil.Process]:
     found = []
     for child in worker.children():
         with contextlib.suppress(psutil.NoSuchProcess):
-            if "zenfdi.orchestrator.supervise" in " ".join(child.cmdline()):
+            if "zenfdi.processes.supervise" in " ".join(child.cmdline()):
                 found.append(child)
     return found
 
@@ -112,7 +112,7 @@ def test_a_lockstep_campaign_on_the_cluster_gives_the_local_results(cluster, loc
 def test_a_run_that_fails_on_a_worker_is_tried_twice_then_listed_with_its_error(cluster, tmp_path, capsys, monkeypatch):
     # a failure only the worker can see: the run outlives the wall time the worker allows it (a
     # mismatched input never gets this far, the campaign's validation refuses it before any worker)
-    from zenfdi.orchestrator import cluster as cluster_module
+    from zenfdi.orchestrator.campaign import cluster as cluster_module
 
     monkeypatch.setattr(cluster_module, "RUN_TIMEOUT_BASE_S", 0.0)
     monkeypatch.setattr(cluster_module, "RUN_TIMEOUT_PER_SCENARIO_S", 1e-3)
@@ -205,7 +205,7 @@ def test_a_campaign_completes_when_a_worker_is_lost_mid_run(lockstep, tmp_path, 
 PARENT = """
 import os, signal, subprocess, sys
 command = ["sh", "-c", "sleep 60 & echo $!; setsid sleep 60 & echo $!; wait"]
-supervisor = [sys.executable, "-m", "zenfdi.orchestrator.supervise", "--parent", str(os.getpid()), "--", *command]
+supervisor = [sys.executable, "-m", "zenfdi.processes.supervise", "--parent", str(os.getpid()), "--", *command]
 print(subprocess.Popen(supervisor, stdin=subprocess.PIPE).pid, flush=True)
 signal.pause()
 """
@@ -225,7 +225,7 @@ def test_the_supervisor_ends_the_whole_run_when_its_parent_dies(processes):
 
 def test_the_supervisor_exits_with_the_run_s_code(processes):
     def supervised(script: str) -> int:
-        argv = [sys.executable, "-m", "zenfdi.orchestrator.supervise", "--parent", str(os.getpid()), "--", "sh", "-c"]
+        argv = [sys.executable, "-m", "zenfdi.processes.supervise", "--parent", str(os.getpid()), "--", "sh", "-c"]
         supervisor = subprocess.Popen([*argv, script], stdin=subprocess.PIPE)  # open: its end would stop the run
         processes.append(supervisor.pid)
         code = supervisor.wait(timeout=60)

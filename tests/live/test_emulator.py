@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
-from tests.processes import RunProbe, Zenfdi, free_port, pid_alive, wait_until
+from tests.support.processes import RunProbe, Zenfdi, free_port, pid_alive, wait_until
 from zenfdi.cli.runs import ENDED_EARLY
 from zenfdi.errors import WireError
-from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.orchestrator.results import AlarmRecord, read_alarm_log
+from zenfdi.orchestrator.lockstep.runner import simulate
+from zenfdi.orchestrator.results.summary import AlarmRecord, read_alarm_log
 from zenfdi.scenario import load_scenario
-from zenfdi.wire import Header, pack, unpack
+from zenfdi.wire.codec import Header, pack, unpack
 
 pytestmark = pytest.mark.integration
 
@@ -176,7 +176,7 @@ def _junk_for(key: str) -> list[bytes]:
 
 def test_malformed_bytes_on_every_key_are_dropped_counted_and_harmless(tmp_path, processes):
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
-    from zenfdi.keys import Keys
+    from zenfdi.wire.keys import Keys
 
     port = free_port()
     run = Zenfdi(

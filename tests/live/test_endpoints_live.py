@@ -9,7 +9,7 @@ import socket
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.processes import Zenfdi, free_port
+from tests.support.processes import Zenfdi, free_port
 
 pytestmark = pytest.mark.integration
 

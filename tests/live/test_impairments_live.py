@@ -7,7 +7,7 @@ import json
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.processes import RunProbe, Zenfdi, free_port
+from tests.support.processes import RunProbe, Zenfdi, free_port
 
 pytestmark = pytest.mark.integration
 

@@ -1,5 +1,5 @@
 """Several hosts for real: Linux network namespaces on a virtual switch stand in for machines
-(tests/netns.py), each with its own router, running the commands of the README's "Across hosts"
+(tests/support/netns.py), each with its own router, running the commands of the README's "Across hosts"
 and the compose file's services. Skipped, with the reason, where namespaces cannot be made.
 
 Every namespace, veth and process is removed when a test ends, whatever the way it ends; what a
@@ -18,14 +18,14 @@ import numpy as np
 import pytest
 import yaml
 
-from tests.certs import make_team
 from tests.conftest import scenario_variant
-from tests.netns import Lan, unavailable
-from tests.processes import ROOT, Zenfdi, pid_alive, wait_until
-from tests.test_acl_live import SCENARIO, SHORT, assert_detects_like_lockstep
+from tests.live.test_acl_live import SCENARIO, SHORT, assert_detects_like_lockstep
+from tests.support.certs import make_team
+from tests.support.netns import Lan, unavailable
+from tests.support.processes import ROOT, Zenfdi, pid_alive, wait_until
 from zenfdi.access import ORCHESTRATOR, PLANT, robot_user
-from zenfdi.keys import Keys
 from zenfdi.scenario import scenario_to_yaml
+from zenfdi.wire.keys import Keys
 
 pytestmark = [pytest.mark.integration, pytest.mark.skipif(bool(reason := unavailable()), reason=reason)]
 
@@ -94,7 +94,8 @@ def test_two_hosts_over_mutual_tls_detect_as_one_host(tmp_path, processes):
         keys = Keys("two-hosts")
         spy = subprocess.run(
             [
-                *lan.exec("host-b"), sys.executable, "-m", "tests.spy", f"tls/localhost:{PORT}", str(tmp_path / "acl"),
+                *lan.exec("host-b"), sys.executable, "-m", "tests.support.spy",
+                f"tls/localhost:{PORT}", str(tmp_path / "acl"),
                 robot_user(3), "3", "--tls", str(tmp_path / "certs"),
                 "--expr", keys.y(2), "--expr", keys.y(1), "--expr", f"{keys.root}/**", "--expr", keys.alarms,
             ],

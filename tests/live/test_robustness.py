@@ -11,10 +11,10 @@ import msgpack
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.processes import ROOT, RunProbe, Zenfdi, free_port
-from zenfdi import messages as msg
-from zenfdi.keys import Keys
-from zenfdi.wire import SCHEMA_VERSION, Header, pack
+from tests.support.processes import ROOT, RunProbe, Zenfdi, free_port
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import SCHEMA_VERSION, Header, pack
+from zenfdi.wire.keys import Keys
 
 SCENARIO = str(CONFIGS / "paper-simulation.yaml")
 QUICK = ["--set", "duration=2", "--set", "faults=[]", "--no-figures"]

@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from zenfdi.agents.age import AgeBound, admit
 from zenfdi.agents.core import AgentParams, agent_step, initial_agent_state
-from zenfdi.agents.discrete import one_tick_maps
 from zenfdi.agents.observer import neighbour_sum
-from zenfdi.agents.tables import thresholds_for
+from zenfdi.agents.thresholds.age import AgeBound, admit
+from zenfdi.agents.thresholds.discrete import one_tick_maps
+from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.graph import laplacian
 from zenfdi.placement import initial_positions
 from zenfdi.scenario import Scenario

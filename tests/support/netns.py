@@ -20,7 +20,7 @@ import signal
 import subprocess
 from pathlib import Path
 
-from tests.processes import pid_alive, wait_until
+from tests.support.processes import pid_alive, wait_until
 
 PREFIX = "zf9"
 NETNS_ETC = Path("/etc/netns")

@@ -14,7 +14,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent.parent.parent
 
 
 def free_port() -> int:
@@ -119,7 +119,7 @@ class RunProbe:
 
     def __init__(self, endpoint: str, run_id: str, count: int = 5) -> None:
         from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
-        from zenfdi.keys import Keys
+        from zenfdi.wire.keys import Keys
 
         self.bus = ZenohBus.open(zenoh_config("client", connect=[endpoint]), wait=30.0)
         self.keys = Keys(run_id)
@@ -129,7 +129,7 @@ class RunProbe:
 
     def wait_run_time(self, t: float, timeout: float = 60.0) -> float:
         """Block until some agent has published telemetry of run time >= ``t`` s; returns that time."""
-        from zenfdi import messages as msg
+        from zenfdi.wire import messages as msg
 
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -1,9 +1,10 @@
 """The reference lockstep runner: the very agent and plant nodes of the emulator, one object per
 process, on the in-memory bus, every message encoded, routed and decoded as on Zenoh.
 
-``zenfdi simulate`` runs :func:`zenfdi.orchestrator.lockstep.simulate`, which drives the same core,
+``zenfdi simulate`` runs :func:`zenfdi.orchestrator.lockstep.runner.simulate`, which drives the same core,
 reception rules, link models and plant batched over the team; this runner is what it is checked
-against (``tests/test_lockstep_equivalence.py``) and what ``bench/lockstep.py`` compares it with.
+against (``tests/unit/orchestrator/lockstep/test_lockstep_equivalence.py``) and what ``bench/lockstep.py``
+compares it with.
 
 Order within an agent period: every agent ticks, robot 1 first, on the poses stamped t_n and the Y_j
 its neighbours published at t_(n-1) (synchronous update, one period of message age); then the plant
@@ -17,15 +18,15 @@ from pathlib import Path
 
 from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.node import AgentNode
-from zenfdi.agents.tables import thresholds_for
+from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.lockstep import POLL_EVERY, warn_at_start, write_results
-from zenfdi.orchestrator.preflight import preflight
-from zenfdi.orchestrator.recorder import Recorder
-from zenfdi.orchestrator.results import Summary
+from zenfdi.orchestrator.lockstep.runner import POLL_EVERY, warn_at_start, write_results
+from zenfdi.orchestrator.results.summary import Summary
+from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.orchestrator.run.recorder import Recorder
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import Scenario
+from zenfdi.wire.keys import Keys
 
 
 def simulate_with_nodes(

@@ -1,5 +1,5 @@
 """The thresholds' terms as first implemented: every tick, every observer, no tail (the fine-grid
-reference that the truncated precompute of ``agents/discrete.py`` must never be below).
+reference that the truncated precompute of ``agents/thresholds/discrete.py`` must never be below).
 
 Kept in the tests only: it steps Gamma = Phi e_k by columns (all observers at once, scipy.sparse),
 where the shipped code steps each observer's rows ``e_o^T Phi_k`` and reads Gamma off them.
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import sparse
 
-from zenfdi.agents.thresholds import ExactTerms
+from zenfdi.agents.thresholds.continuous import ExactTerms
 from zenfdi.graph import laplacian
 
 

@@ -1,5 +1,5 @@
 """A client that listens where it is told, for tests that must run it on another host (a network
-namespace): ``python -m tests.spy ENDPOINT ACL_DIR USER SECONDS [--tls DIR] --expr EXPR ...``
+namespace): ``python -m tests.support.spy ENDPOINT ACL_DIR USER SECONDS [--tls DIR] --expr EXPR ...``
 
 Each key expression gets a session of its own (a session's subscribers also receive what its other
 subscribers bring in), and after SECONDS it prints one JSON line: how many samples each received.

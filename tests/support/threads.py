@@ -10,10 +10,10 @@ from dataclasses import dataclass, field
 from zenfdi.agents.process import run_agent
 from zenfdi.bus import Bus
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.children import Exited
 from zenfdi.plant.process import run_plant
+from zenfdi.processes.children import Exited
 from zenfdi.shell import StopFlag
+from zenfdi.wire.keys import Keys
 
 
 @dataclass
@@ -27,7 +27,7 @@ class Role:
 
 
 class ThreadLauncher:
-    """A :class:`zenfdi.orchestrator.children.Launcher` whose processes are threads on ``bus``.
+    """A :class:`zenfdi.processes.children.Launcher` whose processes are threads on ``bus``.
 
     ``skip`` names roles not to start (a process that never shows up); ``kill(name)`` ends one as if
     it died (its liveliness token goes away); ``bus_for(name)``, if given, is the bus role ``name``

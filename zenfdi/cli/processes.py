@@ -18,8 +18,8 @@ from zenfdi.cli.common import (
 )
 from zenfdi.deployment import login_for, read_acl, tls_files
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys, check_run_id
 from zenfdi.shell import StopFlag, install_stop_signals
+from zenfdi.wire.keys import Keys, check_run_id
 
 
 def cmd_agent(args: argparse.Namespace) -> int:

@@ -28,12 +28,12 @@ from zenfdi.cli.common import (
 )
 from zenfdi.deployment import AclFolder, login_for, read_acl, tls_files, write_acl
 from zenfdi.errors import RunError, WireError
-from zenfdi.keys import Keys, check_run_id, run_id_from
 from zenfdi.scenario import Scenario
 from zenfdi.shell import StopFlag, install_stop_signals
+from zenfdi.wire.keys import Keys, check_run_id, run_id_from
 
 if TYPE_CHECKING:
-    from zenfdi.orchestrator.results import Summary
+    from zenfdi.orchestrator.results.summary import Summary
 
 log = logging.getLogger(__name__)
 
@@ -64,11 +64,11 @@ def print_table(summary: Summary) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from zenfdi.orchestrator.folders import ResultsFolder
-    from zenfdi.orchestrator.footprint import describe as describe_footprint
-    from zenfdi.orchestrator.footprint import estimate
-    from zenfdi.orchestrator.lockstep import simulate
-    from zenfdi.orchestrator.preflight import preflight
+    from zenfdi.orchestrator.lockstep.runner import simulate
+    from zenfdi.orchestrator.run.folders import ResultsFolder
+    from zenfdi.orchestrator.run.footprint import describe as describe_footprint
+    from zenfdi.orchestrator.run.footprint import estimate
+    from zenfdi.orchestrator.run.preflight import preflight
 
     scenario = scenario_of(args)
     age = preflight(scenario, "lockstep", Path(args.out))
@@ -90,12 +90,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     fresh credentials for this run unless ``--acl DIR`` gives a deployment's, none with ``--no-acl``.
     As a client (``--connect``), policing is its router's business; it presents its credentials."""
     from zenfdi.endpoints import loopback_endpoint, reachable_from_here
-    from zenfdi.orchestrator.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
-    from zenfdi.orchestrator.folders import ResultsFolder
-    from zenfdi.orchestrator.footprint import describe as describe_footprint
-    from zenfdi.orchestrator.footprint import estimate
-    from zenfdi.orchestrator.preflight import preflight
-    from zenfdi.orchestrator.run import Orchestrator, default_run_id
+    from zenfdi.orchestrator.run.folders import ResultsFolder
+    from zenfdi.orchestrator.run.footprint import describe as describe_footprint
+    from zenfdi.orchestrator.run.footprint import estimate
+    from zenfdi.orchestrator.run.orchestrator import Orchestrator, default_run_id
+    from zenfdi.orchestrator.run.preflight import preflight
+    from zenfdi.processes.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
 
     check_endpoint_args(args)
     scenario = scenario_of(args)
@@ -218,9 +218,9 @@ def cmd_acl(args: argparse.Namespace) -> int:
 
 def cmd_inject(args: argparse.Namespace) -> int:
     """Talk to a live run: add or end a fault, change a link. The orchestrator validates and answers."""
-    from zenfdi import messages as msg
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
     from zenfdi.scenario import parse_yaml
+    from zenfdi.wire import messages as msg
 
     check_endpoint_args(args)
     keys = Keys(check_run_id(args.run))

@@ -13,7 +13,7 @@ from zenfdi.errors import RunError
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from zenfdi.orchestrator.calibrate import calibrate, write_calibration
+    from zenfdi.orchestrator.campaign.calibrate import calibrate, write_calibration
 
     scenario = scenario_of(args)
     default = scenario.calibration_path() or Path(args.scenario).with_suffix(".calibration.json")
@@ -38,8 +38,8 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
     asks for, and the steady thresholds of its mode at that bound (what the README quotes)."""
     import numpy as np
 
-    from zenfdi.agents.age import admissible_lags, admit
-    from zenfdi.agents.tables import thresholds_for
+    from zenfdi.agents.thresholds.age import admissible_lags, admit
+    from zenfdi.agents.thresholds.tables import thresholds_for
 
     scenario = scenario_of(args)
     runner = args.runner
@@ -66,7 +66,7 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from zenfdi.orchestrator.campaign import CampaignInterrupted, load_campaign, run_campaign
+    from zenfdi.orchestrator.campaign.runner import CampaignInterrupted, load_campaign, run_campaign
 
     if args.jobs is not None and args.jobs < 1:
         raise RunError(f"--jobs: expected at least 1 but found {args.jobs}")

@@ -5,7 +5,7 @@ forked from a pre-imported launcher process (:class:`ForkLauncher`, the default 
 
 :class:`ProcessLauncher` starts each child with ``subprocess`` (never fork after a Zenoh session is
 open), so every child pays the interpreter's start and imports (≈ 0.5-1 s of CPU). :class:`ForkLauncher`
-starts one launcher (``zenfdi/cli/launcher.py``) that has imported the roles once and forks each child
+starts one launcher (``zenfdi/processes/forkserver.py``) that has imported the roles once and forks each child
 on request; each child opens its own Zenoh session after the fork. On Linux the children get SIGTERM
 if the orchestrator dies (a parent-death signal: orchestrator -> child, or orchestrator -> launcher ->
 child); they also watch the orchestrator's liveliness token, which covers processes on other hosts.
@@ -256,7 +256,7 @@ def forking_supported() -> bool:
 
 class ForkLauncher(ProcessLauncher):
     """:class:`ProcessLauncher`'s children forked from one launcher process that has imported them
-    (``zenfdi/cli/launcher.py``), started here at once so that its imports overlap the orchestrator's
+    (``zenfdi/processes/forkserver.py``), started here at once so that its imports overlap the orchestrator's
     own start. The launcher ends with the orchestrator (its socket closes, or its parent-death signal)."""
 
     def __init__(
@@ -273,7 +273,7 @@ class ForkLauncher(ProcessLauncher):
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported: one BLAS thread per child
         argv = ["--parent", str(os.getpid()), "--socket", str(theirs.fileno())]
         self.server = subprocess.Popen(
-            [sys.executable, "-m", "zenfdi.cli.launcher", *argv],
+            [sys.executable, "-m", "zenfdi.processes.forkserver", *argv],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,

@@ -2,9 +2,9 @@
 imported them once (like multiprocessing's forkserver), so that each child costs its own work and not
 the interpreter's start and imports again (≈ 0.5-1 s of CPU each).
 
-    python -m zenfdi.cli.launcher --parent PID --socket FD
+    python -m zenfdi.processes.forkserver --parent PID --socket FD
 
-The orchestrator (``orchestrator/children.py``: :class:`ForkLauncher`) starts it with one end of a
+The orchestrator (``zenfdi/processes/children.py``: :class:`ForkLauncher`) starts it with one end of a
 ``SOCK_SEQPACKET`` Unix socket pair as file descriptor FD. Each request is one JSON message
 ``{"name": ..., "argv": [...], "login": "user:password" | null}`` carrying one file descriptor, the
 write end of the child's output pipe. The launcher forks; the child becomes ``zenfdi ARGV`` with its
@@ -153,7 +153,7 @@ class Server:
 
 
 def main(argv: list[str] | None = None) -> NoReturn:
-    parser = argparse.ArgumentParser(prog="python -m zenfdi.cli.launcher")
+    parser = argparse.ArgumentParser(prog="python -m zenfdi.processes.forkserver")
     parser.add_argument("--parent", type=int, required=True, help="PID of the orchestrator")
     parser.add_argument("--socket", type=int, required=True, help="descriptor of the request socket")
     args = parser.parse_args(argv)

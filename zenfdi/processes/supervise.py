@@ -1,6 +1,6 @@
 """One run as a supervised process group, so that it never outlives the Dask worker that started it.
 
-    python -m zenfdi.orchestrator.supervise --parent PID -- COMMAND...
+    python -m zenfdi.processes.supervise --parent PID -- COMMAND...
 
 An emulator run is a tree of processes (orchestrator, plant, agents). When a worker dies, a plain
 subprocess and its children are re-parented and keep running; a parent-death signal set on the
@@ -35,7 +35,7 @@ from typing import NoReturn
 
 import psutil
 
-from zenfdi.orchestrator.children import PR_SET_PDEATHSIG
+from zenfdi.processes.children import PR_SET_PDEATHSIG
 
 PR_SET_CHILD_SUBREAPER = 36
 GRACE_S = 3.0  # between SIGTERM and SIGKILL of the run's group; an emulator run stops its children in < 5 s
@@ -93,7 +93,7 @@ def exit_code(returncode: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> NoReturn:
-    parser = argparse.ArgumentParser(prog="python -m zenfdi.orchestrator.supervise")
+    parser = argparse.ArgumentParser(prog="python -m zenfdi.processes.supervise")
     parser.add_argument("--parent", type=int, required=True, help="PID of the process that must stay alive")
     parser.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND...")
     args = parser.parse_args(argv)

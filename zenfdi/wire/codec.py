@@ -1,7 +1,7 @@
 """Wire format: msgpack maps with a schema version, a kind and a header (sender, sequence number,
 sender run time, sender wall time); vectors as raw little-endian float64 bytes.
 
-This module holds the codec; :mod:`zenfdi.messages` the typed messages built on it. Decoding checks
+This module holds the codec; :mod:`zenfdi.wire.messages` the typed messages built on it. Decoding checks
 everything a message promises with exact types (a bool is not an int here), finite numbers, ranges
 and sizes, and raises :class:`WireError` saying what was expected and what was found; receivers drop
 and count.

@@ -17,7 +17,7 @@ from zenfdi.errors import WireError
 from zenfdi.scenario import Fault, LinkSettings
 from zenfdi.stats import AgentStats, PlantStats
 from zenfdi.validation import describe_validation_error
-from zenfdi.wire import Body, Header, pack, unpack
+from zenfdi.wire.codec import Body, Header, pack, unpack
 
 PROCESS = 0  # sender number of the plant and the orchestrator
 MAX_BATCH_ROWS = 100_000

@@ -7,11 +7,11 @@ import pytest
 from scipy.linalg import expm
 
 from tests.conftest import scenario_variant
-from zenfdi.agents import thresholds as th
 from zenfdi.agents.alarms import decide_alarms, initial_alarm_state
-from zenfdi.agents.calibration import load_calibration
 from zenfdi.agents.observer import ObserverState, neighbour_sum, observer_step, residual
 from zenfdi.agents.tasks import TaskReference, control_law, task_jacobian, task_jacobian_inverse
+from zenfdi.agents.thresholds import continuous as th
+from zenfdi.agents.thresholds.calibration import load_calibration
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import adjacency, laplacian, named_arcs
 from zenfdi.plant.dynamics import PlantState, unicycle_commands, unicycle_step

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import scenario_variant
-from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.plant.dynamics import acting, faulty_input
 from zenfdi.scenario import EffectivenessFault, IntermittentFault, RampFault, StopFault
 

@@ -1,6 +1,6 @@
 """Docker: the compose file parses, every service's command is accepted by the CLI, and the shipped
 file is what ``zenfdi compose`` makes today. (No Docker engine here: the same topology runs for real
-in tests/test_emulator.py::test_compose_topology_runs_as_separate_client_processes.)"""
+in tests/live/test_emulator.py::test_compose_topology_runs_as_separate_client_processes.)"""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Access control generated from the graph: it lets through exactly what honest processes do on the
 bus, and none of what the issue's attacker tries. Checked here on a model of Zenoh's rules
-(tests/acl_model.py); tests/test_acl_live.py and tests/test_multihost.py check real routers."""
+(tests/support/acl_model.py); tests/live/test_acl_live.py and tests/live/test_multihost.py check real routers."""
 
 from __future__ import annotations
 
@@ -12,10 +12,9 @@ from collections.abc import Callable
 
 import pytest
 
-from tests.acl_model import Check, includes, matching_rule, needs
 from tests.conftest import scenario_variant
-from tests.threads import ThreadLauncher
-from zenfdi import messages as msg
+from tests.support.acl_model import Check, includes, matching_rule, needs
+from tests.support.threads import ThreadLauncher
 from zenfdi.access import (
     INJECT,
     ORCHESTRATOR,
@@ -39,13 +38,15 @@ from zenfdi.deployment import (
     write_acl,
 )
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.run import Orchestrator
+from zenfdi.orchestrator.run.orchestrator import Orchestrator
 from zenfdi.shell import StopFlag
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys
 
 RUN = "audit"
 KEYS = Keys(RUN)
-# a small box and a big fault (as tests/test_orchestrator.py), and a switching arc 3 -> 1 on top of the ring
+# a small box and a big fault (as tests/unit/orchestrator/run/test_orchestrator.py), and a switching arc 3 -> 1
+# on top of the ring
 AUDITED = {
     "robots__placement__size": [0.1, 0.1],
     "duration": 3.0,

@@ -8,17 +8,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.conftest import scenario_variant
-from zenfdi import messages as msg
-from zenfdi.agents.age import admit
 from zenfdi.agents.node import AgentNode
-from zenfdi.agents.tables import thresholds_for
+from zenfdi.agents.thresholds.age import admit
+from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.injection import apply_change, parse_fault
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.inject import InjectionDesk
+from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import LinkSettings
 from zenfdi.shell import FixedRate, handshake_every
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys
 
 
 class FakeTime:

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests import adversary
 from tests.conftest import scenario_variant
-from zenfdi.agents.age import admit
-from zenfdi.agents.discrete import lagged_terms
-from zenfdi.agents.thresholds import exact_threshold
+from tests.support import adversary
+from zenfdi.agents.thresholds.age import admit
+from zenfdi.agents.thresholds.continuous import exact_threshold
+from zenfdi.agents.thresholds.discrete import lagged_terms
 from zenfdi.errors import ScenarioError
 
 QUIET_START = {"robots__placement__size": [0.2, 0.2], "faults": []}  # a small start box: thresholds settle fast
@@ -152,7 +152,7 @@ def test_the_same_adversary_breaks_a_bound_that_ignores_message_age():
 def test_fixed_lag_reception_at_half_a_second_flags_both_paper_faults_everywhere(tmp_path):
     # the paper simulation with 0.48 s of delay on every link: max_age 0.5 s, proven, and every
     # observer flags both faulty robots with no false alarm; every Y was used exactly 0.5 s old
-    from zenfdi.orchestrator.lockstep import simulate
+    from zenfdi.orchestrator.lockstep.runner import simulate
 
     summary = simulate(
         scenario_variant(network__default__delay=0.48, agents__reception="fixed_lag"), tmp_path, figures=False
@@ -168,8 +168,8 @@ def test_fixed_lag_reception_at_half_a_second_flags_both_paper_faults_everywhere
 def test_the_fixed_lag_bound_equals_the_worst_case_of_the_update_rule_run_backwards(lags):
     # two derivations of the same number: the forward positive recursion of the residuals (lagged_terms)
     # and the l1 norm of the observer's own update rule with every link exactly `lags` ticks stale,
-    # differentiated backwards (agents/age_limits.py)
-    from zenfdi.agents.age_limits import worst_response
+    # differentiated backwards (tests/support/age_limits.py)
+    from tests.support.age_limits import worst_response
 
     scenario = paper()
     adjacency, ticks = scenario.adjacency(), 400

@@ -1,5 +1,5 @@
 """The shipped threshold precompute (each observer's rows, matrix powers, a closed-form tail) against the
-fine-grid one (every tick, every observer, no tail: tests/reference_thresholds.py): never below it,
+fine-grid one (every tick, every observer, no tail: tests/support/reference_thresholds.py): never below it,
 and above it by at most the tail's tolerance."""
 
 from __future__ import annotations
@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.adversary import strongly_connected
-from tests.reference_thresholds import fine_lagged_terms
-from zenfdi.agents.discrete import TAIL_TOLERANCE, Weights, lagged_terms
-from zenfdi.agents.thresholds import exact_threshold, grounded_laplacians
+from tests.support.adversary import strongly_connected
+from tests.support.reference_thresholds import fine_lagged_terms
+from zenfdi.agents.thresholds.continuous import exact_threshold, grounded_laplacians
+from zenfdi.agents.thresholds.discrete import TAIL_TOLERANCE, Weights, lagged_terms
 from zenfdi.graph import adjacency, laplacian, named_arcs
 
 K_O, DT = 2.0, 0.02

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from tests.conftest import scenario_variant
 from zenfdi.orchestrator.analysis import figures
 from zenfdi.orchestrator.analysis.reduce import Envelope, LogQuantiles
-from zenfdi.orchestrator.traces import iter_trace, save_npz
+from zenfdi.orchestrator.results.traces import iter_trace, save_npz
 from zenfdi.scenario import scenario_to_yaml
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import tracemalloc
 
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, score
-from zenfdi.orchestrator.results import AlarmRecord, LinkAlarmRecord
+from zenfdi.orchestrator.results.summary import AlarmRecord, LinkAlarmRecord
 from zenfdi.scenario import StopFault
 
 

@@ -84,7 +84,7 @@ def test_a_killed_campaign_loses_nothing_finished(tmp_path, processes):
     import json
     import signal
 
-    from tests.processes import Zenfdi, wait_until
+    from tests.support.processes import Zenfdi, wait_until
 
     campaign = write_campaign(tmp_path, seeds=[0, 1, 2], sweep={"network.default.delay": [0.0, 0.1]})
     out = tmp_path / "out"

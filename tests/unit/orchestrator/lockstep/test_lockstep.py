@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import scenario_variant
+from tests.conftest import ROOT, scenario_variant
 from zenfdi.agents.tasks import TaskReference, task_jacobian
-from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.lockstep.runner import simulate
+from zenfdi.orchestrator.results.summary import read_summary
 
 
 def load(path: Path) -> dict[str, np.ndarray]:
@@ -132,7 +132,7 @@ def test_results_layout_and_plot_command(tmp_path):
         main(
             [
                 "simulate",
-                str(Path(__file__).parent.parent / "configs" / "paper-simulation.yaml"),
+                str(ROOT / "configs" / "paper-simulation.yaml"),
                 "--out",
                 str(out),
                 "--set",

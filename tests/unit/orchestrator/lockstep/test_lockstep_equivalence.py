@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.orchestrator.reference import simulate_with_nodes
+from tests.support.reference import simulate_with_nodes
+from zenfdi.orchestrator.lockstep.runner import simulate
 
 IMPAIRED = {
     "default": {"delay": 0.04, "loss": 0.2, "jitter": {"kind": "uniform", "scale": 0.03}},

@@ -7,7 +7,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from zenfdi.orchestrator.traces import TraceWriter, load_trace, merge_batches
+from zenfdi.orchestrator.results.traces import TraceWriter, load_trace, merge_batches
 
 ROW_BYTES = 8 * (1 + 3)  # t and a 3-vector per row
 

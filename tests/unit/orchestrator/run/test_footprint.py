@@ -10,10 +10,10 @@ import sys
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.processes import ROOT
-from zenfdi.agents.age import admit
+from tests.support.processes import ROOT
+from zenfdi.agents.thresholds.age import admit
 from zenfdi.errors import RunError
-from zenfdi.orchestrator.footprint import GIB, check_footprint, estimate
+from zenfdi.orchestrator.run.footprint import GIB, check_footprint, estimate
 from zenfdi.scenario import load_scenario
 
 SCENARIO = str(CONFIGS / "paper-simulation.yaml")

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from tests.threads import ThreadLauncher
-from zenfdi import messages as msg
+from tests.support.threads import ThreadLauncher
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.results import read_summary
-from zenfdi.orchestrator.run import Orchestrator
-from zenfdi.orchestrator.status import StatusLine, status_text
+from zenfdi.orchestrator.results.summary import read_summary
+from zenfdi.orchestrator.run.orchestrator import Orchestrator
+from zenfdi.orchestrator.run.status import StatusLine, status_text
 from zenfdi.shell import StopFlag
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys
 
 # a small box (small initial error bound, so thresholds settle within a second) and a big fault
 FAST = {"robots__placement__size": [0.1, 0.1], "duration": 3.0}

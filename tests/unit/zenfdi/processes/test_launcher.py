@@ -1,4 +1,4 @@
-"""The fork launcher (orchestrator/children.py ForkLauncher, zenfdi/cli/launcher.py): children forked
+"""The fork launcher (zenfdi/processes/children.py ForkLauncher, zenfdi/processes/forkserver.py): children forked
 from one pre-imported process run the command they were given, with their own credentials only, report
 their exit codes, end when asked, and die with the process that launched them."""
 
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.processes import ROOT, free_port, pid_alive, wait_until
+from tests.support.processes import ROOT, free_port, pid_alive, wait_until
 from zenfdi.access import Login
-from zenfdi.orchestrator.children import ForkLauncher, forking_supported
+from zenfdi.processes.children import ForkLauncher, forking_supported
 
 pytestmark = pytest.mark.skipif(not forking_supported(), reason="the fork launcher needs Linux")
 
@@ -76,7 +76,7 @@ def test_stop_all_ends_forked_children_that_do_not_end_by_themselves(processes):
 
 PARENT = """
 import json, sys
-from zenfdi.orchestrator.children import ForkLauncher
+from zenfdi.processes.children import ForkLauncher
 launcher = ForkLauncher([], wait=30.0, echo=False)
 argv = lambda r: ["agent", "--robot", str(r), "--run", "fork-test", "--connect", "tcp/127.0.0.1:{port}", "--wait", "60"]
 children = [launcher.spawn(f"agent-{{r}}", argv(r)) for r in (1, 2)]

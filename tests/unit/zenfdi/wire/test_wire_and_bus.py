@@ -9,11 +9,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from zenfdi import messages as msg
 from zenfdi.bus import key_matches
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import WireError
-from zenfdi.wire import Header, pack
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header, pack
 
 FIVE = msg.Expect.any_robot(5)
 
@@ -101,7 +101,7 @@ def test_memory_alive_watch_wakes_a_waiting_thread():
 def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
     import time
 
-    from tests.processes import free_port
+    from tests.support.processes import free_port
     from zenfdi.bus.zenoh_bus import open_session, zenoh_config
     from zenfdi.errors import RunError
 
@@ -119,7 +119,7 @@ def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
 def test_a_zenoh_subscription_keeps_the_newest_depth_samples_in_order_stamped_or_queued(stamped):
     import time
 
-    from tests.processes import free_port
+    from tests.support.processes import free_port
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"

@@ -11,8 +11,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from zenfdi import messages as msg
 from zenfdi.errors import WireError
+from zenfdi.wire import messages as msg
 
 KINDS = [
     msg.Estimate,

@@ -1,0 +1,1 @@
+"""Campaigns: the spec, the local pool of runs, the Dask cluster, calibration and the report."""

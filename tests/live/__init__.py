@@ -1,0 +1,1 @@
+"""Tests against live Zenoh routers and processes (marked `integration`)."""

@@ -1,0 +1,1 @@
+"""Helpers shared by the tests: processes, threads, certificates, namespaces, models and references."""
