@@ -26,7 +26,7 @@ import psutil
 
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.campaign.worker_task import RUN_RESOURCE
-from zenfdi.processes.supervise import set_parent_death_signal
+from zenfdi.processes.linux import set_parent_death_signal
 
 START_TIMEOUT_S = 60.0  # for the scheduler file and the workers to register (a loaded 2-core machine: ~6 s)
 STOP_TIMEOUT_S = 15.0  # per process, after SIGTERM, before SIGKILL
@@ -66,7 +66,7 @@ class LoopbackCluster:
                 stderr=subprocess.STDOUT,
                 env=self.env,
                 start_new_session=True,  # a Ctrl-C in the terminal reaches the campaign, not the cluster
-                preexec_fn=set_parent_death_signal,  # noqa: PLW1509 - prctl only, as children.py does
+                preexec_fn=set_parent_death_signal,  # noqa: PLW1509 - prctl only: async-signal-safe
             )
         self._remember(process.pid)
         return process

@@ -29,8 +29,9 @@ import yaml
 from pydantic import Field, ValidationError
 
 from zenfdi.errors import ScenarioError, ZenfdiError
-from zenfdi.orchestrator.campaign.forks import ForkServer
+from zenfdi.orchestrator.campaign.forks import LockstepForks
 from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.processes.forkserver import Forked
 from zenfdi.scenario import Scenario, Strict, read_yaml, scenario_from_dict, set_dotted
 from zenfdi.validation import describe_validation_error
 
@@ -132,10 +133,10 @@ class Child:
     """A run in flight: a ``python -m zenfdi run`` subprocess (emulator), or a lockstep run forked from
     the campaign's fork server (:mod:`zenfdi.orchestrator.campaign.forks`)."""
 
-    def __init__(self, runner: str, source: Path, out: Path, forks: Callable[[], ForkServer]) -> None:
+    def __init__(self, runner: str, source: Path, out: Path, forks: Callable[[], LockstepForks]) -> None:
         self.output = out.parent / f".output-{out.name}.txt"
         self.process: subprocess.Popen[str] | None = None
-        self.forked: tuple[ForkServer, int] | None = None
+        self.forked: Forked | None = None
         if runner == "emulator":
             self.process = subprocess.Popen(
                 [sys.executable, "-m", "zenfdi", "run", str(source), "--out", str(out), "--no-figures"],
@@ -145,8 +146,7 @@ class Child:
                 text=True,
             )
         else:
-            server = forks()
-            self.forked = (server, server.start(source, out, self.output))
+            self.forked = forks().start(source, out, self.output)
 
     def wait(self) -> tuple[int, str]:
         """The exit code and what the run printed (its errors if any)."""
@@ -155,14 +155,13 @@ class Child:
             return self.process.returncode, errors or printed
         if self.forked is None:
             return -1, ""
-        server, pid = self.forked
-        code = server.wait(pid)
+        code = self.forked.wait()
         printed = self.output.read_text() if self.output.exists() else ""
         self.output.unlink(missing_ok=True)
         return code, printed
 
     def interrupt(self) -> None:
-        pid = self.process.pid if self.process is not None else self.forked[1] if self.forked else None
+        pid = self.process.pid if self.process is not None else self.forked.pid if self.forked else None
         if pid is not None:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGINT)
@@ -178,11 +177,11 @@ class RunPool:
         self._running: set[Child] = set()
         self._lock = threading.Lock()
         self.interrupted = threading.Event()
-        self._server: ForkServer | None = None
+        self._server: LockstepForks | None = None
 
-    def _forks(self) -> ForkServer:
+    def _forks(self) -> LockstepForks:
         if self._server is None:
-            self._server = ForkServer()
+            self._server = LockstepForks()
         return self._server
 
     def close(self) -> None:

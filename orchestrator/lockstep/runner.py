@@ -18,7 +18,6 @@ every agent ticks on the poses stamped t_n and the Y_j its neighbours published 
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,7 @@ from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.orchestrator.results.summary import Summary
-from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, MessageFault, Scenario
@@ -44,22 +43,6 @@ from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
 
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
-log = logging.getLogger(__name__)
-
-
-def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
-    """One line for each thing a user should know before a run: a derived age bound that fell back to
-    the instant-communication thresholds, a fault that cannot be observed."""
-    if scenario.thresholds.mode == "exact" and age.requested == "derived" and not age.proven:
-        log.warning("no proven threshold: %s", age.note)
-    for index, fault in enumerate(scenario.faults):
-        if fault.start >= scenario.duration:
-            log.warning(
-                "faults.%d starts at %g s, at or after the end of the run (%g s): it will be reported as not observed",
-                index,
-                fault.start,
-                scenario.duration,
-            )
 
 
 Inbox = list[tuple[msg.Estimate, float]]  # Y_j sent on a link and not yet taken by its receiver, with when
@@ -218,16 +201,19 @@ def simulate(
     figures: bool = True,
     progress: Callable[[float], None] | None = None,
     on_tick: Callable[[int, AgentOutputs], None] | None = None,
+    age: AgeBound | None = None,
 ) -> Summary:
     """Run the scenario to its end and write the results layout in ``out``; returns the summary.
 
     ``progress`` gets the fraction done now and then; ``on_tick`` every observer's outputs (one batch,
-    the observer of robot b + 1 at row b) at every tick.
+    the observer of robot b + 1 at row b) at every tick; ``age``: the bound :func:`preflight` gave, if
+    the caller has checked already.
     """
     now = [0.0]
     bus = MemoryBus(clock=lambda: now[0])
     keys = Keys("lockstep")
-    age = preflight(scenario, "lockstep", out)
+    if age is None:
+        age = preflight(scenario, "lockstep", out)
     warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(scenario.robots.count), age)
     recorder = Recorder(bus, scenario, keys, out)

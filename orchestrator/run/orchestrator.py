@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
+from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
-from zenfdi.orchestrator.lockstep.runner import warn_at_start
 from zenfdi.orchestrator.results.summary import CpuSeconds, LostAgent, Summary, Timing
 from zenfdi.orchestrator.run.inject import InjectionDesk
-from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.run.status import StatusLine, status_text
 from zenfdi.processes.children import Launcher, NoLauncher
@@ -55,13 +55,15 @@ class Orchestrator:
         figures: bool = True,
         where: str = "",
         status_stream: TextIO | None = None,
+        age: AgeBound | None = None,
     ) -> None:
         self.scenario, self.out, self.bus, self.launcher = scenario, Path(out), bus, launcher
         self.run_id, self.keys = check_run_id(run_id), Keys(run_id)
         self.stop, self.wait, self.figures, self.where = stop, wait, figures, where
         self.status_stream = status_stream  # the live status line's terminal (default stderr)
         agents_here = not isinstance(launcher, NoLauncher)
-        self.age = preflight(scenario, "emulator", out, agents_here)  # what the agents would refuse at their start
+        # what the agents would refuse at their start, unless the caller has checked already
+        self.age = age if age is not None else preflight(scenario, "emulator", out, agents_here)
         self.lost: list[LostAgent] = []
         self.plant_lost = 0
         self.rejoined: list[LostAgent] = []

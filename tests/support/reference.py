@@ -20,9 +20,9 @@ from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.node import AgentNode
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.orchestrator.lockstep.runner import POLL_EVERY, warn_at_start, write_results
+from zenfdi.orchestrator.lockstep.runner import POLL_EVERY, write_results
 from zenfdi.orchestrator.results.summary import Summary
-from zenfdi.orchestrator.run.preflight import preflight
+from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import Scenario

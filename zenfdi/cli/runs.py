@@ -79,7 +79,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(json.dumps({"scenario": scenario.name, "ticks": scenario.ticks, **bound, **need}))
         return 0
     with folder as work:
-        summary = simulate(scenario, work, figures=not args.no_figures)
+        summary = simulate(scenario, work, figures=not args.no_figures, age=age)
     print_table(summary)
     print(f"results in {args.out}")
     return 0
@@ -165,6 +165,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 wait=args.wait,
                 figures=not args.no_figures,
                 where=where,
+                age=age,
             )
             summary = orchestrator.run()
     print_table(summary)

@@ -5,7 +5,7 @@ forked from a pre-imported launcher process (:class:`ForkLauncher`, the default 
 
 :class:`ProcessLauncher` starts each child with ``subprocess`` (never fork after a Zenoh session is
 open), so every child pays the interpreter's start and imports (≈ 0.5-1 s of CPU). :class:`ForkLauncher`
-starts one launcher (``zenfdi/processes/forkserver.py``) that has imported the roles once and forks each child
+starts the fork server (``zenfdi/processes/forkserver.py``) that has imported the roles once and forks each child
 on request; each child opens its own Zenoh session after the fork. On Linux the children get SIGTERM
 if the orchestrator dies (a parent-death signal: orchestrator -> child, or orchestrator -> launcher ->
 child); they also watch the orchestrator's liveliness token, which covers processes on other hosts.
@@ -17,8 +17,6 @@ command line, which ``ps`` shows to every user.
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import json
 import os
 import signal
 import socket
@@ -34,9 +32,11 @@ from typing import IO, Any, Protocol
 from zenfdi.access import PLANT, Login, robot_user
 from zenfdi.deployment import child_environment
 from zenfdi.errors import RunError
+from zenfdi.processes.forkserver import ForkServer
+from zenfdi.processes.linux import LINUX, set_parent_death_signal
 
-PR_SET_PDEATHSIG = 1
-LAUNCHER_GONE = -1  # exit code of a forked child whose launcher ended before telling how it ended
+CLI_ENTRY = "zenfdi.cli:main"  # what a forked child of the run runs: ``zenfdi ARGV``
+PRELOAD = ("zenfdi.agents.process", "zenfdi.bus.zenoh_bus", "zenfdi.cli", "zenfdi.plant.process")  # every child's
 
 
 @dataclass(frozen=True)
@@ -71,11 +71,6 @@ class NoLauncher:
 
     def stop_all(self, grace: float) -> dict[str, str]:
         return {}
-
-
-def _die_with_parent() -> None:  # runs in the child between fork and exec: no Python-level state used
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class Handle(Protocol):
@@ -152,7 +147,7 @@ class ProcessLauncher:
             stderr=subprocess.STDOUT,
             env=env,
             # runs between fork and exec, where only async-signal-safe calls belong: prctl is one
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
+            preexec_fn=set_parent_death_signal if LINUX else None,  # noqa: PLW1509
             text=True,
             errors="replace",
         )
@@ -220,44 +215,15 @@ class ProcessLauncher:
         return how
 
 
-class Forked:
-    """A child forked by the launcher (a :class:`Handle`): its exit code comes from the launcher,
-    which is its parent and reaps it."""
-
-    def __init__(self, pid: int, ended: threading.Condition, codes: dict[int, int]) -> None:
-        self._pid, self._ended, self._codes = pid, ended, codes
-
-    @property
-    def pid(self) -> int:
-        return self._pid
-
-    @property
-    def returncode(self) -> int | None:
-        return self._codes.get(self._pid)
-
-    def poll(self) -> int | None:
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.returncode is None:  # not reaped yet, so the PID is still this child's
-            os.kill(self._pid, sig)
-
-    def wait(self, timeout: float | None = None) -> int:
-        with self._ended:
-            if not self._ended.wait_for(lambda: self._pid in self._codes, timeout):
-                raise subprocess.TimeoutExpired(f"forked child {self._pid}", timeout or 0.0)
-            return self._codes[self._pid]
-
-
 def forking_supported() -> bool:
     """The fork launcher needs Linux (parent-death signals, pidfds)."""
     return sys.platform.startswith("linux") and hasattr(os, "pidfd_open") and hasattr(socket, "send_fds")
 
 
 class ForkLauncher(ProcessLauncher):
-    """:class:`ProcessLauncher`'s children forked from one launcher process that has imported them
-    (``zenfdi/processes/forkserver.py``), started here at once so that its imports overlap the orchestrator's
-    own start. The launcher ends with the orchestrator (its socket closes, or its parent-death signal)."""
+    """:class:`ProcessLauncher`'s children forked from the fork server (``zenfdi/processes/forkserver.py``)
+    that has imported them, started here at once so that its imports overlap the orchestrator's own
+    start. The server ends with the orchestrator (its socket closes, or its parent-death signal)."""
 
     def __init__(
         self,
@@ -268,31 +234,13 @@ class ForkLauncher(ProcessLauncher):
         logins: Mapping[str, Login] | None = None,
     ) -> None:
         super().__init__(endpoints, wait, echo, extra_args, logins)
-        self.control, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         env = {**child_environment(os.environ, None), "PYTHONUNBUFFERED": "1"}
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported: one BLAS thread per child
-        argv = ["--parent", str(os.getpid()), "--socket", str(theirs.fileno())]
-        self.server = subprocess.Popen(
-            [sys.executable, "-m", "zenfdi.processes.forkserver", *argv],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            env=env,
-            pass_fds=(theirs.fileno(),),
-            preexec_fn=_die_with_parent,  # noqa: PLW1509 - async-signal-safe, as in ProcessLauncher.spawn
-            text=True,
-            errors="replace",
-        )
-        theirs.close()
+        self.forks = ForkServer(CLI_ENTRY, PRELOAD, env)
+        self.server = self.forks.process
         self.server_output = Child(name="launcher", process=self.server, output=self.server.stdout)
         self.server_output.reader = threading.Thread(target=self._pump, args=(self.server_output,), daemon=True)
         self.server_output.reader.start()
-        self._ended = threading.Condition()
-        self._codes: dict[int, int] = {}
-        self._started: deque[dict[str, Any]] = deque()
-        self._gone = False
-        self._replies = threading.Thread(target=self._read_replies, daemon=True, name="launcher-replies")
-        self._replies.start()
 
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
         """The children's names and PIDs, and the launcher's (``launcher``), which is a process of the run
@@ -309,27 +257,6 @@ class ForkLauncher(ProcessLauncher):
             raise
         return {"launcher": self.server.pid, **{child.name: child.pid for child in children}}
 
-    def _read_replies(self) -> None:
-        while True:
-            try:
-                data = self.control.recv(1 << 16)
-            except OSError:
-                data = b""
-            if not data:
-                break
-            reply = json.loads(data)
-            with self._ended:
-                if "ended" in reply:
-                    self._codes[reply["ended"]] = reply["code"]
-                else:
-                    self._started.append(reply)
-                self._ended.notify_all()
-        with self._ended:  # the launcher is gone, and its children with it (their parent-death signal)
-            self._gone = True
-            for child in self.children:
-                self._codes.setdefault(child.pid, LAUNCHER_GONE)
-            self._ended.notify_all()
-
     def spawn(self, name: str, argv: list[str], login: Login | None = None) -> Child:
         """Have the launcher fork ``zenfdi ARGV`` as child ``name``, its output on a new pipe."""
         return self._adopt_forked(name, self._request(name, argv, login))
@@ -337,43 +264,31 @@ class ForkLauncher(ProcessLauncher):
     def _request(self, name: str, argv: list[str], login: Login | None) -> int:
         """Ask the launcher for child ``name``; the read end of its output pipe."""
         read_end, write_end = os.pipe()
-        request = json.dumps({"name": name, "argv": argv, "login": login.line() if login else None})
         try:
-            socket.send_fds(self.control, [request.encode()], [write_end])
-        except OSError as exc:
+            self.forks.request(name, argv, login.line() if login else None, write_end)
+        except RunError:
             os.close(read_end)
-            raise RunError(f"expected the launcher to take a request for {name} but it is gone ({exc})") from None
-        finally:
-            os.close(write_end)
+            raise
         return read_end
 
     def _adopt_forked(self, name: str, read_end: int) -> Child:
         """Child ``name`` from the launcher's answer to the oldest request still unanswered, its own."""
-        with self._ended:
-            arrived = self._ended.wait_for(lambda: bool(self._started) or self._gone, self.wait)
-            reply = self._started.popleft() if self._started else {}
-        if "pid" not in reply:
+        reply = self.forks.started(self.wait)
+        if not reply or "pid" not in reply:
             os.close(read_end)
-            if not arrived:
+            if reply is None:
                 raise RunError(f"expected the launcher to fork {name} within {self.wait:.0f} s but it did not")
             said = reply.get("error") if reply else f"it ended: {self._last_words()}"
             raise RunError(f"expected the launcher to fork {name} but {said}")
         output = open(read_end, encoding="utf-8", errors="replace")  # noqa: SIM115 - closed by its reader
-        return self.adopt(Child(name=name, process=Forked(reply["pid"], self._ended, self._codes), output=output))
+        return self.adopt(Child(name=name, process=self.forks.child(reply["pid"]), output=output))
 
     def _last_words(self) -> str:
         return self.server_output.tail[-1] if self.server_output.tail else f"code {self.server.poll()}"
 
     def stop_all(self, grace: float = 2.0, step: float = 1.2) -> dict[str, str]:
         how = super().stop_all(grace, step)
-        with contextlib.suppress(OSError):  # shut down, not only closed: that also wakes the reply reader
-            self.control.shutdown(socket.SHUT_RDWR)  # the launcher's end of input: it exits
-        self.control.close()
-        try:
-            self.server.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            self.server.kill()
-            self.server.wait()
+        self.forks.close()  # the launcher's end of input: it exits
         if self.server_output.reader is not None:
             self.server_output.reader.join(timeout=1.0)
         return how

@@ -24,36 +24,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import os
 import signal
 import subprocess
-import sys
 import threading
 from types import FrameType
 from typing import NoReturn
 
 import psutil
 
-from zenfdi.processes.children import PR_SET_PDEATHSIG
+from zenfdi.processes.linux import PARENT_GONE, become_subreaper, set_parent_death_signal, shell_code
 
-PR_SET_CHILD_SUBREAPER = 36
 GRACE_S = 3.0  # between SIGTERM and SIGKILL of the run's group; an emulator run stops its children in < 5 s
 POLL_S = 0.2  # how often the parent is checked
 STOPPED = 128 + signal.SIGTERM
-PARENT_GONE = 99  # the parent died before the supervisor could watch it
-
-
-def set_parent_death_signal() -> None:
-    """SIGTERM this process when its parent dies (Linux; also a ``preexec_fn``, as in children.py)."""
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def become_subreaper() -> None:
-    """Orphaned descendants are re-parented to this process rather than to init (Linux)."""
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_CHILD_SUBREAPER, 1)
 
 
 def watch_pipe(stop: threading.Event) -> None:
@@ -88,10 +72,6 @@ def end_run(child: subprocess.Popen[bytes], grace: float) -> None:
     child.wait()
 
 
-def exit_code(returncode: int) -> int:
-    return 128 - returncode if returncode < 0 else returncode
-
-
 def main(argv: list[str] | None = None) -> NoReturn:
     parser = argparse.ArgumentParser(prog="python -m zenfdi.processes.supervise")
     parser.add_argument("--parent", type=int, required=True, help="PID of the process that must stay alive")
@@ -120,7 +100,7 @@ def main(argv: list[str] | None = None) -> NoReturn:
     stopped = child.poll() is None
     end_run(child, GRACE_S)  # when the command has finished: whatever it left behind
     # os._exit: the pipe thread may still be blocked in a read
-    os._exit(STOPPED if stopped else exit_code(child.returncode))
+    os._exit(STOPPED if stopped else shell_code(child.returncode))
 
 
 if __name__ == "__main__":
