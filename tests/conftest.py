@@ -36,6 +36,18 @@ def threshold_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+@pytest.fixture(autouse=True)
+def zenfdi_logger():
+    """The ``zenfdi`` logger as each test found it: a test that runs the CLI in-process configures it
+    (a handler on that test's stderr, no propagation), which must not leak into the next test's caplog."""
+    import logging
+
+    logger = logging.getLogger("zenfdi")
+    saved = (logger.handlers[:], logger.level, logger.propagate)
+    yield
+    logger.handlers[:], logger.level, logger.propagate = saved[0], saved[1], saved[2]
+
+
 @pytest.fixture
 def noise_free() -> dict[str, Any]:
     return {"plant__measurement_noise": 0.0, "plant__model_uncertainty": 0.0}

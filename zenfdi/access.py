@@ -27,13 +27,13 @@ from __future__ import annotations
 
 import secrets
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
-from zenfdi.bus import key_matches
+from zenfdi.bus.connection import Login
 from zenfdi.errors import RunError
 from zenfdi.scenario import Scenario
-from zenfdi.wire.keys import Keys
+from zenfdi.wire.keys import Keys, key_matches
 
 PLANT = "plant"
 ORCHESTRATOR = "orchestrator"
@@ -61,18 +61,6 @@ def robot_user(robot: int) -> str:
 
 def router_user(name: str) -> str:
     return f"router-{name}"
-
-
-@dataclass(frozen=True)
-class Login:
-    """A usrpwd user and password; the password never shows in a repr or a log line."""
-
-    user: str
-    password: str = field(repr=False)
-
-    def line(self) -> str:
-        """``user:password``, the format of the router's dictionary and of a credentials file."""
-        return f"{self.user}:{self.password}"
 
 
 def parse_login(text: str, where: str) -> Login:

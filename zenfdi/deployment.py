@@ -30,7 +30,6 @@ from typing import Any
 
 from zenfdi.access import (
     TLS_MODES,
-    Login,
     Mesh,
     dictionary,
     new_logins,
@@ -39,6 +38,7 @@ from zenfdi.access import (
     router_config,
     users,
 )
+from zenfdi.bus.connection import Login, Tls
 from zenfdi.errors import RunError
 from zenfdi.scenario import Scenario
 from zenfdi.wire.keys import Keys, check_run_id
@@ -185,18 +185,6 @@ def child_environment(environ: Mapping[str, str], login: Login | None) -> dict[s
     if login is not None:
         out[CREDENTIALS_ENV] = login.line()
     return out
-
-
-@dataclass(frozen=True)
-class Tls:
-    """TLS files of one process: the CA that signs every certificate of the deployment, and the
-    process's own certificate and PKCS#8 key if it has them. A client that has a certificate presents
-    it (mutual TLS); whether a router requires its clients' comes from its config (``zenfdi acl --tls
-    mutual``)."""
-
-    ca: Path
-    cert: Path | None = None
-    key: Path | None = None
 
 
 def tls_files(folder: str | None, user: str) -> Tls | None:

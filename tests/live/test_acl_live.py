@@ -15,7 +15,8 @@ import pytest
 from tests.conftest import CONFIGS, scenario_variant
 from tests.support.certs import make_team
 from tests.support.processes import Zenfdi, free_port
-from zenfdi.access import INJECT, Login, robot_user
+from zenfdi.access import INJECT, robot_user
+from zenfdi.bus.connection import Login
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.deployment import CREDENTIALS_ENV, read_acl, tls_files
 from zenfdi.errors import RunError

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from zenfdi.bus import key_matches
+from zenfdi.wire.keys import key_matches
 
 
 def includes(outer: str, inner: str) -> bool:

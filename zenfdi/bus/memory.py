@@ -10,7 +10,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
-from zenfdi.bus import key_matches
+from zenfdi.wire.keys import key_matches
 
 
 class MemorySubscription:

@@ -19,8 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from zenfdi.access import Login
-from zenfdi.deployment import Tls
+from zenfdi.bus.connection import Login, Tls
 from zenfdi.errors import RunError
 
 log = logging.getLogger(__name__)

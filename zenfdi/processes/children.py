@@ -29,7 +29,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import IO, Any, Protocol
 
-from zenfdi.access import PLANT, Login, robot_user
+from zenfdi.access import PLANT, robot_user
+from zenfdi.bus.connection import Login
 from zenfdi.deployment import child_environment
 from zenfdi.errors import RunError
 from zenfdi.processes.forkserver import ForkServer

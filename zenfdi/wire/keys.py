@@ -147,3 +147,23 @@ def robot_of(key: str) -> int | None:
     """The robot number that ends a key such as ``.../alarm/3``; None when it is not a number."""
     last = key.rsplit("/", 1)[-1]
     return int(last) if last.isdigit() else None
+
+
+def key_matches(key_expr: str, key: str) -> bool:
+    """Zenoh-style matching: ``*`` is one chunk, ``**`` any number; wildcards never match ``@`` chunks."""
+    return _match(key_expr.split("/"), key.split("/"))
+
+
+def _match(pattern: list[str], chunks: list[str]) -> bool:
+    if not pattern:
+        return not chunks
+    head, rest = pattern[0], pattern[1:]
+    if head == "**":
+        return any(
+            _match(rest, chunks[i:]) for i in range(len(chunks) + 1) if not any(c.startswith("@") for c in chunks[:i])
+        )
+    if not chunks:
+        return False
+    if head == "*":
+        return not chunks[0].startswith("@") and _match(rest, chunks[1:])
+    return head == chunks[0] and _match(rest, chunks[1:])

@@ -19,7 +19,6 @@ from zenfdi.access import (
     INJECT,
     ORCHESTRATOR,
     PLANT,
-    Login,
     Mesh,
     process_grants,
     reaching,
@@ -27,7 +26,7 @@ from zenfdi.access import (
     router_access,
     router_user,
 )
-from zenfdi.bus import key_matches
+from zenfdi.bus.connection import Login
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.deployment import (
     CREDENTIALS_ENV,
@@ -41,7 +40,7 @@ from zenfdi.errors import RunError
 from zenfdi.orchestrator.run.orchestrator import Orchestrator
 from zenfdi.shell import StopFlag
 from zenfdi.wire import messages as msg
-from zenfdi.wire.keys import Keys
+from zenfdi.wire.keys import Keys, key_matches
 
 RUN = "audit"
 KEYS = Keys(RUN)

@@ -9,11 +9,11 @@ import msgpack
 import numpy as np
 import pytest
 
-from zenfdi.bus import key_matches
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import WireError
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header, pack
+from zenfdi.wire.keys import key_matches
 
 FIVE = msg.Expect.any_robot(5)
 
