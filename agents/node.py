@@ -24,7 +24,6 @@ from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.reception import LinkAlarmEvent, NeighbourLink, Reception
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
-from zenfdi.errors import WireError
 from zenfdi.network import LinkModel
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
 from zenfdi.shell import handshake_every
@@ -32,6 +31,7 @@ from zenfdi.stats import AgentStats, DropCounter, LoopTiming
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
+from zenfdi.wire.receive import decoded
 
 
 @dataclass
@@ -164,22 +164,14 @@ class AgentNode:
     # --- receive ---------------------------------------------------------------------------------
 
     def _receive_pose(self) -> None:
-        for _key, payload, _received in self._pose_sub.drain():
-            try:
-                pose = msg.decode(msg.Pose, payload, self._expect_pose)
-            except WireError as exc:
-                self.drops.drop("pose", str(exc))
-                continue
+        for _key, pose, _received in decoded(msg.Pose, self._pose_sub.drain(), self._expect_pose, self.drops, "pose"):
             self.reception.receive_pose(pose)
 
     def _receive_estimates(self) -> None:
         for j, subscription in self._y_subs.items():
-            for _key, payload, received in subscription.drain():
-                try:
-                    estimate = msg.decode(msg.Estimate, payload, self._expect_y[j])
-                except WireError as exc:
-                    self.drops.drop("y", str(exc))
-                    continue
+            for _key, estimate, received in decoded(
+                msg.Estimate, subscription.drain(), self._expect_y[j], self.drops, "y"
+            ):
                 self.reception.receive_estimate(j, estimate, received)
             self.reception.release(j, self._now)
 

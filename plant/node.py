@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zenfdi.bus import Bus
-from zenfdi.errors import WireError
 from zenfdi.placement import initial_positions
 from zenfdi.plant.dynamics import PlantModel, PlantState, acting, plant_steps
 from zenfdi.plant.measurement import measure
@@ -34,6 +33,7 @@ from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
+from zenfdi.wire.receive import decoded
 
 TELEMETRY_EVERY = 20  # plant steps per telemetry batch
 
@@ -142,12 +142,9 @@ class PlantNode:
 
     def _receive(self, t: float, wall: float) -> None:
         for i, subscription in self._cmd_subs.items():
-            for _key, payload, _received in subscription.drain():
-                try:
-                    command = msg.decode(msg.Command, payload, self._expect_cmd[i])
-                except WireError as exc:
-                    self.drops.drop("cmd", str(exc))
-                    continue
+            for _key, command, _received in decoded(
+                msg.Command, subscription.drain(), self._expect_cmd[i], self.drops, "cmd"
+            ):
                 self.accept_command(i, command.header.seq, command.u, t, wall)
 
     def accept_command(self, robot: int, seq: int, u: np.ndarray, t: float, wall: float) -> None:

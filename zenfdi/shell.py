@@ -25,6 +25,7 @@ from zenfdi.scenario import Scenario, scenario_from_yaml
 from zenfdi.stats import DropCounter, LoopTiming, Quantiles
 from zenfdi.wire.keys import Keys
 from zenfdi.wire.messages import Expect, FaultChange, LinkChange, ScenarioAnswer, Start, Stop, decode
+from zenfdi.wire.receive import decode_or_drop
 
 log = logging.getLogger(__name__)
 
@@ -225,13 +226,11 @@ class Controls:
                 if key != self.keys.start:
                     self._early.append((key, payload))
                     continue
-                try:
-                    start_wall = decode(Start, payload, self._expect).start_wall
-                except WireError as exc:
-                    self.drops.drop("control", str(exc))  # the orchestrator repeats the start
-                    continue
+                start = decode_or_drop(Start, payload, self._expect, self.drops, "control")
+                if start is None:
+                    continue  # the orchestrator repeats the start
                 self.watch.started()
-                return start_wall
+                return start.start_wall
             self.watch.check()
             if time.monotonic() >= deadline:
                 raise RunError(f"no start message within {wait:.0f} s")

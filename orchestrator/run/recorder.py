@@ -26,9 +26,16 @@ from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys, robot_of
+from zenfdi.wire.receive import decoded
 
 LISTED_LINK_ALARMS = 1000  # communication alarm spans listed in summary.json (the first; all in alarms.jsonl)
 TRACE_MEMORY_BYTES = 64 * 2**20  # B of telemetry the recorder holds in memory at most, all traces together
+
+
+def sent_by_key(key: str, batch: msg.AgentTelemetry) -> None:
+    """A telemetry batch comes from the robot its key names."""
+    if batch.header.sender != robot_of(key):
+        raise WireError(f"expected sender {robot_of(key)} on {key} but found {batch.header.sender}")
 
 
 class Recorder:
@@ -72,12 +79,7 @@ class Recorder:
         self._receive_statistics()
 
     def _receive_alarms(self) -> None:
-        for _key, payload, _ in self._alarms.drain():
-            try:
-                change = msg.decode(msg.AlarmChange, payload, self._robots)
-            except WireError as exc:
-                self.drops.drop("alarm", str(exc))
-                continue
+        for _key, change, _ in decoded(msg.AlarmChange, self._alarms.drain(), self._robots, self.drops, "alarm"):
             record = AlarmRecord(
                 t=change.header.t,
                 observer=change.header.sender,
@@ -92,12 +94,8 @@ class Recorder:
             self._alarm_file.flush()
 
     def _receive_link_alarms(self) -> None:
-        for _key, payload, _ in self._link_alarms.drain():
-            try:
-                change = msg.decode(msg.LinkAlarmChange, payload, self._robots)
-            except WireError as exc:
-                self.drops.drop("link_alarm", str(exc))
-                continue
+        samples = self._link_alarms.drain()
+        for _key, change, _ in decoded(msg.LinkAlarmChange, samples, self._robots, self.drops, "link_alarm"):
             record = LinkAlarmRecord(
                 t=change.header.t,
                 observer=change.header.sender,
@@ -111,23 +109,13 @@ class Recorder:
             self._alarm_file.flush()
 
     def _receive_telemetry(self) -> None:
-        for key, payload, _ in self._telemetry.drain():
-            try:
-                batch = msg.decode(msg.AgentTelemetry, payload, self._robots)
-                if batch.header.sender != robot_of(key):
-                    raise WireError(f"expected sender {robot_of(key)} on {key} but found {batch.header.sender}")
-            except WireError as exc:
-                self.drops.drop("telemetry", str(exc))
-                continue
+        samples = self._telemetry.drain()
+        for _key, batch, _ in decoded(msg.AgentTelemetry, samples, self._robots, self.drops, "telemetry", sent_by_key):
             self.record_agent_telemetry(batch)
 
     def _receive_plant_telemetry(self) -> None:
-        for _key, payload, _ in self._plant_telemetry.drain():
-            try:
-                batch = msg.decode(msg.PlantTelemetry, payload, self._process)
-            except WireError as exc:
-                self.drops.drop("plant_telemetry", str(exc))
-                continue
+        samples = self._plant_telemetry.drain()
+        for _key, batch, _ in decoded(msg.PlantTelemetry, samples, self._process, self.drops, "plant_telemetry"):
             self.record_plant_telemetry(batch)
 
     def record_agent_telemetry(self, batch: msg.AgentTelemetry) -> None:
@@ -149,27 +137,20 @@ class Recorder:
         )
 
     def _receive_plant_events(self) -> None:
-        for _key, payload, _ in self._plant_events.drain():
-            try:
-                event = msg.decode(msg.PlantEvent, payload, self._process)
-            except WireError as exc:
-                self.drops.drop("plant_event", str(exc))
-                continue
+        samples = self._plant_events.drain()
+        for _key, event, _ in decoded(msg.PlantEvent, samples, self._process, self.drops, "plant_event"):
             self.plant_events.append(PlantEventRecord(t=event.header.t, what=event.what, robot=event.robot))
 
     def _receive_statistics(self) -> None:
-        for key, payload, _ in self._stats.drain():
-            try:
-                final = msg.decode(msg.AgentFinal, payload, msg.Expect.robot(self.count, robot_of(key) or 0))
-            except WireError as exc:
-                self.drops.drop("stats", str(exc))
-                continue
+        def sender_of(key: str) -> msg.Expect:
+            return msg.Expect.robot(self.count, robot_of(key) or 0)
+
+        for _key, final, _ in decoded(msg.AgentFinal, self._stats.drain(), sender_of, self.drops, "stats"):
             self.agent_stats[final.header.sender] = final.stats
-        for _key, payload, _ in self._plant_stats.drain():
-            try:
-                self.plant_stats = msg.decode(msg.PlantFinal, payload, self._process).stats
-            except WireError as exc:
-                self.drops.drop("stats", str(exc))
+        for _key, plant_final, _ in decoded(
+            msg.PlantFinal, self._plant_stats.drain(), self._process, self.drops, "stats"
+        ):
+            self.plant_stats = plant_final.stats
 
     # --- write -----------------------------------------------------------------------------------
 
