@@ -1,21 +1,20 @@
 """Runtime injection (``zenfdi inject``): faults added or ended and links changed in a live run.
 
 The orchestrator validates a request and forwards it on ``@ctl/fault`` or ``@ctl/link``; the plant
-and the agents apply it with :func:`apply_change`. Every change lands in the run's timeline.
+and the agents apply it with :func:`apply_change`. A fault is checked by
+:func:`zenfdi.wire.messages.runtime_fault` at both ends. Every change lands in the run's timeline.
 """
 
 from __future__ import annotations
 
 from typing import Any, Protocol
 
-from pydantic import TypeAdapter, ValidationError
+from pydantic import ValidationError
 
 from zenfdi.errors import WireError
 from zenfdi.scenario import Fault, LinkSettings
 from zenfdi.validation import describe_validation_error
 from zenfdi.wire.messages import FaultChange, LinkChange
-
-FAULT: TypeAdapter[Fault] = TypeAdapter(Fault)
 
 
 class Injectable(Protocol):
@@ -26,20 +25,6 @@ class Injectable(Protocol):
     def end_fault(self, fault: Fault, end: float) -> None: ...
 
     def change_link(self, source: int, target: int, settings: LinkSettings) -> None: ...
-
-
-def parse_fault(data: Any, count: int) -> Fault:
-    """A fault entry as in a scenario, for a team of ``count`` robots."""
-    try:
-        fault = FAULT.validate_python(data)
-    except ValidationError as exc:
-        raise WireError(f"fault: {describe_validation_error(exc)}") from None
-    if not 1 <= fault.robot <= count:
-        raise WireError(f"fault.robot: expected a robot in 1..{count} but found {fault.robot}")
-    block = getattr(fault, "block", None)
-    if block is not None and not 1 <= block <= count:
-        raise WireError(f"fault.block: expected a robot in 1..{count} but found {block}")
-    return fault
 
 
 def parse_link(data: Any) -> LinkSettings:

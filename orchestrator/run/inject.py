@@ -9,11 +9,12 @@ from collections.abc import Callable
 from typing import Any
 
 from zenfdi.errors import WireError
-from zenfdi.injection import parse_fault, parse_link
+from zenfdi.injection import parse_link
 from zenfdi.orchestrator.analysis.scoring import LinkChangeAt
 from zenfdi.scenario import Fault, Scenario
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys
+from zenfdi.wire.messages import runtime_fault
 
 
 class InjectionDesk:
@@ -56,7 +57,7 @@ class InjectionDesk:
     def _add_fault(self, data: dict[str, Any], now: float) -> str:
         if data.get("start", "now") == "now":
             data["start"] = now
-        fault = parse_fault(data, self.scenario.robots.count)
+        fault = runtime_fault(data, self.scenario.robots.count)
         self.faults.append(fault)
         index = len(self.faults) - 1
         self.injected.add(index)

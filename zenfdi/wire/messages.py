@@ -358,6 +358,18 @@ class Stop:
 FAULT: TypeAdapter[Fault] = TypeAdapter(Fault)
 
 
+def runtime_fault(data: Any, count: int) -> Fault:
+    """A fault entry as in a scenario, for a team of ``count`` robots: the one check of a fault added or
+    ended at run time, by ``zenfdi inject`` at the orchestrator and on ``@ctl/fault`` at every node."""
+    fault: Fault = _validated(FAULT, data, "fault")
+    if not 1 <= fault.robot <= count:
+        raise WireError(f"fault.robot: expected a robot in 1..{count} but found {fault.robot}")
+    block = getattr(fault, "block", None)
+    if block is not None and not 1 <= block <= count:
+        raise WireError(f"fault.block: expected a robot in 1..{count} but found {block}")
+    return fault
+
+
 @dataclass(frozen=True)
 class FaultChange:
     """``@ctl/fault``: add a fault, or end one at ``end`` s."""
@@ -374,9 +386,7 @@ class FaultChange:
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> FaultChange:
         action = body.text("action", choices=("add", "end"))
-        fault = _validated(FAULT, body.mapping("fault"), "fault")
-        if not 1 <= fault.robot <= expect.count:
-            raise WireError(f"fault.robot: expected a robot in 1..{expect.count} but found {fault.robot}")
+        fault = runtime_fault(body.mapping("fault"), expect.count)
         end = body.number("end", low=0.0) if action == "end" else None
         return cls(action=action, fault=fault, end=end, header=header)
 

@@ -12,13 +12,14 @@ from zenfdi.agents.node import AgentNode
 from zenfdi.agents.thresholds.age import admit
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.injection import apply_change, parse_fault
+from zenfdi.injection import apply_change
 from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import LinkSettings
 from zenfdi.shell import FixedRate, handshake_every
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys
+from zenfdi.wire.messages import runtime_fault
 
 
 class FakeTime:
@@ -84,8 +85,8 @@ def test_runtime_changes_reach_the_node_that_owns_them():
     age = admit(scenario, "lockstep")
     agent = AgentNode(bus, scenario, 2, thresholds_for(scenario, [1], age).row(1), keys, age)
     plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
-    silent = msg.FaultChange(action="add", fault=parse_fault({"robot": 2, "kind": "silent", "start": 1.0}, 5))
-    stop = msg.FaultChange(action="add", fault=parse_fault({"robot": 2, "kind": "stop", "start": 1.0}, 5))
+    silent = msg.FaultChange(action="add", fault=runtime_fault({"robot": 2, "kind": "silent", "start": 1.0}, 5))
+    stop = msg.FaultChange(action="add", fault=runtime_fault({"robot": 2, "kind": "stop", "start": 1.0}, 5))
     for change in (silent, stop):
         apply_change(change, agent)
         apply_change(change, plant)
