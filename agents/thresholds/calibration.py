@@ -64,3 +64,16 @@ def load_calibration(path: Path, scenario: Scenario) -> np.ndarray:
             f"thresholds.calibration: expected steady of shape ({count}, {count}) but found {steady.shape}"
         )
     return steady
+
+
+def calibration_of(scenario: Scenario) -> np.ndarray | None:
+    """The calibration (N, N) m the scenario's mode needs (None but in ``calibrated`` mode): the one
+    check that ``calibrated`` has a file, and that the file fits the scenario."""
+    if scenario.thresholds.mode != "calibrated":
+        return None
+    path = scenario.calibration_path()
+    if path is None:
+        raise CalibrationError(
+            "thresholds.calibration: expected a calibration file for mode 'calibrated' but found none"
+        )
+    return load_calibration(path, scenario)

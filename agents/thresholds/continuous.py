@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PLANAR = 2
+from zenfdi.scenario import PLANAR
 
 
 def initial_error_bound(count: int, diameter: float, measurement_noise: float) -> float:

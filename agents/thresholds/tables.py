@@ -1,14 +1,19 @@
-"""Each observer's thresholds on its tick grid, in the scenario's mode and for its age bound."""
+"""Each observer's thresholds on its tick grid, in the scenario's mode and for its age bound.
+
+:func:`route` says which bound a scenario gets (asked by the tables and by the footprint estimate);
+:func:`thresholds_for` builds its table, through the host's cache.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
 
 from zenfdi.agents.thresholds import continuous as th
 from zenfdi.agents.thresholds.age import AgeBound
-from zenfdi.agents.thresholds.calibration import load_calibration
+from zenfdi.agents.thresholds.calibration import calibration_of
 from zenfdi.agents.thresholds.discrete import (
     TERMS_VERSION,
     Weights,
@@ -17,7 +22,6 @@ from zenfdi.agents.thresholds.discrete import (
     residual_kernels,
 )
 from zenfdi.cache import cached
-from zenfdi.errors import CalibrationError
 from zenfdi.graph import laplacian
 from zenfdi.placement import placement_diameter
 from zenfdi.scenario import Scenario
@@ -60,11 +64,11 @@ def continuous_terms(
     return _terms(cached("exact-terms", inputs, compute))
 
 
-DECAYS_VERSION = 2  # of thresholds.lyapunov_decays: 2, in closed form on an undirected graph
+DECAYS_VERSION = 2  # of continuous.lyapunov_decays: 2, in closed form on an undirected graph
 
 
-def lyapunov_decays(laplacian_matrix: np.ndarray, k_o: float) -> np.ndarray:
-    """:func:`thresholds.lyapunov_decays`, through the host's cache, computed by one process of the host
+def cached_decays(laplacian_matrix: np.ndarray, k_o: float) -> np.ndarray:
+    """:func:`continuous.lyapunov_decays`, through the host's cache, computed by one process of the host
     while the others wait for it: every agent of a run needs the same (N, 2), and at N = 200 it takes
     about 18 s on a directed graph (an N x N Lyapunov equation per target; 1.5 s undirected)."""
     inputs = {"algorithm": DECAYS_VERSION, "laplacian": laplacian_matrix, "k_o": k_o}
@@ -77,8 +81,9 @@ def every_tick(values: np.ndarray, ticks: int) -> np.ndarray:
     return values[np.minimum(np.arange(ticks), len(values) - 1)]
 
 
-def initial_error_bound(scenario: Scenario) -> float:
-    """``thresholds.initial_error_bound`` if given, else the bound from the placement's diameter."""
+def scenario_error_bound(scenario: Scenario) -> float:
+    """y_bar_0: ``thresholds.initial_error_bound`` if given, else :func:`continuous.initial_error_bound`
+    from the placement's diameter."""
     if scenario.thresholds.initial_error_bound is not None:
         return scenario.thresholds.initial_error_bound
     return th.initial_error_bound(
@@ -86,46 +91,63 @@ def initial_error_bound(scenario: Scenario) -> float:
     )
 
 
-def threshold_table(
-    scenario: Scenario, observers: Sequence[int], age: AgeBound, steady: np.ndarray | None = None
-) -> th.ThresholdTable:
-    """Thresholds of the scenario's mode for the 0-based ``observers``, on the agent tick grid.
+Route = Literal["paper", "calibrated", "continuous", "discrete", "bootstrapped"]
 
-    ``exact`` with a proven age bound is the discrete-time bound for lags up to ``age.lags``
-    (bootstrapped when above 0, which needs every observer's row); otherwise the continuous-time bound
-    of instant communication. ``steady`` is the calibration (N, N) m, needed only in ``calibrated`` mode.
-    """
+
+def route(scenario: Scenario, age: AgeBound) -> Route:
+    """Which bound the scenario's observers get: ``paper`` and ``calibrated`` as their modes say;
+    ``exact`` without a proven age bound is the continuous-time bound of instant communication;
+    with one, the exact bound of the constant-lag observer (``discrete``: fixed-lag reception, or no
+    lag), or that of the synchronous observer bootstrapped over the lags (``bootstrapped``: the
+    newest-message reception with lags, which needs every observer's row)."""
+    mode = scenario.thresholds.mode
+    if mode == "paper" or mode == "calibrated":  # noqa: PLR1714 - narrows the Literal for the type checker
+        return mode
+    if not age.proven:
+        return "continuous"
+    if age.lags == 0 or scenario.agents.reception == "fixed_lag":
+        return "discrete"
+    return "bootstrapped"
+
+
+def threshold_table(
+    scenario: Scenario, observers: Sequence[int], age: AgeBound, steady: np.ndarray | None
+) -> th.ThresholdTable:
+    """Thresholds of the scenario's :func:`route` for the 0-based ``observers``, on the agent tick grid;
+    ``steady`` is the calibration (N, N) m of the ``calibrated`` mode (:func:`calibration_of`)."""
     observers = tuple(observers)
     lap = laplacian(scenario.adjacency())
     k_o, nu, eta = scenario.agents.k_o, scenario.plant.measurement_noise, scenario.plant.model_uncertainty
-    y0 = initial_error_bound(scenario)
+    y0 = scenario_error_bound(scenario)
     ticks = scenario.ticks + 1
     dt = scenario.agent_dt
-    mode = scenario.thresholds.mode
-    if mode == "paper":
-        values = th.paper_threshold(lap, k_o, nu, eta, y0, np.arange(ticks) * dt, observers, lyapunov_decays(lap, k_o))
-    elif mode == "calibrated":
-        if steady is None:
-            raise CalibrationError("thresholds.calibration: calibrated mode needs a calibration but none was given")
+    way = route(scenario, age)
+    if way == "paper":
+        values = th.paper_threshold(lap, k_o, nu, eta, y0, np.arange(ticks) * dt, observers, cached_decays(lap, k_o))
+    elif way == "calibrated" and steady is not None:
         values = th.calibrated_threshold(continuous_terms(lap, k_o, dt, ticks, observers), observers, steady, y0)
-    elif not age.proven:
+    elif way == "continuous":
         values = th.exact_threshold(continuous_terms(lap, k_o, dt, ticks, observers), observers, k_o, nu, eta, y0)
+    elif way in ("discrete", "bootstrapped"):
+        values = age_aware_threshold(scenario, observers, age, y0, way == "bootstrapped")
     else:
-        values = age_aware_threshold(scenario, observers, age, y0)
-    return th.ThresholdTable(mode=mode, values=values, observers=observers)
+        raise ValueError("calibrated thresholds need the calibration (calibration_of)")  # internal: a caller's slip
+    return th.ThresholdTable(mode=scenario.thresholds.mode, values=values, observers=observers)
 
 
-def age_aware_threshold(scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float) -> np.ndarray:
-    """The exact bound of the observer as it runs (docs/math.md, "message age"): with fixed-lag
-    reception, or no lag, the exact bound of the constant-lag observer; with the newest-message
-    reception and lags, that of the synchronous observer bootstrapped over the lags."""
+def age_aware_threshold(
+    scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float, bootstrapped: bool
+) -> np.ndarray:
+    """The exact bound of the observer as it runs (docs/math.md, "Message age and the discrete-time
+    thresholds"): the exact bound of the constant-lag observer, or (``bootstrapped``) that of the
+    synchronous observer bootstrapped over the lags."""
     adjacency = scenario.adjacency()
     k_o, dt = scenario.agents.k_o, scenario.agent_dt
     nu = scenario.plant.measurement_noise + scenario.plant.model_uncertainty * age.pose_age  # the pose's own age
     eta = scenario.plant.model_uncertainty
     ticks = scenario.ticks + 1
     weights = Weights(initial_error_bound=y0, model_uncertainty=eta, measurement_noise=nu)
-    if age.lags == 0 or scenario.agents.reception == "fixed_lag":
+    if not bootstrapped:
         terms = discrete_terms(adjacency, k_o, dt, age.lags, ticks, observers, weights)
         return th.exact_threshold(terms, observers, k_o, nu, eta, y0)
     everyone = tuple(range(scenario.robots.count))  # the bootstrap couples every observer
@@ -137,12 +159,4 @@ def age_aware_threshold(scenario: Scenario, observers: Sequence[int], age: AgeBo
 
 def thresholds_for(scenario: Scenario, observers: Sequence[int], age: AgeBound) -> th.ThresholdTable:
     """Read the calibration file named by the scenario if its mode needs one, then build the table."""
-    steady = None
-    if scenario.thresholds.mode == "calibrated":
-        path = scenario.calibration_path()
-        if path is None:
-            raise CalibrationError(
-                "thresholds.calibration: expected a calibration file for mode 'calibrated' but found none"
-            )
-        steady = load_calibration(path, scenario)
-    return threshold_table(scenario, observers, age, steady)
+    return threshold_table(scenario, observers, age, calibration_of(scenario))

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from zenfdi.agents.thresholds.age import AgeBound
+from zenfdi.agents.thresholds.tables import route
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.run.recorder import TRACE_MEMORY_BYTES
 from zenfdi.scenario import Scenario
@@ -43,10 +44,7 @@ class Footprint:
 def estimate(scenario: Scenario, runner: str, age: AgeBound, agents_here: bool = True) -> Footprint:
     count, ticks = scenario.robots.count, scenario.ticks + 1
     row = ticks * count * FLOAT_BYTES  # one observer's table
-    bootstrapped = (
-        scenario.thresholds.mode == "exact" and age.proven and age.lags > 0 and scenario.agents.reception != "fixed_lag"
-    )
-    rows_per_agent = count if bootstrapped else 1
+    rows_per_agent = count if route(scenario, age) == "bootstrapped" else 1  # the bootstrap needs every row
     if runner == "lockstep":
         tables = TABLE_PEAK * count * row
         memory = SHARED_BYTES + PROCESS_BYTES + tables + TRACE_MEMORY_BYTES

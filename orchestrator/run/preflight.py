@@ -10,7 +10,7 @@ import logging
 from pathlib import Path
 
 from zenfdi.agents.thresholds.age import AgeBound, Runner, admit
-from zenfdi.agents.thresholds.calibration import load_calibration
+from zenfdi.agents.thresholds.calibration import calibration_of
 from zenfdi.orchestrator.run.footprint import check_footprint
 from zenfdi.scenario import Scenario
 
@@ -21,9 +21,7 @@ def preflight(scenario: Scenario, runner: Runner, out: Path | None = None, agent
     """The age bound the run will use; raises what the agents would raise at their start, and when
     this host (with the traces under ``out``; agents too unless not ``agents_here``) cannot hold the run."""
     age = admit(scenario, runner)
-    path = scenario.calibration_path()
-    if scenario.thresholds.mode == "calibrated" and path is not None:
-        load_calibration(path, scenario)
+    calibration_of(scenario)
     check_footprint(scenario, runner, age, out, agents_here)
     return age
 

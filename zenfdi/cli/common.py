@@ -11,10 +11,8 @@ import yaml
 from zenfdi.endpoints import check_connect, resolve_listen
 from zenfdi.errors import RunError, ZenfdiError
 from zenfdi.logs import LEVELS
-from zenfdi.scenario import Scenario, load_scenario, parse_yaml
+from zenfdi.scenario import THRESHOLD_MODES, Scenario, load_scenario, parse_yaml
 from zenfdi.scenario.io import yaml_error
-
-THRESHOLD_MODES = ("paper", "exact", "calibrated")
 
 
 class OneLineParser(argparse.ArgumentParser):

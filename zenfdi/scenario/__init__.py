@@ -39,6 +39,7 @@ from zenfdi.scenario.io import (
     set_dotted,
 )
 from zenfdi.scenario.model import (
+    THRESHOLD_MODES,
     Agents,
     Centroid,
     CircleFormation,
@@ -69,6 +70,7 @@ __all__ = [
     "MESSAGE_FAULTS",
     "MESSAGE_FAULT_TYPES",
     "PLANAR",
+    "THRESHOLD_MODES",
     "ActuatorFault",
     "AdditiveFault",
     "Agents",

@@ -10,7 +10,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -205,8 +205,14 @@ class Task(Strict):
 # --- thresholds and emulator ----------------------------------------------------------------------
 
 
+ThresholdMode = Literal["paper", "exact", "calibrated"]
+THRESHOLD_MODES: tuple[str, ...] = get_args(ThresholdMode)
+
+
 class Thresholds(Strict):
-    mode: Literal["paper", "exact", "calibrated"] = "exact"
+    """How the adaptive thresholds are built: the mode, the age bound, y_bar_0, the calibration file."""
+
+    mode: ThresholdMode = "exact"
     # s, the bound on the age of any neighbour's Y an agent uses (docs/math.md, "message age"):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
     max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
