@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
-from zenfdi.agents.message_faults import published_y
 from zenfdi.agents.observer import neighbour_sum
+from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import LinkAlarmEvent, NeighbourLink, Reception
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
@@ -51,23 +51,6 @@ class TelemetryRows:
 
     def __len__(self) -> int:
         return len(self.time)
-
-
-def alarm_changes(
-    header: Header, raised: np.ndarray, cleared: np.ndarray, residuals: np.ndarray, thresholds: np.ndarray
-) -> list[msg.AlarmChange]:
-    """One observer's alarm messages of a tick: ``raised``, ``cleared`` (N,) bool masks, ``residuals``,
-    ``thresholds`` (N,) m; raises first, by target."""
-    changes = []
-    for mask, up in ((raised, True), (cleared, False)):
-        if mask.any():
-            changes += [
-                msg.AlarmChange(
-                    header, target=int(k) + 1, raised=up, residual=float(residuals[k]), threshold=float(thresholds[k])
-                )
-                for k in np.flatnonzero(mask)
-            ]
-    return changes
 
 
 def link_alarm_changes(robot: int, seq: int, events: list[LinkAlarmEvent], wall: float) -> list[msg.LinkAlarmChange]:
@@ -112,20 +95,18 @@ class AgentNode:
         self.count = scenario.robots.count
         self.reception = Reception(scenario, robot, age)
         self.neighbours = self.reception.neighbours
-        self.faults: list[MessageFault] = [
+        faults: list[MessageFault] = [
             f for f in scenario.faults if isinstance(f, MESSAGE_FAULT_TYPES) and f.robot == robot
         ]
-        self._frozen_y: dict[int, np.ndarray] = {}  # fault index -> Y held
+        self.sender = Sender(robot, faults, frozen_y={})  # the Y held by a freeze fault, by fault index
         self._expect_pose = msg.Expect.process(self.count)
         self._expect_y = {j: msg.Expect.robot(self.count, j) for j in self.neighbours}
         self._pose_sub = bus.subscribe(keys.pose(robot), depth=8, stamped=False)
         self._y_subs = {j: bus.subscribe(keys.y(j), depth=64, stamped=True) for j in self.neighbours}
         self.state: AgentState | None = None
-        self.seq = 0
         self.drops = DropCounter()
         self.ticks = 0
         self.catch_up_ticks = 0  # ticks stepped late, after the process missed their deadline
-        self.published_y = 0
         self._telemetry = TelemetryRows()
         # the first batch is cut short by the robot's number, so that the team's batches (a few kB each)
         # spread over the ticks instead of all going through the router on the same one
@@ -160,6 +141,16 @@ class AgentNode:
     @property
     def pose(self) -> msg.Pose | None:
         return self.reception.pose
+
+    @property
+    def faults(self) -> list[MessageFault]:
+        """This robot's message faults, as they stand now."""
+        return self.sender.faults
+
+    @property
+    def seq(self) -> int:
+        """The sequence number of the last tick."""
+        return self.sender.seq
 
     # --- receive ---------------------------------------------------------------------------------
 
@@ -224,12 +215,13 @@ class AgentNode:
         )
         self._last_tick = tick
         self.ticks += 1
-        self.seq += 1
-        header = Header(self.robot, self.seq, t, wall)
+        header, y, alarms = self.sender.tick(out, 0, t, wall, send_y=publish)
+        if y is not None:
+            self.bus.publish(self.keys.y(self.robot), msg.encode(msg.Estimate(header, y)))
         if publish:
-            self._publish_estimate_and_command(header, out.y[0], out.command[0])
-        if not out.quiet:
-            self.publish_alarms(header, out.raised[0], out.cleared[0], out.residuals[0], out.thresholds[0])
+            self.bus.publish(self.keys.cmd(self.robot), msg.encode(msg.Command(header, out.command[0])))
+        for change in alarms:
+            self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
         self._telemetry.add(t, out.residuals[0], out.thresholds[0], out.x_hat[0])
         if len(self._telemetry) >= self._telemetry_due:
             self.flush_telemetry(wall)
@@ -239,27 +231,6 @@ class AgentNode:
     def publish_link_alarms(self, events: list[LinkAlarmEvent]) -> None:
         for change in link_alarm_changes(self.robot, self.seq, events, self._now + self.start_wall):
             self.bus.publish(self.keys.link_alarm(self.robot), msg.encode(change))
-
-    def outgoing_y(self, t: float, y: np.ndarray) -> np.ndarray | None:
-        """Y_i as this robot's message faults make it at run time t (None: silent), counted as sent."""
-        out: np.ndarray | None = y
-        if self.faults:
-            out, self._frozen_y = published_y(y, self.faults, t, self._frozen_y)
-        if out is not None:
-            self.published_y += 1
-        return out
-
-    def _publish_estimate_and_command(self, header: Header, y: np.ndarray, command: np.ndarray) -> None:
-        sent = self.outgoing_y(header.t, y)
-        if sent is not None:
-            self.bus.publish(self.keys.y(self.robot), msg.encode(msg.Estimate(header, sent)))
-        self.bus.publish(self.keys.cmd(self.robot), msg.encode(msg.Command(header, command)))
-
-    def publish_alarms(
-        self, header: Header, raised: np.ndarray, cleared: np.ndarray, residuals: np.ndarray, thresholds: np.ndarray
-    ) -> None:
-        for change in alarm_changes(header, raised, cleared, residuals, thresholds):
-            self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
 
     def flush_telemetry(self, wall: float) -> None:
         rows = self._telemetry
@@ -296,7 +267,7 @@ class AgentNode:
 
     def stats(self, loop: LoopTiming | None = None) -> AgentStats:
         return agent_stats(
-            self.robot, self.ticks, self.catch_up_ticks, self.published_y, self.drops, self.reception, loop
+            self.robot, self.ticks, self.catch_up_ticks, self.sender.published, self.drops, self.reception, loop
         )
 
     def finish(self, wall: float, loop: LoopTiming | None = None) -> AgentStats:

@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
-from zenfdi.agents.message_faults import published_y
-from zenfdi.agents.node import agent_stats, alarm_changes, link_alarm_changes
+from zenfdi.agents.node import agent_stats, link_alarm_changes
 from zenfdi.agents.observer import neighbour_sum
+from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import Reception
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
@@ -55,10 +55,7 @@ class Member:
     robot: int
     reception: Reception
     inboxes: dict[int, Inbox]  # by in-neighbour
-    faults: list[MessageFault]
-    frozen_y: dict[int, np.ndarray] = field(default_factory=dict)
-    seq: int = 0
-    published: int = 0
+    sender: Sender
     drops: DropCounter = field(default_factory=DropCounter)  # nothing is decoded: stays empty
 
     def take(self, now: float) -> None:
@@ -84,7 +81,7 @@ class Team:
                 robot=robot,
                 reception=Reception(scenario, robot, age),
                 inboxes={j: [] for j in scenario.in_neighbours(robot)},
-                faults=[f for f in scenario.faults if isinstance(f, MESSAGE_FAULT_TYPES) and f.robot == robot],
+                sender=Sender(robot, self._message_faults(scenario, robot), frozen_y={}),
             )
             for robot in range(1, count + 1)
         ]
@@ -99,6 +96,10 @@ class Team:
         for robot in range(1, count + 1):
             for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
                 bus.advertise(key, must_arrive=True)
+
+    @staticmethod
+    def _message_faults(scenario: Scenario, robot: int) -> list[MessageFault]:
+        return [f for f in scenario.faults if isinstance(f, MESSAGE_FAULT_TYPES) and f.robot == robot]
 
     def start(self, poses: list[msg.Pose]) -> None:
         """Y_i(0) from the poses of t = 0, sent before the run (stamped one period before t = 0)."""
@@ -139,7 +140,7 @@ class Team:
             pose = reception.pose = self._pose(member, t)
             inputs, events = reception.inputs(t, pose)
             if events:
-                for link_change in link_alarm_changes(member.robot, member.seq, events, t):
+                for link_change in link_alarm_changes(member.robot, member.sender.seq, events, t):
                     self.bus.publish(self.keys.link_alarm(member.robot), msg.encode(link_change))
             poses.append(pose)
             total, used = neighbour_sum(inputs, count)
@@ -151,20 +152,12 @@ class Team:
             self.state, self.params, own, np.array(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
         )
         self.ticks += 1
-        alarms = not out.quiet and (out.raised.any() or out.cleared.any())
         for b, member in enumerate(self.members):
-            member.seq += 1
-            header = Header(member.robot, member.seq, t, t)
-            y: np.ndarray | None = out.y[b]
-            if member.faults:
-                y, member.frozen_y = published_y(out.y[b], member.faults, t, member.frozen_y)
+            header, y, alarms = member.sender.tick(out, b, t, t)
             if y is not None:
-                member.published += 1
                 self._send(member.robot, msg.Estimate(header, y), t)
-            if alarms:
-                changes = alarm_changes(header, out.raised[b], out.cleared[b], out.residuals[b], out.thresholds[b])
-                for change in changes:
-                    self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
+            for change in alarms:
+                self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
         self.rows.append((t, out.residuals, out.thresholds, out.x_hat))
         return out
 
@@ -176,7 +169,7 @@ class Team:
         residual, threshold, x_hat = (np.stack([row[k] for row in self.rows], axis=1) for k in (1, 2, 3))
         self.rows = []
         for b, member in enumerate(self.members):
-            header = Header(member.robot, member.seq, float(time[-1]), float(time[-1]))
+            header = Header(member.robot, member.sender.seq, float(time[-1]), float(time[-1]))
             recorder.record_agent_telemetry(msg.AgentTelemetry(header, time, residual[b], threshold[b], x_hat[b]))
 
     def finish(self, end: float) -> None:
@@ -190,8 +183,8 @@ class Team:
                         member.reception.receive_estimate(j, estimate, received)
                     member.reception.release(j, last)
         for member in self.members:
-            stats = agent_stats(member.robot, self.ticks, 0, member.published, member.drops, member.reception)
-            final = msg.AgentFinal(Header(member.robot, member.seq, 0.0, end), stats)
+            stats = agent_stats(member.robot, self.ticks, 0, member.sender.published, member.drops, member.reception)
+            final = msg.AgentFinal(Header(member.robot, member.sender.seq, 0.0, end), stats)
             self.bus.publish(self.keys.stats(member.robot), msg.encode(final))
 
 
@@ -230,7 +223,7 @@ def simulate(
         first = n * ratio
         now[0] = t = first * plant_dt
         for member, command in zip(team.members, outputs.command, strict=True):
-            plant.accept_command(member.robot, member.seq, command, t, t)
+            plant.accept_command(member.robot, member.sender.seq, command, t, t)
         plant.advance(first, ratio, t)
         last = first + ratio - 1
         now[0] = last * plant_dt
