@@ -221,3 +221,25 @@ def test_tests_are_laid_out_like_the_package():
             assert relative.parts[0] == "live" or relative == Path("test_architecture.py"), (
                 f"{relative}: expected under tests/unit/<package folder>/ or tests/live/"
             )
+
+
+def test_no_import_circle_between_modules():
+    """Imports at any depth (inside functions too) form no circle: each room reads downwards."""
+    graph = {
+        module: {i for i, _, _ in imports(ALL[module]) if i in ALL and i != module and i not in CONTAINERS}
+        for module in CHECKED
+    }
+    done: set[str] = set()
+
+    def visit(module: str, path: list[str]) -> None:
+        if module in path:
+            circle = path[path.index(module) :] + [module]
+            pytest.fail(f"import circle: {' -> '.join(circle)}")
+        if module in done:
+            return
+        for target in sorted(graph.get(module, ())):
+            visit(target, [*path, module])
+        done.add(module)
+
+    for module in sorted(graph):
+        visit(module, [])

@@ -32,7 +32,7 @@ import yaml
 
 from zenfdi import __version__
 from zenfdi.errors import RunError
-from zenfdi.orchestrator.campaign.runner import CampaignSpec, Run, interruption, run_dir, temporary_run_dir
+from zenfdi.orchestrator.campaign.spec import CampaignSpec, Run, interruption, run_dir, temporary_run_dir
 from zenfdi.orchestrator.campaign.worker_task import CALIBRATION_NAME, RUN_RESOURCE, RunJob, RunOutcome, run_on_worker
 from zenfdi.scenario import scenario_to_yaml
 

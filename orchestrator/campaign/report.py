@@ -14,7 +14,7 @@ from zenfdi.orchestrator.analysis.margins import MarginPoint, margin_sweep
 from zenfdi.orchestrator.results.summary import Summary, read_summary
 
 if TYPE_CHECKING:
-    from zenfdi.orchestrator.campaign.runner import CampaignSpec, Run
+    from zenfdi.orchestrator.campaign.spec import CampaignSpec, Run
 
 Row = dict[str, Any]
 

@@ -27,7 +27,7 @@ from tests.support.processes import Zenfdi, pid_alive, reap, wait_until
 from zenfdi.cli import main
 from zenfdi.orchestrator.campaign.cluster import job_for
 from zenfdi.orchestrator.campaign.loopback import LoopbackCluster
-from zenfdi.orchestrator.campaign.runner import load_campaign
+from zenfdi.orchestrator.campaign.spec import load_campaign
 from zenfdi.orchestrator.campaign.worker_task import CALIBRATION_NAME
 
 pytestmark = pytest.mark.integration

@@ -66,7 +66,8 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from zenfdi.orchestrator.campaign.runner import CampaignInterrupted, load_campaign, run_campaign
+    from zenfdi.orchestrator.campaign.runner import run_campaign
+    from zenfdi.orchestrator.campaign.spec import CampaignInterrupted, load_campaign
 
     if args.jobs is not None and args.jobs < 1:
         raise RunError(f"--jobs: expected at least 1 but found {args.jobs}")
