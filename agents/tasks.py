@@ -181,8 +181,3 @@ class TaskReference:
         sigma_d_dot = np.zeros_like(sigma_d)
         sigma_d_dot[0] = centroid_rate
         return sigma_d, sigma_d_dot
-
-
-def task_reference(task: Task, count: int, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """One-off ``(sigma_d, sigma_d_dot)`` at t; loops should compile a :class:`TaskReference` once."""
-    return TaskReference.compile(task, count).at(t)

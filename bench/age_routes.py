@@ -20,10 +20,13 @@ Initial errors are left out (noise-only, steady); y_bar_0 does not change the st
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the repository: tests/support has the limits
 from tests.support.age_limits import lower_bound
 from zenfdi.agents.thresholds.continuous import exact_threshold
 from zenfdi.agents.thresholds.discrete import (

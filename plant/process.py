@@ -31,14 +31,15 @@ def run_plant(bus: Bus, keys: Keys, stop: StopFlag, wait: float = 30.0) -> Plant
         start = controls.wait_for_start(wait, between=lambda: node.publish_initial_poses(time.time()))
         # step m integrates [t_m, t_m+1]; it runs at the deadline t_m+1, so its pose is current when sent
         rate = FixedRate(start=start + scenario.plant_dt, period=scenario.plant_dt, stop=stop)
-        done = [-1]  # last step integrated: a late step integrates the whole gap
+        done = -1  # last step integrated: a late step integrates the whole gap
         every = scenario.plant_steps_per_tick if scenario.plant.poses == "ticks" else 1
-        sent = [0]  # poses sent up to the one stamped sent * every plant periods (t = 0: the handshake's)
+        sent = 0  # poses sent up to the one stamped sent * every plant periods (t = 0: the handshake's)
 
         def step(m: int) -> None:
+            nonlocal done, sent
             reached = (m + 1) // every  # a late step may jump over a tick: its pose is sent all the same
-            node.step(done[0] + 1, time.time(), dt=(m - done[0]) * scenario.plant_dt, publish=reached > sent[0])
-            done[0], sent[0] = m, max(sent[0], reached)
+            node.step(done + 1, time.time(), dt=(m - done) * scenario.plant_dt, publish=reached > sent)
+            done, sent = m, max(sent, reached)
 
         cpu = fixed_rate_loop(rate, round(scenario.duration / scenario.plant_dt), step, controls.drain)
         loop = loop_timing(rate, cpu, stop)

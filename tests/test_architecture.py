@@ -233,7 +233,7 @@ def test_no_import_circle_between_modules():
 
     def visit(module: str, path: list[str]) -> None:
         if module in path:
-            circle = path[path.index(module) :] + [module]
+            circle = [*path[path.index(module) :], module]
             pytest.fail(f"import circle: {' -> '.join(circle)}")
         if module in done:
             return

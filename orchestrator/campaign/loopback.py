@@ -119,14 +119,6 @@ class LoopbackCluster:
             self._remember(process.pid)
         return self
 
-    def worker_process(self, index: int) -> psutil.Process:
-        """The process where worker ``index`` runs its tasks: the nanny's child."""
-        nanny = psutil.Process(self.workers[index].pid)
-        children = [c for c in nanny.children() if "resource_tracker" not in " ".join(c.cmdline())]
-        if len(children) != 1:
-            raise RunError(f"worker w{index}: expected one worker process under its nanny but found {children}")
-        return children[0]
-
     def pids(self) -> list[int]:
         """Every process of the cluster seen so far (and those now under it: runs' supervisors and theirs)."""
         for process in [self.scheduler, *self.workers]:

@@ -45,6 +45,16 @@ from zenfdi.wire.keys import Keys
 POLL_EVERY = 50  # agent ticks between recorder polls (the memory bus keeps everything until then)
 
 
+@dataclass
+class RunTime:
+    """The run time of a lockstep run, which the memory bus stamps each receipt with (a clock)."""
+
+    t: float = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
 Inbox = list[tuple[msg.Estimate, float]]  # Y_j sent on a link and not yet taken by its receiver, with when
 
 
@@ -202,8 +212,8 @@ def simulate(
     the observer of robot b + 1 at row b) at every tick; ``age``: the bound :func:`preflight` gave, if
     the caller has checked already.
     """
-    now = [0.0]
-    bus = MemoryBus(clock=lambda: now[0])
+    now = RunTime()
+    bus = MemoryBus(clock=now)
     keys = Keys("lockstep")
     if age is None:
         age = preflight(scenario, "lockstep", out)
@@ -216,19 +226,19 @@ def simulate(
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
     team.start(plant.measure_poses(0.0, 0.0))
     for n in range(scenario.ticks):
-        now[0] = n * agent_dt
+        now.t = n * agent_dt
         outputs = team.tick(n)
         if on_tick is not None:
             on_tick(n, outputs)
         first = n * ratio
-        now[0] = t = first * plant_dt
+        now.t = t = first * plant_dt
         for member, command in zip(team.members, outputs.command, strict=True):
             plant.accept_command(member.robot, member.sender.seq, command, t, t)
         plant.advance(first, ratio, t)
         last = first + ratio - 1
-        now[0] = last * plant_dt
-        team.receive_poses(plant.measure_poses(last * plant_dt + plant_dt, now[0]))
-        plant.flush_telemetry_if_due(now[0])
+        now.t = last * plant_dt
+        team.receive_poses(plant.measure_poses(last * plant_dt + plant_dt, now.t))
+        plant.flush_telemetry_if_due(now.t)
         if n % POLL_EVERY == 0:
             team.hand_over_telemetry(recorder)
             recorder.poll()

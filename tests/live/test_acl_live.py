@@ -14,11 +14,12 @@ import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
 from tests.support.certs import make_team
-from tests.support.processes import Zenfdi, free_port
+from tests.support.processes import Zenfdi
 from zenfdi.access import INJECT, robot_user
 from zenfdi.bus.connection import Login
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.deployment import CREDENTIALS_ENV, read_acl, tls_files
+from zenfdi.endpoints import free_port
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.wire import messages as msg

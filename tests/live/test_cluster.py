@@ -32,6 +32,15 @@ from zenfdi.orchestrator.campaign.worker_task import CALIBRATION_NAME
 
 pytestmark = pytest.mark.integration
 
+
+def worker_process(cluster: LoopbackCluster, index: int) -> psutil.Process:
+    """The process where worker ``index`` of ``cluster`` runs its tasks: the nanny's child."""
+    nanny = psutil.Process(cluster.workers[index].pid)
+    children = [c for c in nanny.children() if "resource_tracker" not in " ".join(c.cmdline())]
+    assert len(children) == 1, f"worker w{index}: expected one worker process under its nanny but found {children}"
+    return children[0]
+
+
 SHORT_FAULTS = [
     {"robot": 3, "kind": "additive", "vector": [0.3, 0.3], "start": 10.0},
     {"robot": 2, "kind": "stop", "start": 12.0},
@@ -167,7 +176,7 @@ def test_ctrl_c_stops_the_runs_on_the_workers_and_a_rerun_resumes(cluster, locks
     campaign, local = lockstep
     out = tmp_path / "out"
     first = Zenfdi("campaign", campaign, "--out", str(out), "--scheduler", cluster.address, registry=processes)
-    workers = [cluster.worker_process(i) for i in range(2)]
+    workers = [worker_process(cluster, i) for i in range(2)]
     assert wait_until(lambda: all(runs_on(w) for w in workers), 120), first.lines[-10:]
     running = [run for w in workers for run in runs_on(w)]
     assert all(len(runs_on(w)) <= 1 for w in workers)  # one run at a time per worker (runs=1)
@@ -188,7 +197,7 @@ def test_a_campaign_completes_when_a_worker_is_lost_mid_run(lockstep, tmp_path, 
     out = tmp_path / "out"
     with loopback_cluster(tmp_path / "cluster") as own:
         run = Zenfdi("campaign", campaign, "--out", str(out), "--scheduler", own.address, registry=processes)
-        worker = own.worker_process(0)
+        worker = worker_process(own, 0)
         assert wait_until(lambda: runs_on(worker), 120), run.lines[-10:]
         doomed = [worker, *worker.children(recursive=True)]  # the worker, its run's supervisor and run
         own.workers[0].send_signal(signal.SIGKILL)  # the whole worker, nanny included: it is gone for good

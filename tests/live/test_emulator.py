@@ -17,11 +17,13 @@ import numpy as np
 import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
-from tests.support.processes import RunProbe, Zenfdi, free_port, pid_alive, wait_until
+from tests.support.alarm_log import read_alarm_log
+from tests.support.processes import RunProbe, Zenfdi, pid_alive, wait_until
 from zenfdi.cli.runs import ENDED_EARLY
+from zenfdi.endpoints import free_port
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep.runner import simulate
-from zenfdi.orchestrator.results.summary import AlarmRecord, read_alarm_log
+from zenfdi.orchestrator.results.summary import AlarmRecord
 from zenfdi.scenario import load_scenario
 from zenfdi.wire.codec import Header, pack, unpack
 

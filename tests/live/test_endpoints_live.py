@@ -9,7 +9,8 @@ import socket
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.support.processes import Zenfdi, free_port
+from tests.support.processes import Zenfdi
+from zenfdi.endpoints import free_port
 
 pytestmark = pytest.mark.integration
 

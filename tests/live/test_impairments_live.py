@@ -7,7 +7,8 @@ import json
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.support.processes import RunProbe, Zenfdi, free_port
+from tests.support.processes import RunProbe, Zenfdi
+from zenfdi.endpoints import free_port
 
 pytestmark = pytest.mark.integration
 

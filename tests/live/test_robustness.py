@@ -11,7 +11,8 @@ import msgpack
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.support.processes import ROOT, RunProbe, Zenfdi, free_port
+from tests.support.processes import ROOT, RunProbe, Zenfdi
+from zenfdi.endpoints import free_port
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import SCHEMA_VERSION, Header, pack
 from zenfdi.wire.keys import Keys

@@ -20,7 +20,7 @@ from zenfdi.agents.core import AgentOutputs
 from zenfdi.agents.node import AgentNode
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.orchestrator.lockstep.runner import POLL_EVERY, write_results
+from zenfdi.orchestrator.lockstep.runner import POLL_EVERY, RunTime, write_results
 from zenfdi.orchestrator.results.summary import Summary
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder
@@ -41,8 +41,8 @@ def simulate_with_nodes(
     ``progress`` gets the fraction done now and then; ``on_tick`` every agent's outputs (each a batch of
     one) at every tick.
     """
-    now = [0.0]
-    bus = MemoryBus(clock=lambda: now[0])
+    now = RunTime()
+    bus = MemoryBus(clock=now)
     keys = Keys("lockstep")
     count = scenario.robots.count
     age = preflight(scenario, "lockstep")
@@ -56,14 +56,14 @@ def simulate_with_nodes(
     for agent in agents:  # Y_i(0) from the poses of t = 0, known to every neighbour at tick 0
         agent.initialize(0.0)
     for n in range(scenario.ticks):
-        now[0] = n * agent_dt
-        outputs = [agent.tick(n, now[0]) for agent in agents]
+        now.t = n * agent_dt
+        outputs = [agent.tick(n, now.t) for agent in agents]
         if on_tick is not None:
             on_tick(n, outputs)
         for s in range(ratio):
             m = n * ratio + s
-            now[0] = m * plant_dt
-            plant.step(m, now[0], publish=s == ratio - 1)
+            now.t = m * plant_dt
+            plant.step(m, now.t, publish=s == ratio - 1)
         if n % POLL_EVERY == 0:
             recorder.poll()
             if progress is not None:

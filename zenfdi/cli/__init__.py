@@ -28,6 +28,7 @@ def build_parser() -> OneLineParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # as typed, for what a command records of itself
     configure_logging(args.log_level, args.prefix)
     try:
         return int(args.func(args) or 0)

@@ -18,7 +18,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     scenario = scenario_of(args)
     default = scenario.calibration_path() or Path(args.scenario).with_suffix(".calibration.json")
     path = Path(args.output) if args.output else default
-    command = "zenfdi calibrate " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    command = "zenfdi calibrate " + " ".join(shlex.quote(a) for a in args.argv[1:])
     data = calibrate(scenario, runs=args.runs, margin=args.margin, transient=args.transient, command=command)
     write_calibration(data, path)
     print(f"calibration of {scenario.name} over seeds {data['seeds'][0]}..{data['seeds'][-1]} written to {path}")

@@ -86,9 +86,6 @@ class Body:
             raise WireError(f"{name}: expected a number in [{low}, {high}] but found {number!r}")
         return number
 
-    def optional_number(self, name: str) -> float | None:
-        return None if self._data.get(name) is None else self.number(name)
-
     def flag(self, name: str) -> bool:
         value = self._data.get(name)
         if type(value) is not bool:

@@ -121,10 +121,6 @@ class Keys:
         return f"{self.root}/@alive/agent/{robot}"
 
     @property
-    def alive_agents(self) -> str:
-        return f"{self.root}/@alive/agent/*"
-
-    @property
     def alive_plant(self) -> str:
         return f"{self.root}/@alive/plant"
 

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.support.processes import ROOT, free_port, pid_alive, wait_until
+from tests.support.processes import ROOT, pid_alive, wait_until
 from zenfdi.bus.connection import Login
+from zenfdi.endpoints import free_port
 from zenfdi.processes.children import ForkLauncher, forking_supported
 
 pytestmark = pytest.mark.skipif(not forking_supported(), reason="the fork launcher needs Linux")

@@ -101,8 +101,8 @@ def test_memory_alive_watch_wakes_a_waiting_thread():
 def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
     import time
 
-    from tests.support.processes import free_port
     from zenfdi.bus.zenoh_bus import open_session, zenoh_config
+    from zenfdi.endpoints import free_port
     from zenfdi.errors import RunError
 
     conf = zenoh_config("client", connect=[f"tcp/127.0.0.1:{free_port()}"])  # no router there
@@ -119,8 +119,8 @@ def test_opening_a_session_gives_up_at_once_when_asked_to_stop_and_not_before():
 def test_a_zenoh_subscription_keeps_the_newest_depth_samples_in_order_stamped_or_queued(stamped):
     import time
 
-    from tests.support.processes import free_port
     from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+    from zenfdi.endpoints import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
