@@ -4,18 +4,16 @@ live run), ``compose`` (a docker-compose file for it) and ``acl`` (its access co
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import yaml
 
-from zenfdi.access import DEFAULT_ROUTER, INJECT, ORCHESTRATOR, TLS_MODES, Mesh, process_users, router_user
+from zenfdi.access import DEFAULT_ROUTER, INJECT, TLS_MODES, Mesh
 from zenfdi.cli.common import (
     OneLineParser,
     Subcommands,
@@ -26,10 +24,8 @@ from zenfdi.cli.common import (
     format_number,
     scenario_of,
 )
-from zenfdi.deployment import AclFolder, login_for, read_acl, tls_files, write_acl
+from zenfdi.deployment import login_for, read_acl, tls_files, write_acl
 from zenfdi.errors import RunError, WireError
-from zenfdi.scenario import Scenario
-from zenfdi.shell import StopFlag, install_stop_signals
 from zenfdi.wire.keys import Keys, check_run_id, run_id_from
 
 if TYPE_CHECKING:
@@ -86,123 +82,46 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """The emulator. As the router (the default), it polices its clients with rules from the graph:
-    fresh credentials for this run unless ``--acl DIR`` gives a deployment's, none with ``--no-acl``.
-    As a client (``--connect``), policing is its router's business; it presents its credentials."""
-    from zenfdi.endpoints import loopback_endpoint, reachable_from_here
-    from zenfdi.orchestrator.run.folders import ResultsFolder
-    from zenfdi.orchestrator.run.footprint import describe as describe_footprint
-    from zenfdi.orchestrator.run.footprint import estimate
-    from zenfdi.orchestrator.run.orchestrator import Orchestrator, default_run_id
-    from zenfdi.orchestrator.run.preflight import preflight
-    from zenfdi.processes.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
+    """The emulator: the options become a :class:`RunPlan` (the deployment policy lives there)."""
+    from zenfdi.orchestrator.run.plan import RunOptions, RunPlan
 
     check_endpoint_args(args)
     scenario = scenario_of(args)
-    if args.no_acl and args.acl:
-        raise RunError("--no-acl: expected either --no-acl or --acl DIR but found both")
-    acl = _given_acl(args, scenario)
-    run_id = check_run_id(args.run_id) if args.run_id else acl.run if acl else default_run_id(scenario)
-    if acl:
-        acl.check_run(run_id)
-        acl.check_tls(args.tls)
-    listen, connect = list(args.listen), list(args.connect)
-    if not listen and not connect:
-        listen = [loopback_endpoint()]
-    mode = "client" if connect else "router"  # with only a listen endpoint we are the router
-    agents_here = args.launch == "all"
-    age = preflight(scenario, "emulator", Path(args.out), agents_here)  # refused here, as at a real start
-    folder = ResultsFolder(Path(args.out), args.force, inputs=[Path(args.scenario)])
-    router = mode == "router"
-    login = None if router else login_for(ORCHESTRATOR, args.credentials, os.environ)
-    if login is None and not router and acl is not None:
-        login = acl.login(ORCHESTRATOR)
-    tls = tls_files(args.tls, router_user(acl.mesh.hub if acl else DEFAULT_ROUTER) if router else ORCHESTRATOR)
+    options = RunOptions(
+        scenario_file=Path(args.scenario),
+        out=Path(args.out),
+        listen=list(args.listen),
+        connect=list(args.connect),
+        wait=args.wait,
+        launch=args.launch,
+        run_id=args.run_id,
+        acl=args.acl,
+        no_acl=args.no_acl,
+        credentials=args.credentials,
+        tls=args.tls,
+        force=args.force,
+        figures=not args.no_figures,
+        log_level=args.log_level,
+    )
+    plan = RunPlan.build(scenario, options)
     if args.check:
-        described = {"run_id": run_id, "mode": mode, "listen": listen, "connect": connect, "launch": args.launch}
-        policed = (router and not args.no_acl) or login is not None
-        bound = {"max_age": age.max_age, "proven": age.proven}
-        user = login and login.user
-        need = describe_footprint(estimate(scenario, "emulator", age, agents_here))
-        print(json.dumps({**described, "scenario": scenario.name, "acl": policed, "user": user, **bound, **need}))
+        print(json.dumps(plan.describe()))
         return 0
-    from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
-
-    with contextlib.ExitStack() as stack:
-        if acl is None and router and not args.no_acl:
-            acl = _private_acl(stack, scenario, run_id)
-        conf = zenoh_config(
-            mode,
-            listen,
-            connect,
-            base=acl.router_config(acl.mesh.hub) if acl and router else None,
-            users_file=acl.users_file if acl and router else None,
-            login=login,
-            tls=tls,
-        )
-        extra = ("--log-level", args.log_level, *(("--tls", args.tls) if args.tls else ()))
-        logins = {user: acl.login(user) for user in process_users(scenario)} if acl else None
-        spawner = ForkLauncher if forking_supported() else ProcessLauncher
-        launcher = (
-            spawner(connect or reachable_from_here(listen), args.wait, extra_args=extra, logins=logins)
-            if args.launch == "all"
-            else NoLauncher()
-        )
-        stop = StopFlag()
-        install_stop_signals(stop)
-        where = f"{mode} on {', '.join(listen or connect)}"
-        if router:
-            where += ", access control from the graph" if acl else ", no access control"
-        work = stack.enter_context(folder)
-        with ZenohBus.open(conf, args.wait, "for the orchestrator ", stopped=stop.__bool__) as bus:
-            orchestrator = Orchestrator(
-                scenario,
-                work,
-                bus,
-                launcher,
-                run_id,
-                stop,
-                wait=args.wait,
-                figures=not args.no_figures,
-                where=where,
-                age=age,
-            )
-            summary = orchestrator.run()
+    summary = plan.run()
     print_table(summary)
     print(f"results in {args.out}")
-    return exit_code(summary)
+    return run_exit_code(summary)
 
 
 ENDED_EARLY = 3  # exit code of a run that ended before its duration without being asked to (a process lost)
 
 
-def exit_code(summary: Summary) -> int:
+def run_exit_code(summary: Summary) -> int:
     """0: ran to its end; 130: interrupted by Ctrl-C or SIGTERM; 3: ended early (the plant, or an agent
     with ``emulator.on_agent_loss: stop``, was lost), so that campaigns and scripts notice."""
     if summary.interrupted in ("SIGINT", "SIGTERM"):
         return 130
     return ENDED_EARLY if summary.interrupted else 0
-
-
-def _private_acl(stack: contextlib.ExitStack, scenario: Scenario, run_id: str) -> AclFolder:
-    """The embedded default's access control: fresh passwords, in a private folder gone with the run."""
-    folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="zenfdi-acl-")))
-    acl = write_acl(folder, scenario, run_id, Mesh())
-    log.info(
-        "access control on (--no-acl turns it off); zenfdi inject needs --credentials %s "
-        "(removed at the end of the run)",
-        acl.credentials(INJECT),
-    )
-    return acl
-
-
-def _given_acl(args: argparse.Namespace, scenario: Scenario) -> AclFolder | None:
-    if not args.acl:
-        return None
-    acl = read_acl(Path(args.acl))
-    if acl.robots != scenario.robots.count:
-        raise RunError(f"--acl: expected a folder made for {scenario.robots.count} robots but found {acl.robots}")
-    return acl
 
 
 def cmd_acl(args: argparse.Namespace) -> int:
