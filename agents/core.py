@@ -58,6 +58,8 @@ class AgentParams:
 
 @dataclass(frozen=True)
 class AgentState:
+    """A batch of observers' state between ticks: the observer's and the alarms'."""
+
     observer: ObserverState
     alarms: AlarmState
 

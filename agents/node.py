@@ -83,6 +83,9 @@ def agent_stats(
 
 
 class AgentNode:
+    """One robot's agent on a bus: receives its pose and its in-neighbours' Y_j, steps the core
+    (a batch of one) at each tick, publishes Y_i, its command, alarm changes and telemetry."""
+
     def __init__(
         self, bus: Bus, scenario: Scenario, robot: int, thresholds: np.ndarray, keys: Keys, age: AgeBound
     ) -> None:

@@ -18,6 +18,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ObserverState:
+    """The observer of (7)-(10) for a batch of B observers: Y_i and the integral U_i."""
+
     y: np.ndarray  # (B, N, 2) m, estimate Y_i of y of each observer
     u_integral: np.ndarray  # (B, N, 2) m, U_i = int u_hat_i dt
 

@@ -24,12 +24,16 @@ from zenfdi.scenario import (
 
 @dataclass(frozen=True)
 class PlantState:
+    """The team's true state: each robot's point and (unicycles) heading."""
+
     points: np.ndarray  # (N, 2) m
     heading: np.ndarray  # (N,) rad
 
 
 @dataclass(frozen=True)
 class PlantModel:
+    """Which robots the plant integrates: single integrators or unicycles with their offset."""
+
     kind: str  # single_integrator | unicycle
     offset: float  # m, a unicycle's near-identity point ahead of its axle
 

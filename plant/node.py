@@ -70,6 +70,9 @@ class PlantRows:
 
 
 class PlantNode:
+    """The plant on a bus: holds the newest command of each robot, integrates the team, measures and
+    publishes the poses, announces plant events and telemetry."""
+
     def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, rng: np.random.Generator) -> None:
         self.bus, self.scenario, self.keys = bus, scenario, keys
         count = scenario.robots.count

@@ -61,6 +61,8 @@ def write_private(path: Path, text: str) -> None:
 
 @dataclass(frozen=True)
 class AclFolder:
+    """The folder ``zenfdi acl`` writes: router configs, the dictionary, each process's credentials."""
+
     path: Path
     run: str
     scenario: str

@@ -44,6 +44,8 @@ def cut_windows(network: Network, source: int, target: int) -> list[tuple[float,
 
 @dataclass
 class LinkCounters:
+    """What a link model did to the messages offered to it."""
+
     offered: int = 0
     dropped_cut: int = 0  # down, partition, absent arc
     dropped_loss: int = 0  # Bernoulli or burst
@@ -53,6 +55,8 @@ class LinkCounters:
 
 @dataclass
 class LinkModel:
+    """The emulated link j -> i at its receiver: delay, jitter, loss, duplication, reordering, cuts."""
+
     source: int
     target: int
     settings: LinkSettings

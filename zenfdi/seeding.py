@@ -12,6 +12,8 @@ import numpy as np
 
 
 class Stream(IntEnum):
+    """The named random streams of a run, each seeded from the scenario's seed."""
+
     PLACEMENT = 0  # initial positions of a uniform_box placement
     PLANT = 1  # measurement noise and model uncertainty
     LINK = 2  # one per directed link j -> i: loss, jitter, duplication, reordering

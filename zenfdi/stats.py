@@ -24,6 +24,8 @@ class Record(BaseModel):
 
 
 class Percentiles(Record):
+    """p50, p99 and max of a sample (None when empty)."""
+
     count: int = Field(ge=0)
     p50: float | None = None
     p99: float | None = None
@@ -130,6 +132,8 @@ class Quantiles:
 
 
 class Drops(Record):
+    """Messages dropped because they did not decode, by kind, with the last reason."""
+
     total: int = Field(ge=0)
     by_kind: dict[str, int] = {}
     last_reason: dict[str, str] = {}
@@ -182,6 +186,8 @@ class LoopTiming(Record):
 
 
 class AgentStats(Record):
+    """An agent's final statistics: ticks, messages, drops, links, pose age, loop timing."""
+
     robot: int = Field(ge=1)
     ticks: int = Field(ge=0)  # ticks stepped
     catch_up_ticks: int = Field(ge=0)  # ticks stepped late, after their deadline was missed
@@ -193,12 +199,16 @@ class AgentStats(Record):
 
 
 class PlantEventRecord(Record):
+    """One plant event (a command timed out, resumed, ...) at run time t."""
+
     t: float
     what: str
     robot: int = Field(ge=1)
 
 
 class PlantStats(Record):
+    """The plant's final statistics: steps, drops, events, loop timing."""
+
     steps: int = Field(ge=0)
     dropped: Drops
     events: list[PlantEventRecord]

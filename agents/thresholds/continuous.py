@@ -27,6 +27,8 @@ def initial_error_bound(count: int, diameter: float, measurement_noise: float) -
 
 @dataclass(frozen=True)
 class ThresholdTable:
+    """Precomputed thresholds mu_ik(t) of some observers on the agent tick grid, in one mode."""
+
     mode: str
     values: np.ndarray  # (T, O, N) m, mu_ik at t = m dt; the last row holds for every later tick
     observers: tuple[int, ...]  # 0-based robot of each observer row

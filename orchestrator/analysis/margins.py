@@ -18,6 +18,8 @@ from zenfdi.scenario import Scenario
 
 @dataclass
 class MarginTotals:
+    """Counts summed over a campaign's runs at one threshold margin."""
+
     false_alarms: int = 0
     robot_hours: float = 0.0
     faults: int = 0
@@ -27,6 +29,8 @@ class MarginTotals:
 
 @dataclass(frozen=True)
 class MarginPoint:
+    """One point of the margin sweep: false alarms and detection at one threshold multiplier."""
+
     margin: float
     false_alarm_rate_per_robot_hour: float
     false_alarms: int

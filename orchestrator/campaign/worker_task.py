@@ -47,6 +47,8 @@ class RunJob:
 
 @dataclass(frozen=True)
 class RunOutcome:
+    """What a worker sends back of one run: its folder's files, or why it failed."""
+
     files: dict[str, bytes] | None  # the run folder (relative POSIX path -> content) when it finished
     error: str | None  # why not, one line
     worker: str = ""

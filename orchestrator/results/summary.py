@@ -65,12 +65,16 @@ class AgeBoundRecord(Record):
 
 
 class Delay(Record):
+    """Detection delays of one fault over its observers (s after the onset)."""
+
     first: float | None = None  # s after the onset, first observer
     median: float | None = None
     last: float | None = None  # None unless every observer detected it
 
 
 class TimeToClear(Record):
+    """How long the alarms on a fault took to clear after its end (s)."""
+
     median: float | None = None  # s after the fault's end
     last: float | None = None
 
@@ -98,6 +102,8 @@ class FaultScore(Record):
 
 
 class FalseAlarm(Record):
+    """An alarm raised on a robot outside its fault windows."""
+
     observer: int = Field(ge=1)
     target: int = Field(ge=1)
     t: float
@@ -125,6 +131,8 @@ class MessageFaultScore(Record):
 
 
 class MissedDetection(Record):
+    """A fault that an observer never flagged."""
+
     robot: int = Field(ge=1)
     kind: str
     start: float
@@ -132,6 +140,8 @@ class MissedDetection(Record):
 
 
 class Score(Record):
+    """The scoring of one run's alarms against its faults."""
+
     faults: list[FaultScore]
     message_faults: list[MessageFaultScore]
     false_alarms: list[FalseAlarm]
@@ -161,16 +171,22 @@ class LinkFigures(Record):
 
 
 class NetworkFigures(Record):
+    """What the links did over the run, by link ``j->i``."""
+
     links: dict[str, LinkFigures]  # "j->i"
 
 
 class DropsByProcess(Record):
+    """Messages that did not decode, by the process that dropped them."""
+
     recorder: Drops
     agents: dict[str, Drops]
     plant: Drops | None
 
 
 class CpuSeconds(Record):
+    """CPU time of the run: the orchestrator's and its children's."""
+
     children: float
     orchestrator: float
 
@@ -186,6 +202,8 @@ class Timing(Record):
 
 
 class LostAgent(Record):
+    """An agent whose liveliness token went away, and when."""
+
     robot: int = Field(ge=1)
     t: float
 

@@ -22,6 +22,9 @@ log = logging.getLogger(__name__)
 
 
 class ResultsFolder:
+    """The run's ``--out``: written in a partial folder beside it and put in place only once complete
+    (replacing a non-empty one only with ``--force``)."""
+
     def __init__(self, out: Path, force: bool = False, inputs: Sequence[Path] = ()) -> None:
         self.out = Path(out)
         if self.out.exists() and not self.out.is_dir():

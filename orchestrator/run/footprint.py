@@ -36,6 +36,8 @@ GIB = 2**30
 
 @dataclass(frozen=True)
 class Footprint:
+    """The memory and disk a run needs, estimated before it starts (B)."""
+
     memory: int  # B this host needs at the peak
     disk: int  # B of results (traces) under --out
     tables: int  # B of threshold tables in memory at their peak (part of memory)

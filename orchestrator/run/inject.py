@@ -18,6 +18,9 @@ from zenfdi.wire.messages import runtime_fault
 
 
 class InjectionDesk:
+    """The orchestrator's end of ``zenfdi inject``: validates each request, forwards it on the
+    control keys and keeps the run's timeline of faults."""
+
     def __init__(self, scenario: Scenario, keys: Keys, clock: Callable[[], float | None]) -> None:
         """``clock()`` is the run time now, or None before the start."""
         self.scenario, self.keys, self.clock = scenario, keys, clock

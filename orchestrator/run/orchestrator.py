@@ -43,6 +43,9 @@ def default_run_id(scenario: Scenario) -> str:
 
 
 class Orchestrator:
+    """The emulator's orchestrator: serves the scenario, launches the plant and the agents, waits for
+    the handshake, starts the run, records it, watches who is alive, stops it, writes the results."""
+
     def __init__(
         self,
         scenario: Scenario,

@@ -39,6 +39,9 @@ def sent_by_key(key: str, batch: msg.AgentTelemetry) -> None:
 
 
 class Recorder:
+    """Drains the run's alarms, telemetry, plant events and final statistics from the bus, writes
+    alarms.jsonl and the traces as they come, and holds what the summary needs."""
+
     def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, out: Path) -> None:
         self.scenario, self.keys, self.out = scenario, keys, Path(out)
         self.count = count = scenario.robots.count

@@ -24,6 +24,8 @@ def status_text(
 
 
 class StatusLine:
+    """The live status line of a run on a terminal (nothing when the stream is not one)."""
+
     def __init__(self, stream: TextIO | None = None) -> None:
         self.stream = stream or sys.stderr
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())

@@ -20,12 +20,16 @@ from typing import Protocol
 
 
 class Subscription(Protocol):
+    """Samples of one key expression, kept until drained."""
+
     def drain(self) -> list[tuple[str, bytes, float]]:
         """Samples received since the last drain, oldest first: (key, payload, receipt wall time s)."""
         ...
 
 
 class AliveWatch(Protocol):
+    """Liveliness changes of the tokens matching one key expression."""
+
     def drain(self) -> list[tuple[str, bool]]:
         """Liveliness changes since the last drain: (token key, alive). Tokens alive at declaration come first."""
         ...
@@ -36,10 +40,15 @@ class AliveWatch(Protocol):
 
 
 class AliveToken(Protocol):
+    """A declared liveliness token; gone when undeclared or when its process dies."""
+
     def undeclare(self) -> None: ...
 
 
 class Bus(Protocol):
+    """The transport interface every node, shell and the orchestrator use: publish, subscribe,
+    liveliness tokens and watches, fetch and answer (a query and its queryable)."""
+
     def advertise(self, key: str, must_arrive: bool = False) -> None:
         """Declare in advance a key this process will publish on (before the run starts, so that no
         declaration traffic lands in the fixed-rate loop). ``must_arrive``: block rather than drop

@@ -14,6 +14,8 @@ from zenfdi.wire.keys import key_matches
 
 
 class MemorySubscription:
+    """A subscription of the memory bus: a bounded queue of the samples delivered to it."""
+
     def __init__(self, key_expr: str, depth: int) -> None:
         self.key_expr = key_expr
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
@@ -30,6 +32,8 @@ class MemorySubscription:
 
 
 class MemoryAliveWatch:
+    """A liveliness watch of the memory bus."""
+
     def __init__(self, key_expr: str) -> None:
         self.key_expr = key_expr
         self._events: deque[tuple[str, bool]] = deque()
@@ -52,6 +56,8 @@ class MemoryAliveWatch:
 
 
 class MemoryToken:
+    """A liveliness token of the memory bus."""
+
     def __init__(self, bus: MemoryBus, key: str) -> None:
         self._bus, self.key = bus, key
 

@@ -215,6 +215,8 @@ class QueuedSubscription:
 
 
 class ZenohAliveWatch:
+    """A liveliness watch on a Zenoh session (a liveliness subscriber with history)."""
+
     def __init__(self, session: zenoh.Session, key_expr: str) -> None:
         self._events: deque[tuple[str, bool]] = deque()
         self._changed = threading.Event()
@@ -238,6 +240,8 @@ class ZenohAliveWatch:
 
 
 class ZenohBus:
+    """The bus on one Zenoh session: declared publishers, subscribers, liveliness and queryables."""
+
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
         self._queryables: list[zenoh.Queryable] = []

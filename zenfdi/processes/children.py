@@ -50,6 +50,8 @@ class Exited:
 
 
 class Launcher(Protocol):
+    """Who starts the plant and the agents of a run, and stops them."""
+
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
         """Start the plant and one agent per robot for run ``run_id``; their names and PIDs."""
         ...
@@ -92,6 +94,8 @@ class Handle(Protocol):
 
 @dataclass
 class Child:
+    """A launched process: its name, handle, output and last lines."""
+
     name: str
     process: Handle
     output: IO[str] | None = None

@@ -19,6 +19,8 @@ from zenfdi.scenario.base import MAX_DURATION, Strict, Vector
 
 
 class FaultWindow(Strict):
+    """When a fault acts on a robot: from ``start`` to ``end`` (None: to the end of the run)."""
+
     robot: int  # 1-based
     start: float = Field(ge=0.0, le=MAX_DURATION)  # s
     end: float | None = Field(default=None, gt=0.0, le=MAX_DURATION)  # s; None: lasts to the end of the run

@@ -45,12 +45,16 @@ class LinkSettings(Strict):
 
 
 class LinkOverride(LinkSettings):
+    """The settings of one link ``from -> to``, overriding the default."""
+
     source: int = Field(alias="from")
     target: int = Field(alias="to")
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
 
 class LinkDown(Strict):
+    """A link ``from -> to`` cut from ``start`` to ``end``."""
+
     source: int = Field(alias="from")
     target: int = Field(alias="to")
     start: Time
@@ -74,6 +78,8 @@ class SwitchingArc(Strict):
 
 
 class Network(Strict):
+    """The emulated network: default link settings, overrides, cuts, partitions, switching arcs."""
+
     default: LinkSettings = LinkSettings()
     links: list[LinkOverride] = []
     down: list[LinkDown] = []

@@ -51,6 +51,8 @@ class UniformBox(Strict):
 
 
 class ExplicitPositions(Strict):
+    """Initial positions given one by one."""
+
     kind: Literal["explicit"]
     positions: list[Vector]
 
@@ -59,6 +61,8 @@ Placement = Annotated[UniformBox | ExplicitPositions, Field(discriminator="kind"
 
 
 class Robots(Strict):
+    """The team: how many robots, where they start, their initial heading."""
+
     count: int = Field(ge=2, le=MAX_ROBOTS)
     placement: Placement
     heading: float = 0.0  # rad, initial heading of every unicycle
@@ -87,6 +91,8 @@ class Graph(Strict):
 
 
 class Plant(Strict):
+    """The plant: robot model, integration rate, noise bounds and which poses it sends."""
+
     model: Literal["single_integrator", "unicycle"] = "single_integrator"
     offset: Length = 0.05  # m, near-identity point ahead of a unicycle's axle
     rate: float = Field(default=200.0, gt=0.0, le=MAX_PLANT_RATE)  # Hz, integration
@@ -101,6 +107,8 @@ class Plant(Strict):
 
 
 class Agents(Strict):
+    """The agents: tick rate, observer and control gains, how they receive."""
+
     rate: float = Field(default=50.0, gt=0.0, le=MAX_AGENT_RATE)  # Hz
     k_o: float = Field(default=2.0, gt=0.0, le=1.0e4)  # observer gain (7), 1/s
     k_c: float = Field(default=1.3, gt=0.0, le=1.0e4)  # control gain (14), 1/s
@@ -114,6 +122,8 @@ class Agents(Strict):
 
 
 class ConstantCentroid(Strict):
+    """A centroid that stays put."""
+
     kind: Literal["constant"]
     position: Vector
 
@@ -167,6 +177,8 @@ Centroid = Annotated[
 
 
 class LineFormation(Strict):
+    """Robots on a line, ``spacing`` m apart, from time ``t``."""
+
     kind: Literal["line"]
     t: Time = 0.0  # s, time from which this formation is commanded
     spacing: Length  # m between consecutive robots
@@ -174,6 +186,8 @@ class LineFormation(Strict):
 
 
 class CircleFormation(Strict):
+    """Robots evenly on a circle of ``radius`` m, from time ``t``."""
+
     kind: Literal["circle"]
     t: Time = 0.0
     radius: Length  # m
@@ -191,6 +205,8 @@ Formation = Annotated[LineFormation | CircleFormation | OffsetFormation, Field(d
 
 
 class Task(Strict):
+    """The team's task (11)-(13): a centroid and the formation stages."""
+
     centroid: Centroid
     formation: list[Formation]
 
@@ -222,6 +238,8 @@ class Thresholds(Strict):
 
 
 class Emulator(Strict):
+    """How the emulator runs: what an agent's loss does, telemetry, the start, tick staggering."""
+
     on_agent_loss: Literal["continue", "stop"] = "continue"
     # agent ticks per telemetry batch (each robot's batches are offset by its number, so that the team's
     # do not all leave on the same tick)
@@ -238,6 +256,8 @@ class Emulator(Strict):
 
 
 class Scenario(Strict):
+    """A whole scenario: team, graph, plant, agents, task, thresholds, faults, network, emulator."""
+
     name: str = Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f/\\]+$")  # printable, no path separator
     seed: int = Field(default=0, ge=0, le=2**63 - 1)
     duration: float = Field(gt=0.0, le=MAX_DURATION)  # s

@@ -32,6 +32,8 @@ def run_id_from(name: str) -> str:
 
 @dataclass(frozen=True)
 class Keys:
+    """Every Zenoh key of one run, under ``zenfdi/<run>``."""
+
     run: str
 
     @property

@@ -44,6 +44,8 @@ class Expect:
 
 
 class Message(Protocol):
+    """What every message type has: its kind on the wire, its header, its fields."""
+
     KIND: ClassVar[str]
 
     @property
