@@ -2,7 +2,7 @@
 
 Before the start, :meth:`AgentNode.initialize` sets ``Y_i(0)`` from the first pose and publishes it
 (stamped one period before t = 0, outside any link impairment), so that at tick 0 every neighbour's
-initial estimate is known, as the analysis assumes (docs/math.md, "message age").
+initial estimate is known, as the analysis assumes (docs/math.md, "The observer as it runs").
 
 Each tick n (run time t_n = n dt): receive (own pose, the Y_j of each in-neighbour) -> core step ->
 publish Y_i, send u_i, publish alarm changes, communication-alarm changes and (batched) telemetry.

@@ -37,10 +37,9 @@ log = logging.getLogger(__name__)
 # With tick_phase staggered, the robots tick one after the other through the period instead of all at
 # t = n dt, so that N processes on few cores do not all wake at once: a step of about what one agent
 # tick costs (0.5 ms of CPU in the step, about as much again in Zenoh's threads), over at most
-# STAGGER_SPREAD of the period. Measured at N = 100, 10 Hz, on 2 cores (bench/emulator.py, queued
-# subscriptions): over half the period, y latency p99 of the median link 7.7-12 ms at 0.96-1.04
-# cores; three quarters, 2.8-7.2 ms at 1.05-1.22 cores (4 runs); the whole period, 1.7-4.4 ms at
-# 1.13-1.32 cores (fewer messages wait together, so fewer are handled per wake-up). The order is the
+# STAGGER_SPREAD of the period: a wider spread lowers the latency and costs CPU, since fewer messages
+# wait together and so fewer are handled per wake-up (measured: docs/performance.md, "Constants
+# measured"). The order is the
 # graph's Cuthill-McKee order, which keeps every pair of neighbours close in it (a ring's neighbours
 # are at most 2 apart, where numbering order puts robots N and 1 a whole spread apart): a Y_j then
 # has dt minus the phase gap of its link (at least dt / 2, by the step's bound) to reach its

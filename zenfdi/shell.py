@@ -29,17 +29,16 @@ from zenfdi.wire.receive import decode_or_drop
 
 log = logging.getLogger(__name__)
 
-# s between looks at the bus while a process waits for the handshake or the start (it looked every
-# 10-20 ms): each look decodes what came and repeats the handshake when due. At N = 200 each agent had
-# used 0.35 s of CPU by t = 0 (0.05-0.1 s at N = 50-100), waiting for up to a minute; the start comes
-# 0.5 s before t = 0, so a look every 50 ms is soon enough
+# s between looks at the bus while a process waits for the handshake or the start: each look decodes
+# what came and repeats the handshake when due, so looking often costs CPU in a large team while it
+# waits (docs/performance.md, "Constants measured"); the start comes 0.5 s before t = 0, so a look
+# every 50 ms is soon enough
 WAITING_POLL_S = 0.05
 
 # Before the start every agent repeats its Y_i(0) and the plant the poses of t = 0, for the processes
-# that subscribe after the first copy went out. Every 0.1 s, a team of 200 sent 2000 Y and 2000 poses a
-# second through the router, decoded and dropped by their receivers: the slower the start, the more
-# repeats, and the slower still (N = 200 at 5 Hz: 29.7 and 15.3 s launch -> t = 0, the agents 48.6 and
-# 21.6 s of CPU by then; every 0.4 s: 13.3 and 14.0 s, 17.6 and 19.0 s). So the repeats are spaced out.
+# that subscribe after the first copy went out. Repeats that every receiver decodes and drops slow
+# the start, and a slower start means more repeats (docs/performance.md, "Constants measured"), so
+# in a large team they are spaced out.
 HANDSHAKE_EVERY_S = 0.1  # s between repeats in a small team
 HANDSHAKE_REPEATS_PER_S = 500  # Y repeats a second of the whole team at most (and as many poses), up to the cap
 HANDSHAKE_EVERY_MAX_S = 1.0  # s, the longest a process joining late may wait for a repeat

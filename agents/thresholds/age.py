@@ -1,5 +1,5 @@
 """The age bound of a run: how old the data an agent uses may be for its thresholds to hold
-(docs/math.md, "message age").
+(docs/math.md, "The observer as it runs").
 
 Ages are counted on the agents' common tick grid: a neighbour's Y published at its tick m and used at
 tick n has age ``(n - m) dt``, a whole number of agent periods of at least one (the synchronous update

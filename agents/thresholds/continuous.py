@@ -21,7 +21,7 @@ from zenfdi.scenario import PLANAR
 
 def initial_error_bound(count: int, diameter: float, measurement_noise: float) -> float:
     """``y_bar_0 >= ||y~^k(0)||`` (m) when every robot starts within ``diameter`` m of every other:
-    ``sqrt((N-1)(D + nu)^2 + nu^2)`` (docs/math.md, "initial error")."""
+    ``sqrt((N-1)(D + nu)^2 + nu^2)`` (docs/math.md, "The initial error bound")."""
     return math.sqrt((count - 1) * (diameter + measurement_noise) ** 2 + measurement_noise**2)
 
 

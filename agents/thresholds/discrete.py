@@ -1,5 +1,5 @@
 """Thresholds for the observer as it runs: Euler steps at the agent rate, neighbours' Y of bounded age
-(docs/math.md, "the observer as it runs" and "message age").
+(docs/math.md, "The observer as it runs" and its sections).
 
 Per target robot k everything is N x N: ``M = L + e_k e_k^T``, the one-tick error map
 ``P = I - k_o dt M`` and the residual kernel ``Psi^s = M P^s``. Arrays are indexed (target k,

@@ -138,8 +138,8 @@ def threshold_table(
 def age_aware_threshold(
     scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float, bootstrapped: bool
 ) -> np.ndarray:
-    """The exact bound of the observer as it runs (docs/math.md, "Message age and the discrete-time
-    thresholds"): the exact bound of the constant-lag observer, or (``bootstrapped``) that of the
+    """The exact bound of the observer as it runs (docs/math.md, "The observer as it
+    runs"): the exact bound of the constant-lag observer, or (``bootstrapped``) that of the
     synchronous observer bootstrapped over the lags."""
     adjacency = scenario.adjacency()
     k_o, dt = scenario.agents.k_o, scenario.agent_dt

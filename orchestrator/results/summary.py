@@ -51,7 +51,7 @@ class LinkAlarmSpan(Record):
 
 
 class AgeBoundRecord(Record):
-    """The age bound of the run's thresholds (docs/math.md, "message age") and why it was chosen."""
+    """The age bound of the run's thresholds (docs/math.md, "The observer as it runs") and why it was chosen."""
 
     requested: str  # off | explicit | derived
     max_age: float | None  # s

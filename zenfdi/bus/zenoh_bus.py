@@ -34,12 +34,11 @@ ONE_THREAD_RUNTIME = (
 def use_one_runtime_thread() -> None:
     """Run this process's Zenoh on one worker thread (unless the user set ZENOH_RUNTIME), before its
     first session: for the robots' and the plant's clients, which handle a few hundred small messages a
-    second each. With a hundred of them on 2 cores the hand-offs between six threads cost more than the
-    work: at N = 100 and 10 Hz (bench/emulator.py, one run each) 1.30 cores in all instead of 1.40, y
-    latency p99 of the median link 8.7 ms instead of 11.8 (1.20 cores and 5.8 ms with the routers on
-    one thread too). Not for a router: it forwards on its rx threads, and a message with congestion
-    control BLOCK bound for a dead link holds its thread until Zenoh gives up on that link, so with one
-    thread every other link would stall too (docs/zenoh.md, "Threads")."""
+    second each, so that with many of them on few cores the hand-offs between six threads do not cost
+    more than the work (measured: docs/performance.md, "Constants measured"). Not for a router: it
+    forwards on its rx threads, and a message with congestion control BLOCK bound for a dead link holds
+    its thread until Zenoh gives up on that link, so with one thread every other link would stall too
+    (docs/zenoh.md, "Threads")."""
     os.environ.setdefault("ZENOH_RUNTIME", ONE_THREAD_RUNTIME)
 
 

@@ -229,7 +229,7 @@ class Thresholds(Strict):
     """How the adaptive thresholds are built: the mode, the age bound, y_bar_0, the calibration file."""
 
     mode: ThresholdMode = "exact"
-    # s, the bound on the age of any neighbour's Y an agent uses (docs/math.md, "message age"):
+    # s, the bound on the age of any neighbour's Y an agent uses (docs/math.md, "The observer as it runs"):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
     max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
     initial_error_bound: Length | None = None  # m, y_bar_0; None: from the placement
@@ -245,10 +245,11 @@ class Emulator(Strict):
     # do not all leave on the same tick)
     telemetry_every: int = Field(default=5, ge=1, le=10_000)
     start_delay: float = Field(default=0.5, gt=0.0, le=MAX_DELAY)  # s between the start message and t = 0
-    # staggered: robot i ticks at n dt + (i-1) * min(1 ms, dt / 2N), so that N processes on few cores
-    # do not all wake at once (robots' clocks are never aligned anyway) and every Y still has at least
-    # half a period to arrive; aligned: every agent at t = n dt (all wake together: a message waits for
-    # its receiver to be scheduled)
+    # staggered: the robots tick one after the other in the graph's Cuthill-McKee order, a step of at
+    # most 1 ms apart and over at most 3/4 of the period (agents/process.py, tick_phases), so that N
+    # processes on few cores do not all wake at once (robots' clocks are never aligned anyway) and every
+    # Y still has at least half a period to reach its receiver; aligned: every agent at t = n dt (all
+    # wake together: a message waits for its receiver to be scheduled)
     tick_phase: Literal["aligned", "staggered"] = "staggered"
 
 
