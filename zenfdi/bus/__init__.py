@@ -15,8 +15,21 @@ time they get.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
-from typing import Protocol
+from typing import Protocol, TypeVar
+
+T = TypeVar("T")
+
+
+def drain_queue(samples: deque[T]) -> list[T]:
+    """Take every item of ``samples``, oldest first; safe while another thread appends (each
+    ``popleft`` is atomic, and what arrives meanwhile is taken too or left for the next drain)."""
+    out = []
+    popleft = samples.popleft
+    while samples:
+        out.append(popleft())
+    return out
 
 
 class Subscription(Protocol):

@@ -10,6 +10,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
+from zenfdi.bus import drain_queue
 from zenfdi.wire.keys import key_matches
 
 
@@ -24,11 +25,7 @@ class MemorySubscription:
         self._samples.append((key, payload, received))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
-        out = []
-        popleft = self._samples.popleft
-        while self._samples:
-            out.append(popleft())
-        return out
+        return drain_queue(self._samples)
 
 
 class MemoryAliveWatch:

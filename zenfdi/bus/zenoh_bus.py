@@ -19,6 +19,7 @@ from pathlib import Path
 
 import zenoh
 
+from zenfdi.bus import drain_queue
 from zenfdi.bus.connection import Login, Tls
 from zenfdi.errors import RunError
 
@@ -185,11 +186,7 @@ class ZenohSubscription:
         self._samples.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
-        out = []
-        popleft = self._samples.popleft
-        while self._samples:
-            out.append(popleft())
-        return out
+        return drain_queue(self._samples)
 
 
 class QueuedSubscription:

@@ -87,22 +87,21 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     check_endpoint_args(args)
     scenario = scenario_of(args)
-    options = RunOptions(
-        scenario_file=Path(args.scenario),
-        out=Path(args.out),
-        listen=list(args.listen),
-        connect=list(args.connect),
-        wait=args.wait,
-        launch=args.launch,
-        run_id=args.run_id,
-        acl=args.acl,
-        no_acl=args.no_acl,
-        credentials=args.credentials,
-        tls=args.tls,
-        force=args.force,
-        figures=not args.no_figures,
-        log_level=args.log_level,
+    same = (
+        "listen",
+        "connect",
+        "wait",
+        "launch",
+        "run_id",
+        "acl",
+        "no_acl",
+        "credentials",
+        "tls",
+        "force",
+        "log_level",
     )
+    given = {name: getattr(args, name) for name in same}
+    options = RunOptions(Path(args.scenario), Path(args.out), figures=not args.no_figures, **given)
     plan = RunPlan.build(scenario, options)
     if args.check:
         print(json.dumps(plan.describe()))
@@ -198,26 +197,28 @@ def cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
-    p = sub.add_parser("simulate", help="deterministic lockstep run on the in-memory bus", parents=[parent])
+def add_results_args(p: argparse.ArgumentParser) -> None:
+    """The scenario and the results folder of a run."""
     add_scenario_args(p)
     p.add_argument("--out", required=True, help="results folder (new or empty; see --force)")
     p.add_argument("--force", action="store_true", help="replace a non-empty --out once the new results are complete")
     p.add_argument("--no-figures", action="store_true")
+
+
+def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
+    p = sub.add_parser("simulate", help="deterministic lockstep run on the in-memory bus", parents=[parent])
+    add_results_args(p)
     p.add_argument(
         "--check", action="store_true", help="validate the scenario and --out, print what would run, and exit"
     )
     p.set_defaults(func=cmd_simulate, prefix="")
 
     p = sub.add_parser("run", help="the emulator: one process per robot over Zenoh (the main job)", parents=[parent])
-    add_scenario_args(p)
-    p.add_argument("--out", required=True, help="results folder (new or empty; see --force)")
-    p.add_argument("--force", action="store_true", help="replace a non-empty --out once the new results are complete")
+    add_results_args(p)
     p.add_argument("--run-id", help="run id used in every key (default: scenario name and time)")
     p.add_argument(
         "--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere"
     )
-    p.add_argument("--no-figures", action="store_true")
     p.add_argument(
         "--acl", metavar="DIR", help="access control from zenfdi acl (default: fresh credentials for this run)"
     )

@@ -127,6 +127,10 @@ class ProcessLauncher:
         self.children: list[Child] = []
         self._print_lock = threading.Lock()
         self.width = 0
+        self.prepare()
+
+    def prepare(self) -> None:
+        """What a launcher does once built, before its first launch (nothing here)."""
 
     def launch(self, run_id: str, robots: int) -> dict[str, int]:
         children = [self.spawn(name, argv, login) for name, argv, login in self.commands(run_id, robots)]
@@ -230,15 +234,8 @@ class ForkLauncher(ProcessLauncher):
     that has imported them, started here at once so that its imports overlap the orchestrator's own
     start. The server ends with the orchestrator (its socket closes, or its parent-death signal)."""
 
-    def __init__(
-        self,
-        endpoints: list[str],
-        wait: float,
-        echo: bool = True,
-        extra_args: tuple[str, ...] = (),
-        logins: Mapping[str, Login] | None = None,
-    ) -> None:
-        super().__init__(endpoints, wait, echo, extra_args, logins)
+    def prepare(self) -> None:
+        """Start the fork server at once: its imports overlap the orchestrator's own start."""
         env = {**child_environment(os.environ, None), "PYTHONUNBUFFERED": "1"}
         env.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported: one BLAS thread per child
         self.forks = ForkServer(CLI_ENTRY, PRELOAD, env)
