@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import logging
 import signal
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 CONFIGS = ROOT / "configs"
+PRISTINE_LOGGER = (logging.getLogger("zenfdi").handlers[:], logging.getLogger("zenfdi").level)
 
 
 def scenario_variant(name: str = "paper-simulation", **overrides: Any) -> Scenario:
@@ -38,14 +40,19 @@ def threshold_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(autouse=True)
 def zenfdi_logger():
-    """The ``zenfdi`` logger as each test found it: a test that runs the CLI in-process configures it
-    (a handler on that test's stderr, no propagation), which must not leak into the next test's caplog."""
+    """The ``zenfdi`` logger as the session found it, before and after each test: running the CLI
+    in-process (in a test or in a fixture of wider scope) configures it (a handler on that moment's
+    stderr, no propagation), which must not take the next test's caplog away."""
     import logging
 
     logger = logging.getLogger("zenfdi")
-    saved = (logger.handlers[:], logger.level, logger.propagate)
+
+    def pristine() -> None:
+        logger.handlers[:], logger.level, logger.propagate = PRISTINE_LOGGER[0][:], PRISTINE_LOGGER[1], True
+
+    pristine()
     yield
-    logger.handlers[:], logger.level, logger.propagate = saved[0], saved[1], saved[2]
+    pristine()
 
 
 @pytest.fixture
