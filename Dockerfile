@@ -10,7 +10,7 @@ COPY agents ./agents
 COPY plant ./plant
 COPY orchestrator ./orchestrator
 COPY configs ./configs
-RUN pip install . && zenfdi --help > /dev/null
+RUN pip install ".[ros2]" && zenfdi --help > /dev/null
 EXPOSE 7447
 ENTRYPOINT ["zenfdi"]
 CMD ["--help"]

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from zenfdi.access import DEFAULT_ROUTER, ORCHESTRATOR, PLANT, robot_user
+from zenfdi.access import DEFAULT_ROUTER, ORCHESTRATOR, PLANT, ROS2, robot_user
 from zenfdi.endpoints import DEFAULT_PORT
 from zenfdi.scenario import Scenario
 
@@ -28,6 +28,10 @@ SECRETS = PurePosixPath("/run/secrets")  # where compose mounts a service's secr
 def service_users(scenario: Scenario) -> dict[str, str]:
     """The user each client service authenticates as."""
     out = {"orchestrator": ORCHESTRATOR, "plant": PLANT}
+    if scenario.ros2_adapter:  # the ROS 2 adapter (docs/ros2.md), in the plant's place with a ros2 plant
+        out["ros2"] = ROS2
+        if scenario.plant.kind == "ros2":
+            del out["plant"]
     out.update({f"agent-{robot}": robot_user(robot) for robot in range(1, scenario.robots.count + 1)})
     return out
 
@@ -58,8 +62,10 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str, acl: b
             "120",
             *credentials("orchestrator"),
         ],
-        "plant": ["plant", *common, *credentials("plant")],
     }
+    for role in ("plant", "ros2"):
+        if role in users:
+            commands[role] = [role, *common, *credentials(role)]
     for robot in range(1, scenario.robots.count + 1):
         commands[f"agent-{robot}"] = ["agent", "--robot", str(robot), *common, *credentials(f"agent-{robot}")]
     return commands

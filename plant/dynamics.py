@@ -89,6 +89,21 @@ def unicycle_commands(heading: np.ndarray, velocity: np.ndarray, offset: float) 
     return cos * velocity[:, 0] + sin * velocity[:, 1], (-sin * velocity[:, 0] + cos * velocity[:, 1]) / offset
 
 
+def unicycle_arc(heading: np.ndarray, velocity: np.ndarray, offset: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled low-level controller's (v dt, w dt) of :func:`unicycle_step`: the distance (m) to drive
+    along the arc and the angle (rad) to turn over ``dt`` s for the near-identity point to move by
+    ``velocity`` (N, 2) m/s times dt; a real unicycle holding ``(v, w) = (drive, turn) / dt`` does the same."""
+    displacement = velocity * dt
+    cos, sin = np.cos(heading), np.sin(heading)
+    ahead = cos * displacement[:, 0] + sin * displacement[:, 1]
+    aside = -sin * displacement[:, 0] + cos * displacement[:, 1]
+    turn = 2.0 * np.arctan2(aside, ahead + 2.0 * offset)
+    straight = np.abs(turn) < 1e-9
+    safe = np.where(straight, 1.0, turn)
+    drive = np.where(straight, ahead, (ahead + offset * (1.0 - np.cos(turn))) * safe / np.sin(safe))
+    return drive, turn
+
+
 def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: float) -> PlantState:
     """The sampled low-level controller: over a plant step of ``dt`` s it holds the one pair (v, w) that
     carries the near-identity point exactly from p to p + velocity dt along the unicycle's arc
@@ -98,14 +113,10 @@ def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: fl
     In the robot's frame the displacement d = (d_x, d_y) is reached by turning alpha = 2 atan2(d_y, d_x + 2l)
     and driving v dt = (d_x + l (1 - cos alpha)) alpha / sin alpha along the arc.
     """
-    displacement = velocity * dt
+    drive, turn = unicycle_arc(state.heading, velocity, offset, dt)
     cos, sin = np.cos(state.heading), np.sin(state.heading)
-    ahead = cos * displacement[:, 0] + sin * displacement[:, 1]
-    aside = -sin * displacement[:, 0] + cos * displacement[:, 1]
-    turn = 2.0 * np.arctan2(aside, ahead + 2.0 * offset)
     straight = np.abs(turn) < 1e-9
     safe = np.where(straight, 1.0, turn)
-    drive = np.where(straight, ahead, (ahead + offset * (1.0 - np.cos(turn))) * safe / np.sin(safe))
     chord_ahead = np.where(straight, drive, drive * np.sin(safe) / safe)
     chord_aside = np.where(straight, 0.0, drive * (1.0 - np.cos(safe)) / safe)
     centre = state.points - offset * np.column_stack([cos, sin])

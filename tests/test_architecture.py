@@ -243,3 +243,15 @@ def test_no_import_circle_between_modules():
 
     for module in sorted(graph):
         visit(module, [])
+
+
+def test_only_the_cli_imports_the_ros2_adapter_which_uses_only_the_plants_pure_core():
+    adapter = "zenfdi.ros2.adapter"
+    plant_core = {"zenfdi.plant.dynamics", "zenfdi.plant.measurement", "zenfdi.plant.noise"}
+    for module, path in ALL.items():
+        targets = {imported for imported, _, _ in imports(path)}
+        if within(module, adapter):
+            used = {t for t in targets if within(t, "zenfdi.plant")}
+            assert used <= plant_core, f"{module} imports the plant's shell: {used - plant_core}"
+        elif any(within(t, adapter) for t in targets):
+            assert within(module, "zenfdi.cli"), f"{module} imports the ROS 2 adapter"

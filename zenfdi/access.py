@@ -36,6 +36,7 @@ from zenfdi.scenario import Scenario
 from zenfdi.wire.keys import Keys, key_matches
 
 PLANT = "plant"
+ROS2 = "ros2"  # the ROS 2 adapter
 ORCHESTRATOR = "orchestrator"
 INJECT = "inject"
 DEFAULT_ROUTER = "main"
@@ -82,6 +83,7 @@ class Grants:
     answers: tuple[str, ...] = ()  # queryables it declares
     tokens: tuple[str, ...] = ()  # liveliness tokens it declares
     watches: tuple[str, ...] = ()  # liveliness key expressions it subscribes to or queries
+    heard_outside: tuple[str, ...] = ()  # subscriptions of peers outside the run it publishes to (ROS 2 nodes)
 
 
 def process_grants(scenario: Scenario, keys: Keys) -> dict[str, Grants]:
@@ -120,7 +122,36 @@ def process_grants(scenario: Scenario, keys: Keys) -> dict[str, Grants]:
         watches=(keys.alive_any,),
     )
     out[INJECT] = Grants(queries=(keys.inject,))
+    if scenario.ros2_adapter:
+        out[ROS2] = adapter_grants(scenario, keys, out[PLANT])
     return out
+
+
+def adapter_grants(scenario: Scenario, keys: Keys, plant: Grants) -> Grants:
+    """The ROS 2 adapter's: the run's controls, every robot's telemetry and alarms (its out side), the
+    plant's own grants with a ``ros2`` plant (it takes the plant's place), and its ROS 2 keys when the
+    ROS 2 side shares the run's router (it learns of ROS 2 subscribers on its publishers' keys)."""
+    from zenfdi.ros2.grants import ros_keys
+
+    robots = range(1, scenario.robots.count + 1)
+    publishes: list[str] = []
+    subscribes: list[str] = [keys.controls]
+    tokens = [keys.alive_ros2]
+    if scenario.plant.kind == "ros2":
+        publishes += plant.publishes
+        subscribes += [k for k in plant.subscribes if k != keys.controls]
+        tokens.append(keys.alive_plant)
+    if scenario.ros2.publish:
+        subscribes += [*(keys.telemetry(i) for i in robots), *(keys.alarm(i) for i in robots)]
+    ros = ros_keys(scenario)
+    return Grants(
+        publishes=(*publishes, *ros.publishes),
+        subscribes=(*subscribes, *ros.subscribes),
+        queries=(keys.scenario,),
+        tokens=(*tokens, *ros.tokens),
+        watches=(keys.alive_orchestrator,),
+        heard_outside=ros.publishes,
+    )
 
 
 @dataclass(frozen=True)
@@ -163,7 +194,8 @@ def new_zid() -> str:
 
 def process_users(scenario: Scenario) -> list[str]:
     """The user of every process a run may have."""
-    return [*(robot_user(i) for i in range(1, scenario.robots.count + 1)), PLANT, ORCHESTRATOR, INJECT]
+    adapter = [ROS2] if scenario.ros2_adapter else []
+    return [*(robot_user(i) for i in range(1, scenario.robots.count + 1)), PLANT, ORCHESTRATOR, INJECT, *adapter]
 
 
 def users(scenario: Scenario, mesh: Mesh) -> list[str]:
@@ -218,7 +250,7 @@ def reaching(publishes: tuple[str, ...]) -> Callable[[str], bool]:
 def process_rules(user: str, grants: Grants, others: list[Grants]) -> list[dict[str, Any]]:
     """The allow rules of one process; ``others``: what the other processes do (whose subscribers it publishes to)."""
     reaches = reaching(grants.publishes)
-    heard_by = [s for other in others for s in other.subscribes if reaches(s)]
+    heard_by = [s for other in others for s in other.subscribes if reaches(s)] + list(grants.heard_outside)
     table: list[tuple[str, tuple[str, ...], str, tuple[str, ...] | list[str]]] = [
         ("put", ("put",), "ingress", grants.publishes),
         ("learn-subscribers", ("declare_subscriber",), "egress", heard_by),

@@ -76,6 +76,9 @@ def pose_age_bound(scenario: Scenario, runner: Runner) -> float:
     ``eta_bar`` times this to the measurement noise bound)."""
     if runner != "emulator":
         return 0.0
+    if scenario.plant.kind == "ros2":  # a real team: its own pose period, the way to the agent, a late tick
+        team = scenario.plant.team
+        return 1.0 / team.pose_rate + team.pose_latency + scenario.agent_dt
     pose_period = scenario.agent_dt if scenario.plant.poses == "ticks" else scenario.plant_dt
     return pose_period + scenario.agent_dt
 

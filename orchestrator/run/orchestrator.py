@@ -140,6 +140,8 @@ class Orchestrator:
     def _await_processes(self, watch: AliveWatch) -> None:
         keys = self.keys
         expected = {keys.alive_plant} | {keys.alive_agent(i) for i in range(1, self.scenario.robots.count + 1)}
+        if self.scenario.ros2_adapter:
+            expected.add(keys.alive_ros2)
         present: set[str] = set()
         deadline = time.monotonic() + self.wait
         while expected - present:

@@ -152,6 +152,8 @@ class RunPlan:
                 if self.agents_here
                 else NoLauncher()
             )
+            if scenario.ros2_adapter and isinstance(launcher, ProcessLauncher):  # the ROS 2 adapter (docs/ros2.md)
+                launcher.adapter = "plant" if scenario.plant.kind == "ros2" else "out"
             stop = StopFlag()
             install_stop_signals(stop)
             where = f"{self.mode} on {', '.join(self.listen or self.connect)}"

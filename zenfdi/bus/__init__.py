@@ -11,6 +11,11 @@ A subscription is ``stamped`` when each sample's receipt time matters (link late
 on Zenoh a callback then stamps every sample as it arrives, which costs a Python thread wake-up and
 the GIL per sample; an unstamped one leaves the samples queued inside Zenoh until the drain, whose
 time they get.
+
+For peers that are not zenfdi processes (ROS 2 nodes over rmw_zenoh) a sample may carry an
+*attachment* (bytes beside the payload): :meth:`Bus.publish_attached` sends one, :meth:`Bus.listen`
+hands each sample with its attachment to a handler as it arrives, and :meth:`Bus.session_id` is the
+id by which such peers name this process.
 """
 
 from __future__ import annotations
@@ -58,6 +63,13 @@ class AliveToken(Protocol):
     def undeclare(self) -> None: ...
 
 
+Handler = Callable[[str, bytes, bytes | None, float], None]  # (key, payload, attachment, receipt wall time s)
+
+
+class Listener(Protocol):
+    def undeclare(self) -> None: ...
+
+
 class Bus(Protocol):
     """The transport interface every node, shell and the orchestrator use: publish, subscribe,
     liveliness tokens and watches, fetch and answer (a query and its queryable)."""
@@ -85,6 +97,19 @@ class Bus(Protocol):
 
     def answer(self, key: str, handler: Callable[[bytes], bytes]) -> None:
         """Answer every query on ``key`` with ``handler(query payload)`` (called on a bus thread)."""
+        ...
+
+    def publish_attached(self, key: str, payload: bytes, attachment: bytes) -> None:
+        """Publish ``payload`` on ``key`` with ``attachment`` (advertised like :meth:`publish`)."""
+        ...
+
+    def listen(self, key_expr: str, handler: Handler) -> Listener:
+        """Call ``handler`` with every sample on ``key_expr`` as it arrives (on a bus thread; it must not
+        raise and should be quick)."""
+        ...
+
+    def session_id(self) -> str:
+        """This session's id as Zenoh prints it (32 hex digits at most, no leading zero)."""
         ...
 
     def close(self) -> None: ...

@@ -10,7 +10,7 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
-from zenfdi.bus import drain_queue
+from zenfdi.bus import Handler, drain_queue
 from zenfdi.wire.keys import key_matches
 
 
@@ -62,6 +62,14 @@ class MemoryToken:
         self._bus.set_alive(self.key, False)
 
 
+class MemoryListener:
+    def __init__(self, bus: MemoryBus, key_expr: str, handler: Handler) -> None:
+        self._bus, self.key_expr, self.handler = bus, key_expr, handler
+
+    def undeclare(self) -> None:
+        self._bus.unlisten(self)
+
+
 class MemoryBus:
     """``clock`` gives the receipt time stamped on samples (the lockstep runner passes its run time)."""
 
@@ -73,12 +81,22 @@ class MemoryBus:
         self._alive: set[str] = set()
         self._handlers: dict[str, Callable[[bytes], bytes]] = {}
         self._routes: dict[str, list[MemorySubscription]] = {}  # key -> matching subscriptions
+        self._listeners: list[MemoryListener] = []
+        self._heard: dict[str, list[MemoryListener]] = {}  # key -> matching listeners
         self.published = 0
+        self.zid = "1"  # what :meth:`session_id` answers (tests give each bus its own)
 
     def advertise(self, key: str, must_arrive: bool = False) -> None:
         return None  # delivery is synchronous and never dropped
 
     def publish(self, key: str, payload: bytes) -> None:
+        self._send(key, payload, None)
+
+    def publish_attached(self, key: str, payload: bytes, attachment: bytes) -> None:
+        """Delivered to subscriptions (without the attachment) and to listeners (with it)."""
+        self._send(key, payload, attachment)
+
+    def _send(self, key: str, payload: bytes, attachment: bytes | None) -> None:
         route = self._routes.get(key)
         if route is None:
             with self._lock:
@@ -87,6 +105,32 @@ class MemoryBus:
         now = self._clock()
         for subscription in route:
             subscription.deliver(key, payload, now)
+        if self._listeners:
+            self._notify(key, payload, attachment, now)
+
+    def _notify(self, key: str, payload: bytes, attachment: bytes | None, now: float) -> None:
+        listeners = self._heard.get(key)
+        if listeners is None:
+            with self._lock:
+                listeners = self._heard[key] = [h for h in self._listeners if key_matches(h.key_expr, key)]
+        for listener in listeners:
+            listener.handler(key, payload, attachment, now)
+
+    def listen(self, key_expr: str, handler: Handler) -> MemoryListener:
+        listener = MemoryListener(self, key_expr, handler)
+        with self._lock:
+            self._listeners.append(listener)
+            self._heard = {}
+        return listener
+
+    def unlisten(self, listener: MemoryListener) -> None:
+        with self._lock:
+            if listener in self._listeners:
+                self._listeners.remove(listener)
+                self._heard = {}
+
+    def session_id(self) -> str:
+        return self.zid
 
     def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> MemorySubscription:
         """Every sample is stamped with the bus clock at its (synchronous) delivery, ``stamped`` or not."""
@@ -131,3 +175,5 @@ class MemoryBus:
             self._subscriptions.clear()
             self._routes = {}
             self._watches.clear()
+            self._listeners.clear()
+            self._heard = {}

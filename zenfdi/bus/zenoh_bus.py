@@ -19,7 +19,7 @@ from pathlib import Path
 
 import zenoh
 
-from zenfdi.bus import drain_queue
+from zenfdi.bus import Handler, drain_queue
 from zenfdi.bus.connection import Login, Tls
 from zenfdi.errors import RunError
 
@@ -235,6 +235,29 @@ class ZenohAliveWatch:
         return out
 
 
+class ZenohListener:
+    """Hands every sample (key, payload, attachment, receipt time) to a handler in the Zenoh thread that
+    received it, like :class:`ZenohSubscription`'s callback."""
+
+    def __init__(self, session: zenoh.Session, key_expr: str, handler: Handler) -> None:
+        self._handler = handler
+        self._subscriber = session.declare_subscriber(
+            key_expr, zenoh.handlers.Callback(self._on_sample, indirect=False)
+        )
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        attachment = sample.attachment
+        self._handler(
+            str(sample.key_expr),
+            sample.payload.to_bytes(),
+            None if attachment is None else attachment.to_bytes(),
+            time.time(),
+        )
+
+    def undeclare(self) -> None:
+        self._subscriber.undeclare()
+
+
 class ZenohBus:
     """The bus on one Zenoh session: declared publishers, subscribers, liveliness and queryables."""
 
@@ -260,6 +283,19 @@ class ZenohBus:
             self.advertise(key)
             publisher = self._publishers[key]
         publisher.put(payload)
+
+    def publish_attached(self, key: str, payload: bytes, attachment: bytes) -> None:
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            self.advertise(key)
+            publisher = self._publishers[key]
+        publisher.put(payload, attachment=attachment)
+
+    def listen(self, key_expr: str, handler: Handler) -> ZenohListener:
+        return ZenohListener(self.session, key_expr, handler)
+
+    def session_id(self) -> str:
+        return str(self.session.zid())
 
     def subscribe(self, key_expr: str, depth: int = 64, stamped: bool = True) -> ZenohSubscription | QueuedSubscription:
         if stamped:

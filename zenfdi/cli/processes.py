@@ -1,4 +1,4 @@
-"""Commands that run one process of an emulator run: ``agent``, ``plant`` and ``router``."""
+"""Commands that run one process of an emulator run: ``agent``, ``plant``, ``ros2`` and ``router``."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from zenfdi.access import DEFAULT_ROUTER, PLANT, robot_user, router_user
+from zenfdi.access import DEFAULT_ROUTER, PLANT, ROS2, robot_user, router_user
+from zenfdi.bus import Bus
 from zenfdi.cli.common import (
     OneLineParser,
     Subcommands,
@@ -37,6 +38,26 @@ def cmd_plant(args: argparse.Namespace) -> int:
     from zenfdi.plant.process import run_plant
 
     return _run_role(args, "the plant", PLANT, lambda bus, keys, stop: run_plant(bus, keys, stop, args.wait))
+
+
+def cmd_ros2(args: argparse.Namespace) -> int:
+    """The ROS 2 adapter; with ``--ros-connect`` its ROS 2 side is a second session, a client of the
+    robots' router (``rmw_zenohd``), else the run's own session."""
+    from zenfdi.ros2.adapter.process import run_adapter
+
+    def body(bus: Bus, keys: Keys, stop: StopFlag) -> object:
+        from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+
+        def open_ros(endpoints: list[str]) -> ZenohBus:
+            conf = zenoh_config("client", None, endpoints)
+            return ZenohBus.open(conf, args.wait, describe="for the ROS 2 side ", stopped=stop.__bool__)
+
+        if not args.ros_connect:
+            return run_adapter(bus, keys, stop, args.wait, open_ros=open_ros)
+        with open_ros(args.ros_connect) as ros_bus:
+            return run_adapter(bus, keys, stop, args.wait, ros_bus)
+
+    return _run_role(args, "the ROS 2 adapter", ROS2, body)
 
 
 def _run_role(args: argparse.Namespace, who: str, user: str, body: Callable[..., object]) -> int:
@@ -109,10 +130,19 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     for name, func, text in (
         ("agent", cmd_agent, "one robot's agent process"),
         ("plant", cmd_plant, "the plant process"),
+        ("ros2", cmd_ros2, "the ROS 2 adapter: the team's estimates and alarms as topics, a real team as plant"),
     ):
         p = sub.add_parser(name, help=text, parents=[parent])
         if name == "agent":
             p.add_argument("--robot", type=int, required=True, help="robot number, 1..N")
+        if name == "ros2":
+            p.add_argument(
+                "--ros-connect",
+                action="append",
+                metavar="ENDPOINT",
+                help="the ROS 2 side's router (rmw_zenohd, e.g. tcp/127.0.0.1:7447); default: the scenario's "
+                "ros2.connect, else the run's session",
+            )
         p.add_argument("--run", required=True, help="run id of the orchestrator to join")
         p.add_argument("--mode", choices=("client", "peer"), default="client")
         add_endpoint_args(p)

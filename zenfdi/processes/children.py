@@ -29,7 +29,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import IO, Any, Protocol
 
-from zenfdi.access import PLANT, robot_user
+from zenfdi.access import PLANT, ROS2, robot_user
 from zenfdi.bus.connection import Login
 from zenfdi.deployment import child_environment
 from zenfdi.errors import RunError
@@ -127,6 +127,7 @@ class ProcessLauncher:
         self.children: list[Child] = []
         self._print_lock = threading.Lock()
         self.width = 0
+        self.adapter = "none"  # the ROS 2 adapter: "none", "out" (beside the plant), "plant" (in its place)
         self.prepare()
 
     def prepare(self) -> None:
@@ -140,7 +141,11 @@ class ProcessLauncher:
         """Each child of the run: its name, ``zenfdi`` arguments and login."""
         connect = [arg for endpoint in self.endpoints for arg in ("--connect", endpoint)]
         common = ["--run", run_id, *connect, "--wait", str(self.wait), *self.extra_args]
-        out: list[tuple[str, list[str], Login | None]] = [("plant", ["plant", *common], self.logins.get(PLANT))]
+        out: list[tuple[str, list[str], Login | None]] = []
+        if self.adapter != "plant":
+            out.append(("plant", ["plant", *common], self.logins.get(PLANT)))
+        if self.adapter != "none":
+            out.append(("ros2", ["ros2", *common], self.logins.get(ROS2)))
         for robot in range(1, robots + 1):
             argv = ["agent", "--robot", str(robot), *common]
             out.append((f"agent-{robot}", argv, self.logins.get(robot_user(robot))))

@@ -29,6 +29,7 @@ from zenfdi.scenario.base import (
 )
 from zenfdi.scenario.faults import BiasedYFault, Fault
 from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
+from zenfdi.scenario.ros2 import Ros2, Ros2Team, check_ros2, robot_topics
 
 Length = Annotated[float, Field(gt=0.0, le=MAX_LENGTH)]  # m (or m/s): positive and of a robot team's size
 Time = Annotated[float, Field(ge=0.0, le=MAX_DURATION)]  # s
@@ -93,6 +94,9 @@ class Graph(Strict):
 class Plant(Strict):
     """The plant: robot model, integration rate, noise bounds and which poses it sends."""
 
+    # emulated: the plant process; ros2: a real team (or a simulation) over ROS 2, through the adapter
+    kind: Literal["emulated", "ros2"] = "emulated"
+    team: Ros2Team = Ros2Team()  # the ros2 team's topics (zenfdi/scenario/ros2.py)
     model: Literal["single_integrator", "unicycle"] = "single_integrator"
     offset: Length = 0.05  # m, near-identity point ahead of a unicycle's axle
     rate: float = Field(default=200.0, gt=0.0, le=MAX_PLANT_RATE)  # Hz, integration
@@ -271,10 +275,14 @@ class Scenario(Strict):
     thresholds: Thresholds = Thresholds()
     network: Network = Network()
     emulator: Emulator = Emulator()
+    ros2: Ros2 = Ros2()
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
         _check_team_sizes(self)
+        check_ros2(self.ros2)
+        if self.plant.kind == "ros2":
+            robot_topics(self.plant.team, self.robots.count)
         _check_robot_references(self)
         _check_rates(self)
         ratio = self.plant.rate / self.agents.rate
@@ -323,6 +331,11 @@ class Scenario(Strict):
     @property
     def plant_steps_per_tick(self) -> int:
         return round(self.plant.rate / self.agents.rate)
+
+    @property
+    def ros2_adapter(self) -> bool:
+        """Whether a run has the ROS 2 adapter (asked for, or the plant is a ROS 2 team)."""
+        return self.ros2.enabled or self.plant.kind == "ros2"
 
     @property
     def ticks(self) -> int:

@@ -127,6 +127,11 @@ class Keys:
         return f"{self.root}/@alive/plant"
 
     @property
+    def alive_ros2(self) -> str:
+        """The ROS 2 adapter's (``zenfdi ros2``)."""
+        return f"{self.root}/@alive/ros2"
+
+    @property
     def alive_orchestrator(self) -> str:
         return f"{self.root}/@alive/orchestrator"
 

@@ -1,0 +1,195 @@
+"""Benchmark: what the ROS 2 adapter costs, a real run with a fake ROS 2 team (tests/fake_ros2.py).
+
+    python bench/ros2.py                          # N=5 out side on, off, on, off; then N=25 on; 20 s runs
+    python bench/ros2.py --duration 10 --repeat 1 --large 0
+
+Each run is ``zenfdi run configs/paper-experiment-ros2.yaml`` (no faults) with the fake team publishing
+every robot's PoseStamped at 50 Hz and integrating the Twists it gets. Measured in the same run:
+
+- the pose's way to an agent, A/B: a probe (its own Zenoh client, as an agent is) receives every pose
+  both as the ROS 2 sample the team sends (the direct path, team -> router -> probe) and as the
+  ``robot/<i>/pose`` the adapter makes of it (team -> router -> adapter -> router -> probe), each
+  counted from the pose's source time (its header stamp); the adapter adds the difference, and so
+  much to the age of the pose an agent uses (an agent uses the newest pose stamped at or before its
+  tick: a pose later by that much is used by that much older);
+- the adapter's CPU, from /proc/<pid>/stat between 2 s after t = 0 and 1 s before the end, in cores
+  (fraction of one), with its out side (estimates, diagnostics, alarms to ROS 2) on and off;
+- the agents' pose age p99 (their summary's ``pose_age_s``), for the record.
+
+Runs alternate out side on, off, on, off, ... so that drifts of the machine's load hit both alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from tests.support.fake_ros2 import POSE_STAMPED, STORE, FakeTeam, key_of  # noqa: E402
+from zenfdi.endpoints import free_port  # noqa: E402
+from zenfdi.placement import initial_positions  # noqa: E402
+from zenfdi.scenario import load_scenario, parse_yaml, scenario_from_dict, set_dotted  # noqa: E402
+from zenfdi.wire import messages as msg  # noqa: E402
+
+SCENARIO = ROOT / "configs" / "paper-experiment-ros2.yaml"
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS
+
+
+class Probe:
+    """A client session receiving the ROS 2 poses and the adapter's zenfdi poses, each timed from its source."""
+
+    def __init__(self, endpoint: str, run: str, count: int) -> None:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps("client"))
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        self.session = zenoh.open(conf)
+        self.count, self.start_wall = count, None
+        self.direct: list[float] = []
+        self.adapted: list[float] = []
+        self.lock = threading.Lock()
+        cb = zenoh.handlers.Callback
+        self.subs = [
+            self.session.declare_subscriber(f"zenfdi/{run}/robot/*/pose", cb(self._on_pose, indirect=False)),
+            *(
+                self.session.declare_subscriber(
+                    key_of(0, f"/robot{i}/pose", POSE_STAMPED), cb(self._on_ros, indirect=False)
+                )
+                for i in range(1, count + 1)
+            ),
+        ]
+
+    def _on_ros(self, sample: zenoh.Sample) -> None:
+        now = time.time()
+        stamp = STORE.deserialize_cdr(sample.payload.to_bytes(), POSE_STAMPED).header.stamp
+        if self.start_wall is not None:
+            with self.lock:
+                self.direct.append(now - (stamp.sec + stamp.nanosec * 1e-9))
+
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        now = time.time()
+        pose = msg.decode(msg.Pose, sample.payload.to_bytes(), msg.Expect.process(self.count))
+        if self.start_wall is not None and pose.header.t > 0.0:
+            with self.lock:
+                self.adapted.append(now - (self.start_wall + pose.header.t))
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def one_run(count: int, out_side: bool, duration: float, work: Path) -> dict[str, float]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    run_id = f"bench-ros2-{count}-{int(out_side)}-{os.getpid()}-{free_port()}"
+    sets = [f"duration={duration}", "faults=[]", f"ros2.publish={str(out_side).lower()}"]
+    if count != 5:
+        sets += [f"robots.count={count}", "graph={kind: ring}", "robots.placement.size=[6.0, 6.0]"]
+    scenario = load_scenario(SCENARIO)
+    data = scenario.model_dump(mode="json")
+    for setting in sets:
+        path, _, value = setting.partition("=")
+        data = set_dotted(data, path, parse_yaml(value))
+    scenario = scenario_from_dict(data)
+    argv = [sys.executable, "-m", "zenfdi", "run", str(SCENARIO), "--out", str(work / run_id), "--no-figures"]
+    argv += ["--run-id", run_id, "--listen", endpoint, "--no-acl"]
+    argv += [arg for setting in sets for arg in ("--set", setting)]
+    process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert process.stdout is not None
+    adapter_pid = None
+    team = probe = None
+    cpu: list[tuple[float, float]] = []
+    try:
+        for line in process.stdout:
+            if (match := re.search(r"spawned (.*)", line)) and adapter_pid is None:
+                pids = dict(item.split("=") for item in match.group(1).split())
+                adapter_pid = int(pids["ros2"])
+                points = initial_positions(scenario.robots, scenario.seed)
+                probe = Probe(endpoint, run_id, count)
+                team = FakeTeam(endpoint, points, scenario.robots.heading, scenario.plant.offset)
+            if match := re.search(r"t = 0 at ([0-9.]+)", line):
+                start = float(match.group(1))
+                assert probe is not None and adapter_pid is not None
+                probe.start_wall = start
+
+                def sample(at: float, start: float = start, pid: int = adapter_pid) -> None:
+                    time.sleep(max(0.0, start + at - time.time()))
+                    cpu.append((time.time(), cpu_seconds(pid)))
+
+                for at in (2.0, duration - 1.0):
+                    threading.Thread(target=sample, args=(at,), daemon=True).start()
+        process.wait(timeout=60)
+    finally:
+        if team is not None:
+            team.close()
+        if probe is not None:
+            probe.close()
+        if process.poll() is None:
+            process.kill()
+    summary = json.loads((work / run_id / "summary.json").read_text())
+    loop = summary["plant"]["loop"]  # the adapter's, in the plant's place: its main thread per command period
+    main_thread = loop["cpu_per_step_s"]["p50"] * scenario.plant.team.command_rate
+    pose_age = max(a["pose_age_s"]["p99"] for a in summary["agents"].values())
+    (t0, c0), (t1, c1) = cpu
+    direct, adapted = np.array(probe.direct), np.array(probe.adapted)
+    return {
+        "cores": (c1 - c0) / (t1 - t0),
+        "main_thread_cores": main_thread,
+        "direct_p50_ms": 1e3 * float(np.percentile(direct, 50)),
+        "direct_p99_ms": 1e3 * float(np.percentile(direct, 99)),
+        "adapted_p50_ms": 1e3 * float(np.percentile(adapted, 50)),
+        "adapted_p99_ms": 1e3 * float(np.percentile(adapted, 99)),
+        "added_p99_ms": 1e3 * float(np.percentile(adapted, 99) - np.percentile(direct, 99)),
+        "poses": float(len(adapted)),
+        "agent_pose_age_p99_ms": 1e3 * pose_age,
+        "false_alarms": float(len(summary["false_alarms"])),
+    }
+
+
+def show(name: str, figures: dict[str, float]) -> None:
+    text = ", ".join(f"{k} {v:.3g}" for k, v in figures.items())
+    print(f"{name}: {text}", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=20.0)
+    parser.add_argument("--repeat", type=int, default=2, help="N = 5 runs per arm (out side on, off)")
+    parser.add_argument("--large", type=int, default=25, help="robots of the large run (0: none)")
+    args = parser.parse_args()
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        arms: dict[bool, list[dict[str, float]]] = {True: [], False: []}
+        for index in range(args.repeat):
+            for out_side in (True, False):
+                figures = one_run(5, out_side, args.duration, work)
+                arms[out_side].append(figures)
+                show(f"N=5 out side {'on' if out_side else 'off'} #{index + 1}", figures)
+        for out_side, runs in arms.items():
+            medians = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+            show(f"N=5 out side {'on' if out_side else 'off'} median", medians)
+        if args.large:
+            show(f"N={args.large} out side on", one_run(args.large, True, args.duration, work))
+    print(f"load average after: {os.getloadavg()[0]:.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
