@@ -1,4 +1,4 @@
-"""Benchmark: what the ROS 2 adapter costs, a real run with a fake ROS 2 team (tests/fake_ros2.py).
+"""Benchmark: what the ROS 2 adapter costs, a real run with a fake ROS 2 team (tests/support/fake_ros2.py).
 
     python bench/ros2.py                          # N=5 out side on, off, on, off; then N=25 on; 20 s runs
     python bench/ros2.py --duration 10 --repeat 1 --large 0

@@ -4,7 +4,7 @@
 # /robot<i>/cmd_vel (geometry_msgs/msg/Twist, unicycles), through the ROS 2 adapter (zenfdi ros2), which
 # also publishes every robot's estimate and FDI state under /zenfdi. The faults are still injected by the
 # adapter (actuator faults on the outgoing command). Robots start where the placement puts them
-# (facing +x); tests/fake_ros2.py is such a team, written with zenoh-python. See docs/ros2.md.
+# (facing +x); tests/support/fake_ros2.py is such a team, written with zenoh-python. See docs/ros2.md.
 name: paper-experiment-ros2
 seed: 0
 duration: 60.0

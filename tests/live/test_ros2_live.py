@@ -1,5 +1,5 @@
 """The ROS 2 adapter on loopback: ``zenfdi run`` of a ``ros2`` plant, the team a fake ROS 2 node
-(tests/fake_ros2.py, zenoh-python and rosbags, rmw_zenoh's conventions written out on its own).
+(tests/support/fake_ros2.py, zenoh-python and rosbags, rmw_zenoh's conventions written out on its own).
 
 The paper's two faults are flagged by every observer with no false alarm, through the adapter, as with
 the plant; what the adapter publishes carries rmw_zenoh's keys, attachments and tokens.

@@ -153,7 +153,7 @@ def encode_odometry(pose: StampedPose, child_frame: str = "base_link") -> bytes:
 def encode_twist(vx: float, vy: float, wz: float) -> bytes:
     """cmd_vel: linear (vx, vy, 0) m/s, angular (0, 0, wz) rad/s. Six doubles after the encapsulation
     header, packed directly (a Twist is sent to every robot at the command rate; rosbags' encoder of the
-    same message writes the same bytes: tests/test_ros2_conventions.py)."""
+    same message writes the same bytes: tests/unit/zenfdi/ros2/test_ros2_conventions.py)."""
     return _TWIST_CDR.pack(CDR_LE, float(vx), float(vy), 0.0, 0.0, 0.0, float(wz))
 
 
