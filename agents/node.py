@@ -1,4 +1,5 @@
-"""The agent node: bus I/O around :func:`agents.core.agent_step`, shared by the process and the lockstep runner.
+"""The agent node: bus I/O around :func:`agents.core.agent_step` (a batch of one) and the tick's
+publishing step (:class:`agents.publishing.Sender`), both shared with the lockstep runner.
 
 Before the start, :meth:`AgentNode.initialize` sets ``Y_i(0)`` from the first pose and publishes it
 (stamped one period before t = 0, outside any link impairment), so that at tick 0 every neighbour's

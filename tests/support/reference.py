@@ -3,8 +3,7 @@ process, on the in-memory bus, every message encoded, routed and decoded as on Z
 
 ``zenfdi simulate`` runs :func:`zenfdi.orchestrator.lockstep.runner.simulate`, which drives the same core,
 reception rules, link models and plant batched over the team; this runner is what it is checked
-against (``tests/unit/orchestrator/lockstep/test_lockstep_equivalence.py``) and what ``bench/lockstep.py``
-compares it with.
+against (``tests/unit/orchestrator/lockstep/test_lockstep_equivalence.py``).
 
 Order within an agent period: every agent ticks, robot 1 first, on the poses stamped t_n and the Y_j
 its neighbours published at t_(n-1) (synchronous update, one period of message age); then the plant
