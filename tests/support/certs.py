@@ -17,18 +17,17 @@ def _openssl(*args: str, cwd: Path) -> None:
     subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
 
 
+def new_key(name: str) -> tuple[str, ...]:
+    """``openssl req`` arguments for a new P-256 key, unencrypted, into ``<name>.key``."""
+    return ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", f"{name}.key")
+
+
 def make_ca(folder: Path, name: str = "ca") -> None:
     folder.mkdir(parents=True, exist_ok=True)
     _openssl(
         "req",
         "-x509",
-        "-newkey",
-        "ec",
-        "-pkeyopt",
-        "ec_paramgen_curve:prime256v1",
-        "-nodes",
-        "-keyout",
-        f"{name}.key",
+        *new_key(name),
         "-out",
         f"{name}.pem",
         "-days",
@@ -54,13 +53,7 @@ def make_leaf(folder: Path, user: str, names: tuple[str, ...] = (), ca: str = "c
     )
     _openssl(
         "req",
-        "-newkey",
-        "ec",
-        "-pkeyopt",
-        "ec_paramgen_curve:prime256v1",
-        "-nodes",
-        "-keyout",
-        f"{user}.key",
+        *new_key(user),
         "-out",
         f"{user}.csr",
         "-subj",
