@@ -18,7 +18,7 @@ import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
 from tests.support.alarm_log import read_alarm_log
-from tests.support.processes import RunProbe, Zenfdi, pid_alive, wait_until
+from tests.support.processes import RunProbe, Zenfdi, pid_alive, run_args, wait_until
 from zenfdi.cli.runs import ENDED_EARLY
 from zenfdi.endpoints import free_port
 from zenfdi.errors import WireError
@@ -74,21 +74,8 @@ def live_run(tmp_path, processes, *settings: str, run_id: str = "live") -> tuple
     """``zenfdi run`` on a known endpoint and run id, its children's PIDs, and a probe of its telemetry
     (without access control: the probe is a client no role of the run allows to read telemetry)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sets = [arg for setting in settings for arg in ("--set", setting)]
-    run = Zenfdi(
-        "run",
-        SCENARIO,
-        "--out",
-        str(tmp_path),
-        "--no-figures",
-        "--run-id",
-        run_id,
-        "--listen",
-        endpoint,
-        "--no-acl",
-        *sets,
-        registry=processes,
-    )
+    args = run_args(SCENARIO, tmp_path, run_id=run_id, listen=endpoint, no_acl=True, sets=settings)
+    run = Zenfdi(*args, registry=processes)
     pids = run.child_pids()
     started_at(run)
     return run, pids, RunProbe(endpoint, run_id)
@@ -181,22 +168,11 @@ def test_malformed_bytes_on_every_key_are_dropped_counted_and_harmless(tmp_path,
     from zenfdi.wire.keys import Keys
 
     port = free_port()
-    run = Zenfdi(
-        "run",
-        SCENARIO,
-        "--out",
-        str(tmp_path),
-        "--run-id",
-        "malformed",
-        "--listen",
-        f"tcp/127.0.0.1:{port}",
-        "--no-acl",  # junk from a client that may publish on every key: what access control is there to stop
-        "--set",
-        "duration=12",
-        "--set",
-        "faults=[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 6.0}]",
-        registry=processes,
-    )
+    sets = ["duration=12", "faults=[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 6.0}]"]
+    # --no-acl: junk from a client that may publish on every key is what access control is there to stop
+    listen = f"tcp/127.0.0.1:{port}"
+    args = run_args(SCENARIO, tmp_path, run_id="malformed", listen=listen, no_acl=True, figures=True, sets=sets)
+    run = Zenfdi(*args, registry=processes)
     run.child_pids()
     started_at(run)
     keys = Keys("malformed")

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.support.processes import RunProbe, Zenfdi
+from tests.support.processes import RunProbe, Zenfdi, run_args
 from zenfdi.endpoints import free_port
 
 pytestmark = pytest.mark.integration
@@ -22,20 +22,7 @@ NETWORK = (
 
 
 def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path, processes):
-    run = Zenfdi(
-        "run",
-        SCENARIO,
-        "--out",
-        str(tmp_path),
-        "--no-figures",
-        "--set",
-        "duration=10",
-        "--set",
-        "faults=[]",
-        "--set",
-        NETWORK,
-        registry=processes,
-    )
+    run = Zenfdi(*run_args(SCENARIO, tmp_path, sets=["duration=10", "faults=[]", NETWORK]), registry=processes)
     assert run.wait(timeout=120) == 0, "\n".join(run.lines[-20:])
     links = json.loads((tmp_path / "summary.json").read_text())["network"]["links"]
     lossy = links["1->2"]
@@ -60,23 +47,9 @@ def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path,
 def test_inject_adds_and_ends_a_fault_and_changes_a_link_in_a_live_run(tmp_path, processes):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    run = Zenfdi(
-        "run",
-        SCENARIO,
-        "--out",
-        str(tmp_path),
-        "--no-figures",
-        "--run-id",
-        "live",
-        "--listen",
-        endpoint,
-        "--no-acl",  # the probe and the injector are clients without credentials
-        "--set",
-        "duration=20",
-        "--set",
-        "faults=[]",
-        registry=processes,
-    )
+    # --no-acl: the probe and the injector are clients without credentials
+    args = run_args(SCENARIO, tmp_path, run_id="live", listen=endpoint, no_acl=True, sets=["duration=20", "faults=[]"])
+    run = Zenfdi(*args, registry=processes)
     run.expect(r"t = 0 at ([0-9.]+)", 60)
     probe = RunProbe(endpoint, "live")
     probe.wait_run_time(2.0)

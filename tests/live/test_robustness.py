@@ -11,7 +11,7 @@ import msgpack
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.support.processes import ROOT, RunProbe, Zenfdi
+from tests.support.processes import ROOT, RunProbe, Zenfdi, run_args
 from zenfdi.endpoints import free_port
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import SCHEMA_VERSION, Header, pack
@@ -162,22 +162,10 @@ def test_forged_messages_on_a_live_run_are_refused_counted_and_harmless(tmp_path
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
+    sets = ["duration=6", "faults=[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 3.0}]"]
+    # --no-acl: the forger speaks as a process the run trusts; without credentials ACL stops it at the door
     run = Zenfdi(
-        "run",
-        SCENARIO,
-        "--out",
-        str(tmp_path),
-        "--run-id",
-        "forged",
-        "--listen",
-        endpoint,
-        "--no-acl",  # the forger speaks as a process the run trusts; without credentials ACL stops it at the door
-        "--no-figures",
-        "--set",
-        "duration=6",
-        "--set",
-        "faults=[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 3.0}]",
-        registry=processes,
+        *run_args(SCENARIO, tmp_path, run_id="forged", listen=endpoint, no_acl=True, sets=sets), registry=processes
     )
     keys = Keys("forged")
     fault = {"robot": 9, "kind": "stop", "start": 0.0}

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent.parent
@@ -32,6 +33,23 @@ def wait_until(condition, timeout: float, interval: float = 0.02) -> bool:
             return True
         time.sleep(interval)
     return condition()
+
+
+def run_args(
+    scenario: str | Path,
+    out: Path,
+    *,
+    run_id: str | None = None,
+    listen: str | None = None,
+    no_acl: bool = False,
+    figures: bool = False,
+    sets: Sequence[str] = (),
+) -> list[str]:
+    """The ``zenfdi run`` arguments of a live test: ``scenario`` into ``out``, no figures unless
+    ``figures``, on run id ``run_id`` listening on ``listen`` if given, ``--no-acl``, ``--set`` each of ``sets``."""
+    args = ["run", str(scenario), "--out", str(out), *([] if figures else ["--no-figures"])]
+    args += [*(["--run-id", run_id] if run_id else []), *(["--listen", listen] if listen else [])]
+    return [*args, *(["--no-acl"] if no_acl else []), *(arg for setting in sets for arg in ("--set", setting))]
 
 
 class Zenfdi:
