@@ -31,8 +31,8 @@ import numpy as np
 
 from zenfdi.agents.tasks import TaskReference, task_jacobian
 from zenfdi.errors import ZenfdiError
-from zenfdi.orchestrator.analysis.reduce import Envelope, LogQuantiles
-from zenfdi.orchestrator.results.summary import read_summary
+from zenfdi.orchestrator.analysis.reduce import Envelope
+from zenfdi.orchestrator.results.summary import AlarmRecord, read_summary
 from zenfdi.orchestrator.results.traces import Batch, iter_trace, trace_rows
 from zenfdi.scenario import Scenario, load_scenario
 
@@ -53,13 +53,43 @@ class Window:
     robot: int
     start: float
     end: float | None
+    kind: str = "fault"
+
+    def label(self) -> str:
+        until = f"{self.start:g}-{self.end:g} s" if self.end is not None else f"from {self.start:g} s"
+        return f"robot {self.robot} {self.kind} fault, {until}"
 
 
 def fault_windows(out: Path, scenario: Scenario) -> list[Window]:
     """From the summary (injected faults included) if there is one, else from the scenario."""
     if (out / "summary.json").exists():
-        return [Window(f.robot, f.start, f.end) for f in read_summary(out / "summary.json").faults]
-    return [Window(f.robot, f.start, f.end) for f in scenario.faults]
+        return [Window(f.robot, f.start, f.end, f.kind) for f in read_summary(out / "summary.json").faults]
+    return [Window(f.robot, f.start, f.end, f.kind) for f in scenario.faults]
+
+
+MAX_ALARM_MARKS = 40  # alarm raises drawn per panel at most (the first ones)
+
+
+def robot_alarm_raises(out: Path) -> dict[tuple[int, int], list[float]]:
+    """(observer, target) -> times at which the observer raised its alarm on the target, from
+    ``alarms.jsonl`` (communication alarms skipped); empty when the run has no alarm log."""
+    path = out / "alarms.jsonl"
+    raises: dict[tuple[int, int], list[float]] = {}
+    if not path.is_file():
+        return raises
+    with path.open() as lines:
+        for line in lines:
+            if '"kind":"robot"' not in line:
+                continue
+            try:
+                record = AlarmRecord.model_validate_json(line)
+            except ValueError:
+                continue  # a line cut by a crash: the figures show what is readable
+            if record.raised:
+                mine = raises.setdefault((record.observer, record.target), [])
+                if len(mine) < MAX_ALARM_MARKS:
+                    mine.append(record.t)
+    return raises
 
 
 def monitored_robots(count: int, windows: Sequence[Window]) -> list[int]:
@@ -72,11 +102,10 @@ def monitored_robots(count: int, windows: Sequence[Window]) -> list[int]:
 @dataclass
 class ObserverSeries:
     """One observer's series, reduced: residual and threshold of each monitored robot (columns
-    ``2 m`` and ``2 m + 1`` for the m-th monitored robot) and their quantiles, or their ratio when
+    ``2 m`` and ``2 m + 1`` for the m-th monitored robot), or their ratio when
     observers are overlaid; and its estimation error, when there is a plant trace to compare with."""
 
     residuals: Envelope
-    levels: LogQuantiles | None
     error: Envelope
 
 
@@ -91,6 +120,7 @@ class Reduced:
     task_errors: Envelope | None = None  # columns: ||centroid error||, ||formation error|| (m)
     path_t: np.ndarray | None = None  # (P,) s
     path_points: np.ndarray | None = None  # (P, N, 2) m
+    raises: dict[tuple[int, int], list[float]] = field(default_factory=dict)  # (observer, target) -> t
 
 
 def render_figures(out: Path, workers: int | None = None) -> list[Path]:
@@ -102,6 +132,7 @@ def render_figures(out: Path, workers: int | None = None) -> list[Path]:
     scenario = load_scenario(out / "scenario.yaml")
     windows = fault_windows(out, scenario)
     reduced = reduce_traces(out / "traces", scenario, windows)
+    reduced.raises = robot_alarm_raises(out)
     figures = out / "figures"
     figures.mkdir(exist_ok=True)
     jobs: list[tuple[str, Path, int]] = []
@@ -135,7 +166,7 @@ def _draw_held(job: tuple[str, Path, int]) -> Path:
 def draw(reduced: Reduced, windows: Sequence[Window], job: tuple[str, Path, int]) -> Path:
     kind, path, robot = job
     if kind == "paths":
-        return paths_figure(reduced, path)
+        return paths_figure(reduced, path, windows)
     if kind == "errors":
         return errors_figure(reduced, windows, path)
     if reduced.overlaid:
@@ -159,7 +190,6 @@ def reduce_traces(traces: Path, scenario: Scenario, windows: Sequence[Window]) -
     for i in observer_files:
         reduced.observers[i] = ObserverSeries(
             residuals=Envelope(*span, BINS, columns),
-            levels=None if reduced.overlaid else LogQuantiles(columns),
             error=Envelope(*span, BINS, 1),
         )
     if not has_plant:
@@ -211,8 +241,6 @@ def add_residuals(reduced: Reduced, i: int, rows: Batch) -> None:
         return
     paired = np.stack([residual, threshold], axis=2).reshape(len(rows["t"]), -1)
     series.residuals.add(rows["t"], paired)
-    if series.levels is not None:
-        series.levels.add(paired)
 
 
 def block_sizes(plant: Path, observers: dict[int, Path]) -> tuple[int, int]:
@@ -278,25 +306,42 @@ def with_last(blocks: Iterator[Batch]) -> Iterator[tuple[Batch, bool]]:
 # --- drawing ----------------------------------------------------------------------------------------
 
 
-def paths_figure(reduced: Reduced, path: Path) -> Path:
+FAULT_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
+LEGEND_SIZE = 8
+
+
+def fault_colour(index: int) -> str:
+    return FAULT_COLOURS[index % len(FAULT_COLOURS)]
+
+
+def paths_figure(reduced: Reduced, path: Path, windows: Sequence[Window] = ()) -> Path:
+    """Robot paths, the desired centroid, and a star where each fault starts (on its robot's path)."""
     scenario = reduced.scenario
     if reduced.path_t is None or reduced.path_points is None:
         raise ZenfdiError("expected a plant trace for the paths figure but found none")
     count = scenario.robots.count
     reference = TaskReference.compile(scenario.task, count)
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(8.6, 5))
     centroid = reference.sigma_at(reduced.path_t)[:, 0]
     ax.plot(centroid[:, 0], centroid[:, 1], "k--", lw=1, label="desired centroid")
+    colours = []
     for i in range(count):
         points = reduced.path_points[:, i]
-        (line,) = ax.plot(points[:, 0], points[:, 1], lw=1.2, label=f"robot {i + 1}")
+        (line,) = ax.plot(points[:, 0], points[:, 1], lw=1.2, label=f"robot {i + 1}" if count <= 12 else None)
+        colours.append(line.get_color())
         ax.plot(*points[0], "x", color=line.get_color())
         ax.plot(*points[-1], "D", color=line.get_color(), ms=4)
+    for window in windows:
+        if not 1 <= window.robot <= count or window.start > reduced.path_t[-1]:
+            continue
+        at = min(int(np.searchsorted(reduced.path_t, window.start)), len(reduced.path_t) - 1)
+        x, y = reduced.path_points[at, window.robot - 1]
+        ax.plot(x, y, "*", ms=14, mec="k", mew=0.8, color=colours[window.robot - 1], label=window.label(), zorder=5)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=7)
-    ax.set_title(f"{scenario.name}: paths (x start, diamond end)")
+    ax.legend(fontsize=LEGEND_SIZE, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.set_title(f"{scenario.name}: robot paths (x start, diamond end, star fault onset)", fontsize=10)
     return save(fig, path)
 
 
@@ -304,21 +349,31 @@ def errors_figure(reduced: Reduced, windows: Sequence[Window], path: Path) -> Pa
     scenario = reduced.scenario
     if reduced.task_errors is None:
         raise ZenfdiError("expected a plant trace for the errors figure but found none")
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    axes[1].plot(*reduced.task_errors.points(0))
-    axes[1].set_ylabel("||centroid error|| [m]")
-    axes[2].plot(*reduced.task_errors.points(1))
-    axes[2].set_ylabel("||formation error|| [m]")
-    for series in reduced.observers.values():
-        axes[0].plot(*series.error.points(0), lw=0.6, alpha=0.6)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.6), sharex=True)
+    axes[1].plot(*reduced.task_errors.points(0), color="C0")
+    axes[1].set_ylabel("centroid error [m]")
+    axes[2].plot(*reduced.task_errors.points(1), color="C0")
+    axes[2].set_ylabel("formation error [m]")
+    labelled = len(reduced.observers) <= MAX_PANELS
+    for i, series in reduced.observers.items():
+        axes[0].plot(*series.error.points(0), lw=0.7, alpha=0.7, label=f"observer {i}" if labelled else None)
     total = all_observers_error(reduced)
     if total is not None:
-        axes[0].plot(*total, "k", lw=1.4, label="all observers")
-        axes[0].legend(fontsize=7)
-    axes[0].set_ylabel("||x_hat - x|| [m]")
+        axes[0].plot(*total, "k", lw=1.4, label="all observers together")
+    axes[0].set_ylabel("estimation error [m]")
     axes[0].set_yscale("log")
     axes[2].set_xlabel("t [s]")
     shade_faults(axes, windows, None, scenario.duration)
+    lines = [(h, lab) for h, lab in zip(*axes[0].get_legend_handles_labels(), strict=True) if "fault" not in lab]
+    if lines:
+        axes[0].legend(*zip(*lines, strict=True), fontsize=LEGEND_SIZE, ncol=2, loc="lower left", framealpha=0.85)
+    faults = [(h, lab) for h, lab in zip(*axes[1].get_legend_handles_labels(), strict=True) if "fault" in lab]
+    if faults:
+        axes[1].legend(*zip(*faults, strict=True), fontsize=LEGEND_SIZE, loc="upper left", framealpha=0.85)
+    axes[0].set_title(r"$\|\hat x_i - x\|$: each observer's estimate of the whole team against the truth", fontsize=9)
+    axes[1].set_title("centroid: distance to the desired centroid", fontsize=9)
+    axes[2].set_title("formation: distance to the desired formation (all offsets together)", fontsize=9)
+    fig.suptitle(f"{scenario.name}: estimation and task errors (shaded: faults active)", fontsize=10)
     return save(fig, path)
 
 
@@ -336,57 +391,116 @@ def all_observers_error(reduced: Reduced) -> tuple[np.ndarray, np.ndarray] | Non
     return np.repeat(middle, 2), np.column_stack([low, high]).ravel()
 
 
+SETTLED = 2.0  # a threshold within this factor of its steady value has left the start-up transient
+HEADROOM = 1.25  # the y axis goes this much above what it must show
+FLAGGED_VIEW = 6.0  # and at most this many steady thresholds high: a fault's residual may leave the top
+
+
+def decision_limits(t: np.ndarray, residual: np.ndarray, threshold: np.ndarray) -> tuple[float, float]:
+    """(settled, top): the time from which the threshold is within :data:`SETTLED` of its steady value
+    (its median over the last half of the run), and a y limit that holds the threshold and the residual
+    from then on, at most :data:`FLAGGED_VIEW` steady thresholds (so the start-up transient, which may
+    be a hundred times larger, does not squash the region where the alarm is decided)."""
+    finite = np.isfinite(threshold)
+    if not finite.any():
+        top = float(np.nanmax(residual)) if np.isfinite(residual).any() else 1.0
+        return float(t[0]) if len(t) else 0.0, top * HEADROOM if top > 0 else 1.0
+    tf, mu = t[finite], threshold[finite]
+    steady = float(np.median(mu[tf >= tf[0] + (tf[-1] - tf[0]) / 2]))
+    if not steady > 0:
+        steady = float(np.max(mu)) or 1.0
+    inside = np.flatnonzero(mu <= SETTLED * steady)
+    settled = float(tf[inside[0]]) if len(inside) else float(tf[0])
+    later = t >= settled
+    seen = max(float(np.max(threshold[later & finite], initial=steady)), float(np.max(residual[later], initial=0.0)))
+    return settled, min(seen, FLAGGED_VIEW * steady) * HEADROOM
+
+
 def residuals_figure(reduced: Reduced, k: int, windows: Sequence[Window], path: Path) -> Path:
+    """One panel per observer i: ||Gamma_k r_i|| against mu_ik, y axis scaled to the decision region
+    (:func:`decision_limits`), the faults of robot k shaded and each alarm raise on k drawn."""
     scenario, observers = reduced.scenario, reduced.observers
     column = 2 * reduced.monitored.index(k)
-    fig, axes = plt.subplots(len(observers), 1, figsize=(7, 1.6 * len(observers) + 0.8), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(observers), 1, figsize=(7, 1.55 * len(observers) + 1.3), sharex=True, squeeze=False)
     for ax, (i, series) in zip(axes[:, 0], observers.items(), strict=True):
-        ax.plot(*series.residuals.points(column), lw=0.8, label=f"||r_{k}|| by robot {i}")
-        ax.plot(*series.residuals.points(column + 1), "--", lw=0.9, label="threshold")
-        if series.levels is not None:
-            residual_high = float(series.levels.quantile(0.995)[column])
-            threshold_middle = float(series.levels.quantile(0.5)[column + 1])
-            top = max(residual_high, threshold_middle) * 2.5
-            ax.set_ylim(0, top if math.isfinite(top) and top > 0 else 1.0)
-        ax.set_ylabel(f"obs {i} [m]", fontsize=8)
-        ax.legend(fontsize=6, loc="upper left")
+        t, residual = series.residuals.points(column)
+        _, threshold = series.residuals.points(column + 1)
+        ax.plot(t, residual, lw=0.8, color="C0", label=rf"residual $\|\Gamma_{{{k}}}\, r_i\|$")
+        ax.plot(t, threshold, "--", lw=1.0, color="C1", label=rf"threshold $\mu_{{i{k}}}$")
+        if len(t):
+            _, top = decision_limits(t, residual, threshold)
+            ax.set_ylim(0, top)
+        for n, raised in enumerate(reduced.raises.get((i, k), [])):
+            ax.axvline(raised, color="k", lw=0.8, ls=":", label="alarm raised" if n == 0 else None)
+            if n == 0:
+                ax.annotate(
+                    f"{raised:.2f} s",
+                    (raised, 1.0),
+                    xycoords=("data", "axes fraction"),
+                    xytext=(3, -10),
+                    textcoords="offset points",
+                    fontsize=7,
+                )
+        ax.set_ylabel(f"observer {i}\n[m]", fontsize=8)
     shade_faults(axes[:, 0], windows, k, scenario.duration)
+    handles: dict[str, Any] = {}
+    for ax in axes[:, 0]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, handle)
+    fig.legend(
+        list(handles.values()),
+        list(handles),
+        fontsize=LEGEND_SIZE,
+        ncol=2,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.965),
+        frameon=False,
+    )
     axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(f"{scenario.name}: residual on robot {k} ({scenario.thresholds.mode} threshold)", fontsize=10)
-    return save(fig, path)
+    fig.suptitle(
+        f"{scenario.name}: residual on robot {k} at each observer i ({scenario.thresholds.mode} threshold)",
+        fontsize=10,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_figheight()))
+    return save(fig, path, layout=False)
 
 
 def overlaid_residuals_figure(reduced: Reduced, k: int, windows: Sequence[Window], path: Path) -> Path:
     """Large teams: residual / threshold of every observer, overlaid (above 1 means flagged)."""
     scenario, observers = reduced.scenario, reduced.observers
     column = reduced.monitored.index(k)
-    fig, ax = plt.subplots(figsize=(7, 3.2))
-    for series in observers.values():
-        ax.plot(*series.residuals.points(column), lw=0.5, alpha=0.6)
-    ax.axhline(1.0, color="k", ls="--", lw=1, label="threshold")
-    ax.set_ylabel(f"||r_{k}|| / mu_i{k}")
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    for n, series in enumerate(observers.values()):
+        ax.plot(*series.residuals.points(column), lw=0.5, alpha=0.6, label="one line per observer" if n == 0 else None)
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="threshold (ratio 1)")
+    first = [times[0] for (_, target), times in reduced.raises.items() if target == k and times]
+    if first:
+        ax.axvline(min(first), color="k", lw=0.8, ls=":", label=f"first alarm raised ({min(first):.2f} s)")
+    ax.set_ylabel(rf"$\|\Gamma_{{{k}}}\, r_i\| \;/\; \mu_{{i{k}}}$")
     ax.set_xlabel("t [s]")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
     shade_faults([ax], windows, k, scenario.duration)
+    ax.legend(fontsize=LEGEND_SIZE, loc="upper right", framealpha=0.85)
     ax.set_title(f"{scenario.name}: residual on robot {k} over threshold, all {len(observers)} observers", fontsize=10)
     return save(fig, path)
 
 
 def shade_faults(axes: Any, windows: Sequence[Window], robot: int | None, duration: float) -> None:
-    """Shade fault windows (all faults, or those of ``robot``) without widening the time axis."""
-    for window in windows:
+    """Shade fault windows (all faults, or those of ``robot``), one colour per fault, labelled, without
+    widening the time axis."""
+    for index, window in enumerate(windows):
         if robot is not None and window.robot != robot:
             continue
         end = window.end if window.end is not None else duration
         for ax in np.ravel(axes):
-            ax.axvspan(window.start, end, color="red", alpha=0.08, lw=0)
+            ax.axvspan(window.start, end, color=fault_colour(index), alpha=0.12, lw=0, label=window.label())
     for ax in np.ravel(axes):
         ax.set_xlim(0, duration)
 
 
-def save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
+def save(fig: Any, path: Path, layout: bool = True) -> Path:
+    if layout:
+        fig.tight_layout()
     # tight_layout leaves a placeholder layout engine behind, for which savefig makes a pass over the
     # whole figure (a draw with drawing disabled) before the real one; with none the file is the same,
     # byte for byte. None means none only while the rc asks for no automatic layout.

@@ -133,71 +133,143 @@ def _pyplot() -> Any:
     return plt
 
 
+AXIS_NAMES = {  # a swept field's name on a figure's axis, with its unit
+    "network.default.delay": ("delay on every link", "s"),
+    "network.default.loss": ("loss probability on every link", ""),
+    "network.default.jitter.scale": ("jitter scale on every link", "s"),
+    "network.default.duplicate": ("duplicate probability on every link", ""),
+    "network.default.reorder": ("reorder probability on every link", ""),
+    "thresholds.max_age": ("age bound max_age", "s"),
+    "thresholds.clear_hold": ("alarm clear hold", "s"),
+    "agents.rate": ("agent rate", "Hz"),
+    "agents.k_o": ("observer gain k_o", ""),
+    "agents.k_c": ("control gain k_c", ""),
+    "plant.rate": ("plant rate", "Hz"),
+    "plant.measurement_noise": ("measurement noise bound", "m"),
+    "plant.model_uncertainty": ("model uncertainty bound", "m/s"),
+    "robots.count": ("robots", ""),
+    "duration": ("duration", "s"),
+}
+MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+LINESTYLES = ("-", "--", "-.", ":")
+
+
+def axis_label(field: str) -> str:
+    """``delay on every link [s]`` for ``network.default.delay``; other fields: their dotted path."""
+    name, unit = AXIS_NAMES.get(field, (field, ""))
+    return f"{name} [{unit}]" if unit else name
+
+
+def value_label(field: str, value: Any) -> str:
+    """``delay 0.05 s``: one series of a figure."""
+    name, unit = AXIS_NAMES.get(field, (field.rsplit(".", 1)[-1], ""))
+    short = name.replace(" on every link", "").replace(" probability", "")
+    return f"{short} {value:g}{' ' + unit if unit else ''}" if isinstance(value, int | float) else f"{short} {value}"
+
+
+def dodge(xs: Sequence[Any], index: int, count: int) -> list[Any]:
+    """The x values of series ``index`` of ``count``, shifted by a little of the x range so that series
+    with equal values stay apart (numbers only)."""
+    if count <= 1 or not all(isinstance(x, int | float) for x in xs) or len(xs) < 2:
+        return list(xs)
+    span = max(xs) - min(xs) or 1.0
+    return [x + (index - (count - 1) / 2) * 0.012 * span for x in xs]
+
+
 def detection_figure(rows: Sequence[Row], x: str, series: str | None, mode: str, path: Path) -> None:
-    """Detected-by-all rate and median delay against ``x``, one column per faulty robot."""
+    """Detected-by-all rate and median delay against ``x``, one column per faulty robot; series that
+    coincide are told apart by marker, line style and a small shift along x."""
     plt = _pyplot()
     robots = sorted({r["fault_robot"] for r in rows if r.get("fault_robot") is not None})
     kinds = {r["fault_robot"]: r["fault_kind"] for r in rows if r.get("fault_robot") is not None}
     columns = max(1, len(robots))
     fig, axes = plt.subplots(2, columns, figsize=(5 * columns, 6.5), squeeze=False)
     panels = (
-        ("detected_by_all", rate, "detected by all observers"),
+        ("detected_by_all", rate, "share of runs detected by all observers"),
         ("delay_median_s", median, "median detection delay [s]"),
     )
     for col, robot in enumerate(robots):
         for row_index, (value, reducer, label) in enumerate(panels):
             ax = axes[row_index, col]
-            for key, points in grouped(rows, x, series, robot, value, reducer).items():
-                name = f"{series.rsplit('.', 1)[-1]}={key}" if series else None
-                ax.plot(list(points), list(points.values()), "o-", label=name)
-            ax.set_xlabel(x)
+            groups = grouped(rows, x, series, robot, value, reducer)
+            for n, (key, points) in enumerate(groups.items()):
+                name = value_label(series, key) if series else None
+                ax.plot(
+                    dodge(list(points), n, len(groups)),
+                    list(points.values()),
+                    marker=MARKERS[n % len(MARKERS)],
+                    ls=LINESTYLES[n % len(LINESTYLES)],
+                    color=f"C{n}",
+                    label=name,
+                    alpha=0.85,
+                )
+            ax.set_xlabel(axis_label(x))
             ax.set_ylabel(label)
-            ax.set_title(f"robot {robot} ({kinds[robot]}), {mode} thresholds", fontsize=9)
+            if value == "detected_by_all":
+                ax.set_ylim(-0.05, 1.05)
+            ax.set_title(f"robot {robot} ({kinds[robot]} fault), {mode} thresholds", fontsize=9)
             if series:
-                ax.legend(fontsize=7)
+                ax.legend(fontsize=8, framealpha=0.85)
+    fig.suptitle(f"Detection against {axis_label(x)} (a fault never detected has no delay point)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
 def false_alarm_figure(rows: Sequence[Row], path: Path) -> None:
+    """False alarms per robot-hour at each grid point (mean over seeds); with none at all, a figure
+    that says so instead of an empty axis."""
     plt = _pyplot()
     per_point: dict[str, list[float]] = {}
     for (point, _seed), row in {(r["point"], r["seed"]): r for r in rows}.items():
         per_point.setdefault(point, []).append(row["false_alarm_rate_per_robot_hour"])
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.bar(range(len(per_point)), [np.mean(v) for v in per_point.values()])
-    ax.set_xticks(range(len(per_point)), list(per_point), rotation=60, ha="right", fontsize=7)
-    ax.set_ylabel("false alarms per robot-hour")
+    runs = sum(len(v) for v in per_point.values())
+    means = [float(np.mean(v)) for v in per_point.values()]
+    if not any(means):
+        fig, ax = plt.subplots(figsize=(8, 2.0))
+        ax.set_xlim(0, 1)
+        ax.set_xticks([0])
+        ax.set_yticks([])
+        ax.set_xlabel("false alarms per robot-hour")
+        text = f"no false alarm in any of the {runs} runs ({len(per_point)} grid points)"
+        ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes)
+    else:
+        fig, ax = plt.subplots(figsize=(8, 1.4 + 0.24 * len(per_point)))
+        ax.barh(range(len(per_point)), means, color="C3")
+        ax.set_yticks(range(len(per_point)), list(per_point), fontsize=7)
+        ax.invert_yaxis()  # the first grid point on top, as in the report's table
+        ax.set_xlabel("false alarms per robot-hour")
+    ax.set_title(f"False alarms at each grid point (mean over seeds, {runs} runs)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
 def margin_figure(sweeps: dict[str, list[MarginPoint]], path: Path) -> None:
+    """Side by side: false alarms and detection against the margin μ is scaled by, one colour and
+    marker per threshold variant (the same in both panels)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    twin = ax.twinx()
+    fig, (alarms, detection) = plt.subplots(1, 2, figsize=(10, 4.2))
     for index, (mode, points) in enumerate(sweeps.items()):
         margins = [p.margin for p in points]
-        ax.plot(
-            margins,
-            [p.false_alarm_rate_per_robot_hour for p in points],
-            "o-",
-            color=f"C{3 + index}",
-            label=f"{mode}: false alarms / robot-hour",
+        style = {"marker": MARKERS[index % len(MARKERS)], "ls": LINESTYLES[index % len(LINESTYLES)]}
+        alarms.plot(
+            margins, [p.false_alarm_rate_per_robot_hour for p in points], color=f"C{index}", label=mode, **style
         )
-        twin.plot(
-            margins, [p.detection_rate for p in points], "s--", color=f"C{index}", label=f"{mode}: detected by all"
-        )
-    ax.set_xlabel("threshold margin (multiplier of mu)")
-    ax.set_ylabel("false alarms per robot-hour (o, solid)")
-    ax.set_yscale("symlog", linthresh=1.0)
-    twin.set_ylabel("faults detected by all observers (s, dashed)")
-    twin.set_ylim(0, 1.05)
+        detection.plot(margins, [p.detection_rate for p in points], color=f"C{index}", label=mode, **style)
+    for ax in (alarms, detection):
+        ax.axvline(1.0, color="k", lw=0.8, ls=":")
+        ax.set_xlabel("threshold margin (μ multiplied by)")
+    alarms.set_yscale("symlog", linthresh=1.0)
+    alarms.set_ylim(bottom=0)
+    alarms.set_ylabel("false alarms per robot-hour")
+    alarms.set_title("false alarms (fewer with a larger margin)", fontsize=9)
+    detection.set_ylim(-0.05, 1.05)
+    detection.set_ylabel("share of faults detected by all observers")
+    detection.set_title("detection (lost with a larger margin)", fontsize=9)
+    detection.legend(fontsize=8, framealpha=0.85, loc="lower left")
+    fig.suptitle("Margin sweep: the runs' traces replayed with μ scaled (dotted: the thresholds as run)", fontsize=10)
     fig.tight_layout()
-    fig.legend(fontsize=7, loc="lower center", ncol=2)
-    fig.subplots_adjust(bottom=0.38)
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
@@ -244,7 +316,8 @@ def render_figures(
     margin_figure(sweeps, figures / "margin-sweep.png")
     images += ["false-alarms.png", "margin-sweep.png"]
     if inflation:
-        inflation_figure(inflation, fields[0], figures / "threshold-inflation.png")
+        unproven = {(r[facet], r[fields[0]]) for r in rows if r.get("age_proven") is False}
+        inflation_figure(inflation, fields[0], figures / "threshold-inflation.png", unproven)
         images.append("threshold-inflation.png")
     return images
 
@@ -290,18 +363,41 @@ def threshold_inflation(
     return out
 
 
-def inflation_figure(inflation: dict[str, dict[Any, tuple[float, float, float]]], x: str, path: Path) -> None:
+def inflation_figure(
+    inflation: dict[str, dict[Any, tuple[float, float, float]]],
+    x: str,
+    path: Path,
+    unproven: set[tuple[str, Any]] | frozenset[tuple[str, Any]] = frozenset(),
+) -> None:
+    """The steady thresholds' growth against the first swept field, per variant; a point whose runs'
+    thresholds are not proven (an age bound that fell back to instant communication) is circled."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig, ax = plt.subplots(figsize=(6.8, 4.4))
+    marked = False
     for index, (facet, points) in enumerate(sorted(inflation.items())):
         xs = list(points)
         low, mid, high = (np.array([points[v][n] for v in xs]) for n in range(3))
-        ax.plot(xs, mid, "o-", color=f"C{index}", label=f"{facet} (median)")
+        style = {"marker": MARKERS[index % len(MARKERS)], "ls": LINESTYLES[index % len(LINESTYLES)]}
+        ax.plot(xs, mid, color=f"C{index}", label=f"{facet} (median; band: min-max)", **style)
         ax.fill_between(xs, low, high, color=f"C{index}", alpha=0.15)
-    ax.set_xlabel(x)
-    ax.set_ylabel("steady threshold / threshold at the first value")
+        for v, m in zip(xs, mid, strict=True):
+            if (facet, v) in unproven:
+                ax.plot(v, m, "o", ms=15, mfc="none", mec="k", mew=1.2, label=None if marked else "not proven")
+                ax.annotate(
+                    "not proven: the age bound\nfell back to instant communication",
+                    (v, m),
+                    xytext=(-12, 28),
+                    textcoords="offset points",
+                    ha="right",
+                    fontsize=7,
+                    arrowprops={"arrowstyle": "-", "lw": 0.6},
+                )
+                marked = True
+    ax.set_xlabel(axis_label(x))
+    ax.set_ylabel("steady threshold / the same at the first value")
     ax.set_yscale("log")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=8, framealpha=0.85)
+    ax.set_title(f"How the thresholds grow with {axis_label(x)}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
