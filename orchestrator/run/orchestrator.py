@@ -22,7 +22,7 @@ from zenfdi.orchestrator.results.summary import CpuSeconds, LostAgent, Summary, 
 from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
-from zenfdi.orchestrator.run.status import StatusLine, status_text
+from zenfdi.orchestrator.run.status import StatusLine, clock, status_text
 from zenfdi.processes.children import Launcher, NoLauncher
 from zenfdi.scenario import Scenario, scenario_to_yaml
 from zenfdi.shell import StopFlag
@@ -162,7 +162,13 @@ class Orchestrator:
         for _ in range(START_REPEATS):
             self.bus.publish(self.keys.start, start)
             time.sleep(0.05)
-        log.info("all %d processes ready; t = 0 at %.3f", self.scenario.robots.count + 1, start_wall)
+        log.info(
+            "all %d processes ready; t = 0 at %s (in %.1f s), the run ends at %s",
+            self.scenario.robots.count + 1,
+            clock(start_wall),
+            self.scenario.emulator.start_delay,
+            clock(start_wall + self.scenario.duration),
+        )
         return start_wall
 
     def _record(self, recorder: Recorder, watch: AliveWatch, start_wall: float) -> None:
@@ -193,6 +199,7 @@ class Orchestrator:
                         sum(recorder.link_alarms_up.values()),
                         alive,
                         expected,
+                        raised=recorder.raised_count(),
                     )
                     status.show(text, now)
                 self.stop.wait(POLL_PERIOD)

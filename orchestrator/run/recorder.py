@@ -169,6 +169,10 @@ class Recorder:
             counts[target] = counts.get(target, 0) + up
         return counts
 
+    def raised_count(self) -> int:
+        """Robot alarms raised so far."""
+        return sum(event.raised for event in self.alarm_events)
+
     def recorded_until(self) -> float:
         ends = [trace.last_t for trace in self._observer_traces.values() if trace.rows]
         return max(ends) if ends else 0.0

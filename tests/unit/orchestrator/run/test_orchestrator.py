@@ -4,8 +4,11 @@ start, stop, loss of an agent, injection and scoring — without Zenoh or child 
 from __future__ import annotations
 
 import io
+import logging
+import re
 import threading
 import time
+import unittest.mock
 
 import numpy as np
 import pytest
@@ -15,6 +18,7 @@ from tests.support.threads import ThreadLauncher
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.results.summary import read_summary
+from zenfdi.orchestrator.run import status as status_module
 from zenfdi.orchestrator.run.orchestrator import Orchestrator
 from zenfdi.orchestrator.run.status import StatusLine, status_text
 from zenfdi.shell import StopFlag
@@ -137,11 +141,35 @@ def test_the_status_line_shows_run_time_flagged_robots_and_processes_on_a_termin
     assert any("flagged: 3 by" in line for line in lines), lines  # the fault from t = 1 s is seen live
     assert lines[0].split("|")[1].strip() == "flagged: none"
 
-    quiet = io.StringIO()  # not a terminal: campaigns and scripts see nothing
+    quiet = io.StringIO()  # not a terminal: nothing rewritten in place, a progress line logged instead
     status = StatusLine(quiet)
     status.show(status_text(1.0, 3.0, {3: 5}, 0, 0, 6, 6), now=1.0)
     status.close()
     assert quiet.getvalue() == ""
+
+
+def test_off_a_terminal_the_run_logs_a_progress_line_every_few_seconds_with_times_a_person_reads(tmp_path):
+    orchestrator, _, _ = orchestrate(tmp_path, faults=BIG_FAULT)
+    orchestrator.status_stream = io.StringIO()
+    records: list[logging.LogRecord] = []
+    catcher = logging.Handler()
+    catcher.emit = records.append  # type: ignore[method-assign]
+    root = logging.getLogger("zenfdi")
+    root.addHandler(catcher)
+    level = root.level
+    root.setLevel(logging.INFO)
+    try:
+        with unittest.mock.patch.object(status_module, "LOG_EVERY", 1.0):
+            orchestrator.run()
+    finally:
+        root.removeHandler(catcher)
+        root.setLevel(level)
+    progress = [r.getMessage() for r in records if r.name == status_module.__name__]
+    assert 2 <= len(progress) <= 5, progress  # every second of a 3 s run (the first at t = 0)
+    assert all("/3.0 s" in line and "missed ticks" in line and "alarms raised" in line for line in progress)
+    assert "alarms raised 0" in progress[0] and "alarms raised 0" not in progress[-1]  # the fault from t = 1 s
+    ready = next(r.getMessage() for r in records if "t = 0 at" in r.getMessage())
+    assert re.search(r"t = 0 at \d\d:\d\d:\d\d\.\d{3} ", ready), ready  # a clock time, not Unix seconds
 
 
 @pytest.mark.parametrize("poses", ["ticks", "steps"])
