@@ -4,7 +4,9 @@
 # The router enforces the access control in ./acl, made (with every password, so
 # keep it private and out of version control) by
 #   zenfdi acl configs/paper-simulation.yaml --run-id paper-simulation --out acl
-#   docker compose up --build        (results land in ./results/<run id>)
+# Run it (it ends with the run and exits with the orchestrator's code):
+#   docker compose up --build --abort-on-container-exit --exit-code-from orchestrator
+# Results land in ./results/paper-simulation; each up replaces them once its new results are complete (copy them away to keep them).
 name: zenfdi-paper-simulation
 services:
   router:
@@ -26,7 +28,7 @@ services:
     - ./acl:/etc/zenfdi/acl:ro
   orchestrator:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - run
     - /app/configs/paper-simulation.yaml
@@ -40,6 +42,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --force
     - --credentials
     - /run/secrets/orchestrator
     init: true
@@ -53,7 +56,7 @@ services:
     - ./configs:/app/configs:ro
   plant:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - plant
     - --run
@@ -62,6 +65,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --exit-with-orchestrator
     - --credentials
     - /run/secrets/plant
     init: true
@@ -72,7 +76,7 @@ services:
     - plant
   agent-1:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - agent
     - --robot
@@ -83,6 +87,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --exit-with-orchestrator
     - --credentials
     - /run/secrets/robot-1
     init: true
@@ -93,7 +98,7 @@ services:
     - robot-1
   agent-2:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - agent
     - --robot
@@ -104,6 +109,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --exit-with-orchestrator
     - --credentials
     - /run/secrets/robot-2
     init: true
@@ -114,7 +120,7 @@ services:
     - robot-2
   agent-3:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - agent
     - --robot
@@ -125,6 +131,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --exit-with-orchestrator
     - --credentials
     - /run/secrets/robot-3
     init: true
@@ -135,7 +142,7 @@ services:
     - robot-3
   agent-4:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - agent
     - --robot
@@ -146,6 +153,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --exit-with-orchestrator
     - --credentials
     - /run/secrets/robot-4
     init: true
@@ -156,7 +164,7 @@ services:
     - robot-4
   agent-5:
     image: zenfdi:latest
-    build: .
+    pull_policy: never
     command:
     - agent
     - --robot
@@ -167,6 +175,7 @@ services:
     - tcp/router:7447
     - --wait
     - '120'
+    - --exit-with-orchestrator
     - --credentials
     - /run/secrets/robot-5
     init: true

@@ -21,6 +21,9 @@ from zenfdi.endpoints import DEFAULT_PORT
 from zenfdi.scenario import Scenario
 
 ROUTER = f"tcp/router:{DEFAULT_PORT}"
+BUILDER = "router"  # the one service that builds the image; the others run it and never pull it
+UP = "docker compose up --build --abort-on-container-exit --exit-code-from orchestrator"
+RESULTS_POLICY = "each up replaces them once its new results are complete (copy them away to keep them)"
 ACL_MOUNT = "/etc/zenfdi/acl"  # the access-control folder, inside the router service
 SECRETS = PurePosixPath("/run/secrets")  # where compose mounts a service's secrets
 
@@ -39,7 +42,9 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str, acl: b
     def credentials(service: str) -> list[str]:
         return ["--credentials", str(SECRETS / users[service])] if acl else []
 
-    common = ["--run", run_id, "--connect", ROUTER, "--wait", "120"]
+    # the plant and the agents stay until the orchestrator has written the results, so that the first
+    # service to end is the orchestrator and `up --exit-code-from orchestrator` ends with the run
+    common = ["--run", run_id, "--connect", ROUTER, "--wait", "120", "--exit-with-orchestrator"]
     router = ["router", "--listen", f"tcp/0.0.0.0:{DEFAULT_PORT}"]
     commands = {
         "router": [*router, "--acl", ACL_MOUNT, "--name", DEFAULT_ROUTER] if acl else router,
@@ -56,6 +61,7 @@ def service_commands(scenario: Scenario, scenario_path: str, run_id: str, acl: b
             ROUTER,
             "--wait",
             "120",
+            "--force",  # each `up` replaces the previous results of this run id (RESULTS_POLICY)
             *credentials("orchestrator"),
         ],
         "plant": ["plant", *common, *credentials("plant")],
@@ -73,14 +79,12 @@ def compose_document(
     users = service_users(scenario)
     services: dict[str, dict[str, Any]] = {}
     for name, argv in service_commands(scenario, inside, run_id, acl is not None).items():
-        # every service names the same image and can build it, so `docker compose up --build` never pulls
-        service: dict[str, Any] = {
-            "image": image,
-            "build": ".",
-            "command": argv,
-            "init": True,
-            "stop_grace_period": "5s",
-        }
+        service: dict[str, Any] = {"image": image}
+        if name == BUILDER:
+            service["build"] = "."  # built once, here; `up --build` builds it before any service starts
+        else:
+            service["pull_policy"] = "never"  # the image is the one the router's build made
+        service |= {"command": argv, "init": True, "stop_grace_period": "5s"}
         if name == "router":
             service["ports"] = [f"{DEFAULT_PORT}:{DEFAULT_PORT}"]
             if acl is not None:
@@ -120,6 +124,9 @@ def compose_yaml(
             "# keep it private and out of version control) by\n"
             f"#   zenfdi acl {shlex.quote(scenario_file)} --run-id {run_id} --out {shlex.quote(acl)}\n"
         )
-    header += "#   docker compose up --build        (results land in ./results/<run id>)\n"
+    header += (
+        f"# Run it (it ends with the run and exits with the orchestrator's code):\n#   {UP}\n"
+        f"# Results land in ./results/{run_id}; {RESULTS_POLICY}.\n"
+    )
     document = compose_document(scenario, scenario_file, run_id, image, acl)
     return header + yaml.safe_dump(document, sort_keys=False)

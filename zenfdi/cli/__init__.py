@@ -7,21 +7,23 @@ from __future__ import annotations
 
 import sys
 
+from zenfdi import __version__
 from zenfdi.cli import processes, runs, studies
 from zenfdi.cli.common import OneLineParser, common_parent
+from zenfdi.cli.help import describe
 from zenfdi.errors import ZenfdiError
 from zenfdi.logs import configure_logging
 
 
 def build_parser() -> OneLineParser:
-    parser = OneLineParser(
-        prog="zenfdi", description="Decentralized observer-based FDI for multi-robot teams over Zenoh."
-    )
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    parser = OneLineParser(prog="zenfdi")
+    parser.add_argument("--version", action="version", version=f"zenfdi {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND")
     parent = common_parent()
     runs.add_commands(sub, parent)
     processes.add_commands(sub, parent)
     studies.add_commands(sub, parent)
+    describe(parser, dict(sub.choices))
     return parser
 
 

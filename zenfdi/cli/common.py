@@ -8,6 +8,7 @@ from typing import Any, NoReturn, TypeAlias
 
 import yaml
 
+from zenfdi.cli.help import HelpFormatter
 from zenfdi.endpoints import check_connect, resolve_listen
 from zenfdi.errors import RunError, ZenfdiError
 from zenfdi.logs import LEVELS
@@ -16,7 +17,12 @@ from zenfdi.scenario.io import yaml_error
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a bad argument is one line: what was expected and what was found."""
+    """argparse, but a bad argument is one line: what was expected and what was found; --help shows
+    every option's default and the command's examples (:mod:`zenfdi.cli.help`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -33,7 +39,7 @@ def common_parent() -> OneLineParser:
 
 def add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario YAML file")
-    p.add_argument("--seed", type=int, help="override the scenario seed")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
     p.add_argument("--threshold", choices=THRESHOLD_MODES, help="override thresholds.mode")
     p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override any scenario field (dotted)")
 

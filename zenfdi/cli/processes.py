@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 
 from zenfdi.access import DEFAULT_ROUTER, PLANT, robot_user, router_user
+from zenfdi.bus import AliveWatch
 from zenfdi.cli.common import (
     OneLineParser,
     Subcommands,
@@ -60,8 +62,26 @@ def _run_role(args: argparse.Namespace, who: str, user: str, body: Callable[...,
     if args.mode == "client":
         use_one_runtime_thread()
     with ZenohBus.open(conf, args.wait, describe=f"for {who} ", stopped=stop.__bool__) as bus:
+        orchestrator = bus.watch_alive(keys.alive_orchestrator) if args.exit_with_orchestrator else None
         body(bus, keys, stop)
+        if orchestrator is not None:
+            wait_until_gone(orchestrator, stop, args.wait)
     return 0
+
+
+def wait_until_gone(watch: AliveWatch, stop: StopFlag, limit: float) -> bool:
+    """Block until the watched token (seen alive at least once) goes away, the stop flag is set or
+    ``limit`` s pass; True if it went away. A token never seen counts as gone."""
+    deadline = time.monotonic() + limit
+    alive = False
+    while True:
+        for _key, state in watch.drain():
+            alive = state
+        if not alive:
+            return True
+        if stop or time.monotonic() > deadline:
+            return False
+        watch.wait(min(0.2, max(0.0, deadline - time.monotonic())))
 
 
 def cmd_router(args: argparse.Namespace) -> int:
@@ -114,7 +134,13 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         if name == "agent":
             p.add_argument("--robot", type=int, required=True, help="robot number, 1..N")
         p.add_argument("--run", required=True, help="run id of the orchestrator to join")
-        p.add_argument("--mode", choices=("client", "peer"), default="client")
+        p.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh session mode")
+        p.add_argument(
+            "--exit-with-orchestrator",
+            action="store_true",
+            help="after the run, stay until the orchestrator has ended (at most --wait s), so that "
+            "`docker compose up --exit-code-from orchestrator` ends with the run and its results",
+        )
         add_endpoint_args(p)
         add_security_args(p)
         p.set_defaults(func=func, prefix="")

@@ -188,6 +188,8 @@ def cmd_compose(args: argparse.Namespace) -> int:
             read_acl(folder).check_run(run_id)
         else:
             log.info("write %s with: zenfdi acl %s --run-id %s --out %s", folder, args.scenario, run_id, folder)
+    if args.output != "-" and Path(args.output).exists() and not args.force:
+        raise RunError(f"--output: expected a new file but {args.output} exists (--force overwrites it)")
     text = compose_yaml(scenario, args.scenario, run_id, image=args.image, acl=acl)
     if args.output == "-":
         sys.stdout.write(text)
@@ -202,7 +204,7 @@ def add_results_args(p: argparse.ArgumentParser) -> None:
     add_scenario_args(p)
     p.add_argument("--out", required=True, help="results folder (new or empty; see --force)")
     p.add_argument("--force", action="store_true", help="replace a non-empty --out once the new results are complete")
-    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-figures", action="store_true", help="write no figures (zenfdi plot DIR draws them later)")
 
 
 def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
@@ -217,7 +219,10 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     add_results_args(p)
     p.add_argument("--run-id", help="run id used in every key (default: scenario name and time)")
     p.add_argument(
-        "--launch", choices=("all", "none"), default="all", help="none: wait for processes started elsewhere"
+        "--launch",
+        choices=("all", "none"),
+        default="all",
+        help="all: start the plant and every agent here; none: wait for processes started elsewhere",
     )
     p.add_argument(
         "--acl", metavar="DIR", help="access control from zenfdi acl (default: fresh credentials for this run)"
@@ -229,7 +234,7 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
 
     p = sub.add_parser("inject", help="add or end a fault, or change a link, in a live run", parents=[parent])
     p.add_argument("--run", required=True, help="run id of the live run")
-    p.add_argument("what", choices=("fault", "end-fault", "link"))
+    p.add_argument("what", choices=("fault", "end-fault", "link"), help="what to change")
     p.add_argument(
         "value",
         help="fault: YAML entry as in a scenario (start defaults to now); end-fault: its index; "
@@ -242,8 +247,9 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p = sub.add_parser("compose", help="write a docker-compose file for a scenario", parents=[parent])
     add_scenario_args(p)
     p.add_argument("--output", default="docker-compose.yml", help="file to write, or - for stdout")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --output")
     p.add_argument("--run-id", help="run id (default: the scenario name)")
-    p.add_argument("--image", default="zenfdi:latest")
+    p.add_argument("--image", default="zenfdi:latest", help="image every service runs (built once, by the router)")
     p.add_argument("--acl", default="acl", metavar="DIR", help="the zenfdi acl folder, relative to the compose file")
     p.add_argument("--no-acl", action="store_true", help="a router without access control")
     p.set_defaults(func=cmd_compose, prefix="")

@@ -28,8 +28,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 def cmd_plot(args: argparse.Namespace) -> int:
     from zenfdi.orchestrator.analysis.figures import render_figures
 
-    for path in render_figures(Path(args.results)):
-        print(path)
+    written = render_figures(Path(args.results))
+    if not written:
+        print(f"no figures: {args.results}/traces holds no trace to draw")
+        return 0
+    print(f"{len(written)} figures written to {written[0].parent}: " + ", ".join(p.name for p in written))
     return 0
 
 
@@ -107,14 +110,14 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         "calibrate", help="make the calibration file of the 'calibrated' threshold mode", parents=[parent]
     )
     add_scenario_args(p)
-    p.add_argument("--runs", type=int, default=5)
-    p.add_argument("--margin", type=float, default=1.5)
+    p.add_argument("--runs", type=int, default=5, help="fault-free lockstep runs")
+    p.add_argument("--margin", type=float, default=1.5, help="multiplier of the largest residual seen")
     p.add_argument("--transient", type=float, default=10.0, help="s of initial transient left out")
     p.add_argument("--output", help="calibration file (default: the scenario's thresholds.calibration)")
     p.set_defaults(func=cmd_calibrate, prefix="")
 
     p = sub.add_parser("plot", help="(re)render the figures of a results folder", parents=[parent])
-    p.add_argument("results")
+    p.add_argument("results", help="results folder of zenfdi simulate or run")
     p.set_defaults(func=cmd_plot, prefix="")
 
     p = sub.add_parser(

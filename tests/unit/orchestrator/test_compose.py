@@ -112,3 +112,56 @@ def test_bad_cli_arguments_are_one_line_errors(capsys):
         assert main(argv) != 0
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and needle in err, err
+
+
+def test_compose_builds_once_ends_with_the_run_and_runs_again(tmp_path):
+    out = tmp_path / "compose.yml"
+    assert main(["compose", "configs/paper-simulation.yaml", "--run-id", "p", "--output", str(out)]) == 0
+    services = yaml.safe_load(out.read_text())["services"]
+    # one image, built once (by the router's service); the others run it and never try to pull it
+    assert [name for name, s in services.items() if "build" in s] == ["router"]
+    assert {s["image"] for s in services.values()} == {"zenfdi:latest"}
+    assert all(s["pull_policy"] == "never" for name, s in services.items() if name != "router")
+    # re-runnable: the orchestrator replaces the results of the previous `up` instead of refusing
+    assert "--force" in services["orchestrator"]["command"]
+    # ends with the run: the plant and the agents stay until the orchestrator ends, so the first
+    # service to end is the orchestrator, and `up --exit-code-from orchestrator` stops the router then
+    for name, service in services.items():
+        if name not in ("router", "orchestrator"):
+            assert "--exit-with-orchestrator" in service["command"], name
+    header = out.read_text().split("\nname:", 1)[0]
+    assert "docker compose up --build --abort-on-container-exit --exit-code-from orchestrator" in header
+
+
+def test_compose_refuses_to_overwrite_a_file_unless_forced(tmp_path, capsys):
+    out = tmp_path / "compose.yml"
+    out.write_text("mine\n")
+    assert main(["compose", "configs/paper-simulation.yaml", "--output", str(out)]) == 2
+    assert "exists (--force overwrites it)" in capsys.readouterr().err and out.read_text() == "mine\n"
+    assert main(["compose", "configs/paper-simulation.yaml", "--output", str(out), "--force"]) == 0
+    assert out.read_text().startswith("# docker-compose")
+
+
+def test_the_build_context_leaves_out_passwords_results_and_local_environments():
+    ignored = {line.strip() for line in (ROOT / ".dockerignore").read_text().splitlines()}
+    assert {"acl/", "results/", ".venv/", ".git/"} <= ignored
+    copied = [line.split()[1] for line in (ROOT / "Dockerfile").read_text().splitlines() if line.startswith("COPY")]
+    assert not any(path.rstrip("/") + "/" in ignored for path in copied)  # nothing the image needs is left out
+
+
+def test_a_process_told_to_exit_with_the_orchestrator_waits_for_its_token_to_go():
+    import threading
+
+    from zenfdi.bus.memory import MemoryBus
+    from zenfdi.cli.processes import wait_until_gone
+    from zenfdi.keys import Keys
+    from zenfdi.shell import StopFlag
+
+    bus, keys = MemoryBus(), Keys("linger")
+    token = bus.declare_alive(keys.alive_orchestrator)
+    watch = bus.watch_alive(keys.alive_orchestrator)
+    threading.Timer(0.3, token.undeclare).start()
+    assert wait_until_gone(watch, StopFlag(), limit=10.0) is True
+    again = bus.declare_alive(keys.alive_orchestrator)
+    assert wait_until_gone(bus.watch_alive(keys.alive_orchestrator), StopFlag(), limit=0.3) is False  # bounded
+    again.undeclare()
