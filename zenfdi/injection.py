@@ -31,7 +31,7 @@ def parse_link(data: Any) -> LinkSettings:
     try:
         return LinkSettings.model_validate(data)
     except ValidationError as exc:
-        raise WireError(f"link: {describe_validation_error(exc)}") from None
+        raise WireError(f"link: {describe_validation_error(exc, LinkSettings)}") from None
 
 
 def apply_change(change: FaultChange | LinkChange, node: Injectable) -> None:

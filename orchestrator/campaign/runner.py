@@ -26,6 +26,7 @@ from pathlib import Path
 import yaml
 
 from zenfdi.orchestrator.campaign.forks import LockstepForks
+from zenfdi.orchestrator.campaign.resume import check_resume, recorded_campaign
 from zenfdi.orchestrator.campaign.spec import CampaignSpec, Run, interruption, load_campaign, run_dir, temporary_run_dir
 from zenfdi.processes.forkserver import Forked
 
@@ -154,8 +155,10 @@ def run_campaign(
 
     spec, runs = load_campaign(path, runner)
     runner = runner or spec.runner
+    finished = [(run_dir(out, r), r.scenario) for r in runs]
+    check_resume(out, runner, finished, lambda folder: (folder / "summary.json").exists())
     out.mkdir(parents=True, exist_ok=True)
-    (out / "campaign.yaml").write_text(yaml.safe_dump({**spec.model_dump(), "runner": runner}, sort_keys=False))
+    (out / "campaign.yaml").write_text(recorded_campaign(spec.model_dump(), runner))
     todo = [r for r in runs if not (run_dir(out, r) / "summary.json").exists()]
     if not todo:
         failures = []

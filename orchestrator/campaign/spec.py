@@ -60,7 +60,7 @@ def load_campaign(path: Path, runner: str | None = None) -> tuple[CampaignSpec, 
     try:
         spec = CampaignSpec.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(f"campaign {describe_validation_error(exc)}") from None
+        raise ScenarioError(f"campaign {describe_validation_error(exc, CampaignSpec)}") from None
     base_path = (path.parent / spec.base).resolve()
     base = read_yaml(base_path)
     for dotted, value in spec.set.items():

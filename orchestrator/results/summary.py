@@ -7,6 +7,7 @@ number that is not finite is written as null.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Literal
 
@@ -231,7 +232,6 @@ class Summary(Record):
     missed_detections: list[MissedDetection]
     link_alarms: list[LinkAlarmSpan]  # the first spans by start (all of them unless link_alarms_total says more)
     link_alarms_total: int | None = None  # spans in the run (None: a summary from before the count)
-    alarms: int
     plant_events: list[PlantEventRecord]
     dropped: DropsByProcess
     agents: dict[str, AgentStats]
@@ -250,6 +250,25 @@ class Summary(Record):
     def link_alarm_count(self) -> int:
         """Communication alarm spans of the run, listed or not."""
         return len(self.link_alarms) if self.link_alarms_total is None else self.link_alarms_total
+
+
+SIGNIFICANT = 6  # digits kept of every float in summary.json: us in a minute-long run, 1e-6 relative elsewhere
+
+
+def rounded(value: Any) -> Any:
+    """``value`` (JSON data) with every float to :data:`SIGNIFICANT` significant digits."""
+    if isinstance(value, float):
+        return float(f"{value:.{SIGNIFICANT}g}")
+    if isinstance(value, dict):
+        return {key: rounded(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [rounded(item) for item in value]
+    return value
+
+
+def summary_json(summary: Summary) -> str:
+    """``summary.json``'s text: floats rounded (:func:`rounded`), two-space indents."""
+    return json.dumps(rounded(summary.model_dump(mode="json")), indent=2)
 
 
 def read_summary(path: Path) -> Summary:

@@ -20,7 +20,14 @@ from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.analysis.links import link_statistics
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, impairment, score
-from zenfdi.orchestrator.results.summary import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
+from zenfdi.orchestrator.results.summary import (
+    AgeBoundRecord,
+    AlarmRecord,
+    DropsByProcess,
+    LinkAlarmRecord,
+    Summary,
+    summary_json,
+)
 from zenfdi.orchestrator.results.traces import TraceWriter
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
@@ -218,7 +225,6 @@ def summarize(
         **dict(scored),
         link_alarms=spans.listed(LISTED_LINK_ALARMS),
         link_alarms_total=len(spans),
-        alarms=len(recorder.alarm_events),
         plant_events=recorder.plant_events,
         dropped=DropsByProcess(
             recorder=recorder.drops.summary(),
@@ -248,5 +254,5 @@ def age_record(age: AgeBound) -> AgeBoundRecord:
 
 def write_summary(out: Path, summary: Summary) -> None:
     temporary = out / "summary.json.tmp"
-    temporary.write_text(summary.model_dump_json(indent=2))
+    temporary.write_text(summary_json(summary))
     temporary.replace(out / "summary.json")

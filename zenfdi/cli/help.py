@@ -5,6 +5,7 @@ command's text reads as a whole."""
 from __future__ import annotations
 
 import argparse
+import textwrap
 from typing import Any
 
 TOP = """\
@@ -112,6 +113,10 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         if text.startswith("examples:"):
             return super()._fill_text(text, width, indent)
         return argparse.HelpFormatter._fill_text(self, text, width, indent)
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        # never break inside a path or a name such as docker-compose.yml
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""

@@ -73,11 +73,12 @@ def decode(kind: type[M], payload: bytes, expect: Expect) -> M:
     return kind.read(header, body, expect)
 
 
-def _validated(adapter: TypeAdapter[Any], data: Any, what: str) -> Any:
+def _validated(adapter: TypeAdapter[Any], data: Any, what: str, model: Any = None) -> Any:
+    """``model``: the type validated, for an unknown key to name the nearest known one."""
     try:
         return adapter.validate_python(data)
     except ValidationError as exc:
-        raise WireError(f"{what}: {describe_validation_error(exc)}") from None
+        raise WireError(f"{what}: {describe_validation_error(exc, model)}") from None
 
 
 # --- per tick ------------------------------------------------------------------------------------
@@ -363,7 +364,7 @@ FAULT: TypeAdapter[Fault] = TypeAdapter(Fault)
 def runtime_fault(data: Any, count: int) -> Fault:
     """A fault entry as in a scenario, for a team of ``count`` robots: the one check of a fault added or
     ended at run time, by ``zenfdi inject`` at the orchestrator and on ``@ctl/fault`` at every node."""
-    fault: Fault = _validated(FAULT, data, "fault")
+    fault: Fault = _validated(FAULT, data, "fault", Fault)
     if not 1 <= fault.robot <= count:
         raise WireError(f"fault.robot: expected a robot in 1..{count} but found {fault.robot}")
     block = getattr(fault, "block", None)
@@ -408,7 +409,7 @@ class LinkChange:
 
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> LinkChange:
-        settings = _validated(TypeAdapter(LinkSettings), body.mapping("settings"), "link")
+        settings = _validated(TypeAdapter(LinkSettings), body.mapping("settings"), "link", LinkSettings)
         return cls(
             source=body.integer("source", 1, expect.count),
             target=body.integer("target", 1, expect.count),

@@ -76,7 +76,7 @@ def test_no_fault_free_noisy_run_exceeds_the_rigorous_thresholds(tmp_path, mode)
     for seed in (0, 1, 2):
         scenario = scenario_variant(faults=[], seed=seed, thresholds__mode=mode)
         summary = simulate(scenario, tmp_path / str(seed), figures=False)
-        assert summary.alarms == 0
+        assert summary.alarms_raised == 0
         for i in range(1, 6):
             trace = load(tmp_path / str(seed) / "traces" / f"observer-{i}.npz")
             assert (trace["residual"] <= trace["threshold"]).all()
@@ -96,7 +96,7 @@ def test_paper_simulation_with_exact_thresholds_detects_and_isolates_both_faults
 
 def test_paper_threshold_detects_nothing_on_the_papers_own_case(tmp_path):
     summary = simulate(scenario_variant(thresholds__mode="paper"), tmp_path, figures=False)
-    assert summary.alarms == 0
+    assert summary.alarms_raised == 0
     traces = [load(tmp_path / "traces" / f"observer-{i}.npz") for i in range(1, 6)]
     for robot in (2, 3):  # the faulty ones: their largest residual is far below the lowest threshold on them
         lowest_threshold = min(tr["threshold"][:, robot - 1].min() for tr in traces)

@@ -113,6 +113,6 @@ def test_the_batched_runner_gives_what_the_nodes_give(tmp_path, case):
                     assert np.array_equal(a[key], b[key]), (path, key)
         else:
             assert mine[path] == theirs[path], path
-    assert fast.alarms > 0 or case == "paper-threshold"  # there were alarms to compare (paper's (35): none)
+    assert fast.alarms_raised > 0 or case == "paper-threshold"  # there were alarms to compare (paper's (35): none)
     if case == "command-timeouts":
         assert fast.plant is not None and fast.plant.events  # the plant stopped robots between commands
