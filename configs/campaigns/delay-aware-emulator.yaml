@@ -9,7 +9,7 @@ set:
   thresholds.calibration: paper-simulation.calibration.json
 variants:
   exact-instant: {thresholds.mode: exact, thresholds.max_age: "off"}
-  exact-age: {thresholds.mode: exact, thresholds.max_age: auto}
+  exact-age: {thresholds.mode: exact, thresholds.max_age: auto, agents.reception: newest}
   exact-fixed-lag: {thresholds.mode: exact, thresholds.max_age: auto, agents.reception: fixed_lag}
   calibrated: {thresholds.mode: calibrated}
 sweep:

@@ -192,7 +192,7 @@ class Orchestrator:
                     alive = expected - len({e.robot for e in self.lost} - {e.robot for e in self.rejoined})
                     alive -= self.plant_lost
                     text = status_text(
-                        min(now - start_wall, self.scenario.duration),
+                        min(max(0.0, now - start_wall), self.scenario.duration),
                         self.scenario.duration,
                         recorder.flagged_by_robot(),
                         sum(recorder.late_ticks.values()),

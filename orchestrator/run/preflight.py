@@ -13,6 +13,7 @@ from zenfdi.agents.thresholds.age import AgeBound, Runner, admit
 from zenfdi.agents.thresholds.calibration import calibration_of
 from zenfdi.orchestrator.run.footprint import check_footprint
 from zenfdi.scenario import Scenario
+from zenfdi.scenario.model import AUTO_RECEPTION_WHY, delayed
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +32,8 @@ def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
     the instant-communication thresholds, a fault that cannot be observed."""
     if scenario.thresholds.mode == "exact" and age.requested == "derived" and not age.proven:
         log.warning("no proven threshold: %s", age.note)
+    if scenario.agents.reception == "fixed_lag" and delayed(scenario.network):
+        log.info("reception: fixed_lag (the default on delayed links: %s)", AUTO_RECEPTION_WHY)
     for index, fault in enumerate(scenario.faults):
         if fault.start >= scenario.duration:
             log.warning(

@@ -20,19 +20,20 @@ def status_text(
     t: float,
     duration: float,
     flagged: Mapping[int, int],
-    missed: int,
+    late: int,
     link_alarms: int,
     alive: int,
     expected: int,
     raised: int | None = None,
 ) -> str:
-    """``t 12.3/60.0 s | flagged: 3 by 5, 2 by 1 | alarms raised 7 | missed ticks 0 | link alarms 0 |
+    """``t 12.3/60.0 s | flagged: 3 by 5, 2 by 1 | alarms raised 7 | late ticks 0 | link alarms 0 |
     alive 6/6``; ``flagged`` maps a robot to the number of observers whose alarm on it is up now,
-    ``raised`` counts the robot alarms raised so far (left out when None)."""
+    ``raised`` counts the robot alarms raised so far (left out when None), ``late`` the agents' ticks
+    stepped late so far."""
     alarms = ", ".join(f"{robot} by {count}" for robot, count in sorted(flagged.items()) if count) or "none"
     so_far = "" if raised is None else f" | alarms raised {raised}"
     return (
-        f"t {t:6.1f}/{duration:.1f} s | flagged: {alarms}{so_far} | missed ticks {missed} | "
+        f"t {t:6.1f}/{duration:.1f} s | flagged: {alarms}{so_far} | late ticks {late} | "
         f"link alarms {link_alarms} | alive {alive}/{expected}"
     )
 

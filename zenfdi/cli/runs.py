@@ -36,7 +36,9 @@ log = logging.getLogger(__name__)
 
 def print_table(summary: Summary) -> None:
     age = summary.age_bound
-    bound = "" if age is None else f" max_age={age.max_age if age.max_age is not None else 'off'} proven={age.proven}"
+    bound = (
+        "" if age is None else f" max_age={'off' if age.max_age is None else f'{age.max_age:g}'} proven={age.proven}"
+    )
     print(f"threshold={summary.threshold} seed={summary.seed} runner={summary.runner}{bound}")
     for fault in summary.faults:
         if not fault.observed:

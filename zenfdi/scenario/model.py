@@ -114,8 +114,27 @@ class Agents(Strict):
     k_c: float = Field(default=1.3, gt=0.0, le=1.0e4)  # control gain (14), 1/s
     # newest: use each neighbour's newest Y (the paper's observer); fixed_lag: use the Y published exactly
     # max_age before, holding fresher ones back, so that every delay becomes the same constant lag
-    # (docs/math.md, "fixed-lag reception")
-    reception: Literal["newest", "fixed_lag"] = "newest"
+    # (docs/math.md, "fixed-lag reception"); auto (the default): fixed_lag where links are delayed and the
+    # exact thresholds are age-aware, else newest (:func:`auto_reception`). A loaded scenario holds the choice.
+    reception: Literal["auto", "newest", "fixed_lag"] = "auto"
+
+
+AUTO_RECEPTION_WHY = (
+    "it keeps the exact thresholds proven and detects both paper faults at every delay, where "
+    "newest-message reception detects neither at 100 ms (docs/thresholds.md)"
+)
+
+
+def delayed(network: Network) -> bool:
+    """Some link holds messages back: a fixed delay, jitter or reordering."""
+    links = [network.default, *network.links]
+    return any(link.delay > 0 or link.jitter.scale > 0 or link.reorder > 0 for link in links)
+
+
+def auto_reception(mode: str, max_age: object, network: Network) -> Literal["newest", "fixed_lag"]:
+    """What ``reception: auto`` becomes: ``fixed_lag`` for the age-aware exact thresholds on delayed
+    links (:data:`AUTO_RECEPTION_WHY`), ``newest`` (the paper's observer) otherwise."""
+    return "fixed_lag" if mode == "exact" and max_age != "off" and delayed(network) else "newest"
 
 
 # --- task -----------------------------------------------------------------------------------------
@@ -271,6 +290,30 @@ class Scenario(Strict):
     thresholds: Thresholds = Thresholds()
     network: Network = Network()
     emulator: Emulator = Emulator()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _resolve_reception(cls, data: object) -> object:
+        """``agents.reception: auto`` becomes the reception it stands for (:func:`auto_reception`)."""
+        if not isinstance(data, dict):
+            return data
+        agents = data.get("agents", {})
+        given = agents.reception if isinstance(agents, Agents) else (agents or {}).get("reception", "auto")
+        if given != "auto":
+            return data
+        thresholds = data.get("thresholds", {})
+        network = data.get("network", {})
+        try:
+            thresholds = thresholds if isinstance(thresholds, Thresholds) else Thresholds.model_validate(thresholds)
+            network = network if isinstance(network, Network) else Network.model_validate(network)
+        except ValueError:
+            return data  # the validation of the fields themselves says what is wrong
+        chosen = auto_reception(thresholds.mode, thresholds.max_age, network)
+        if isinstance(agents, Agents):
+            agents = agents.model_copy(update={"reception": chosen})
+        else:
+            agents = {**(agents or {}), "reception": chosen}
+        return {**data, "agents": agents}
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:

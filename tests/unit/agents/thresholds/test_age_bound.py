@@ -126,10 +126,14 @@ def test_an_explicit_max_age_beyond_the_small_gain_limit_is_refused_naming_the_l
 
 
 def test_a_derived_bound_beyond_the_limit_falls_back_and_says_so():
-    age = admit(paper(network__default__delay=0.2), "lockstep")
+    age = admit(paper(network__default__delay=0.2, agents__reception="newest"), "lockstep")
     assert age.requested == "derived" and age.max_age == pytest.approx(0.22) and not age.proven
     assert "above the largest admissible 0.12 s" in age.note
-    assert admit(paper(network__default__jitter={"kind": "exponential", "scale": 0.01}), "lockstep").unbounded
+    jitter = {"kind": "exponential", "scale": 0.01}
+    assert admit(paper(network__default__jitter=jitter, agents__reception="newest"), "lockstep").unbounded
+    # the default under delay is fixed-lag reception, whose bound exists at any age
+    default = paper(network__default__delay=0.2)
+    assert default.agents.reception == "fixed_lag" and admit(default, "lockstep").proven
 
 
 def test_the_same_adversary_breaks_a_bound_that_ignores_message_age():

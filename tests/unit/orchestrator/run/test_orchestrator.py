@@ -166,7 +166,7 @@ def test_off_a_terminal_the_run_logs_a_progress_line_every_few_seconds_with_time
         root.setLevel(level)
     progress = [r.getMessage() for r in records if r.name == status_module.__name__]
     assert 2 <= len(progress) <= 5, progress  # every second of a 3 s run (the first at t = 0)
-    assert all("/3.0 s" in line and "missed ticks" in line and "alarms raised" in line for line in progress)
+    assert all("/3.0 s" in line and "late ticks" in line and "alarms raised" in line for line in progress)
     assert "alarms raised 0" in progress[0] and "alarms raised 0" not in progress[-1]  # the fault from t = 1 s
     ready = next(r.getMessage() for r in records if "t = 0 at" in r.getMessage())
     assert re.search(r"t = 0 at \d\d:\d\d:\d\d\.\d{3} ", ready), ready  # a clock time, not Unix seconds
