@@ -38,6 +38,7 @@ import psutil
 import yaml
 
 from zenfdi.orchestrator.results.summary import read_summary
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 
 WARMUP_S = 3.0  # s after t = 0 before the steady CPU window opens
 END_MARGIN_S = 1.0  # s before the end of the run where it closes
@@ -84,8 +85,8 @@ def watch_output(process: subprocess.Popen[str], watched: Watched) -> None:
         watched.lines.append(line)
         if spawned := re.search(r"orchestrator \| spawned (.*)", line):
             watched.pids = {name: int(pid) for name, pid in (item.split("=") for item in spawned.group(1).split())}
-        elif zero := re.search(r"t = 0 at ([0-9.]+)", line):
-            watched.start_wall = float(zero.group(1))
+        elif zero := re.search(START_LOG, line):
+            watched.start_wall = wall_of(zero.group(1))
             watched.started.set()
     watched.started.set()
 

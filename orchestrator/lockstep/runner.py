@@ -255,7 +255,7 @@ def write_results(scenario: Scenario, recorder: Recorder, out: Path, age: AgeBou
     """The end of a lockstep run, whichever runner drove it: traces, summary, figures."""
     recorder.close()
     summary = summarize(scenario, recorder, "lockstep", age=age)
-    write_summary(Path(out), summary)
+    summary = write_summary(Path(out), summary)
     if figures:
         from zenfdi.orchestrator.analysis.figures import render_figures
 

@@ -129,7 +129,7 @@ class Orchestrator:
             process_exit=how,
             timing=timing_statistics(recorder.agent_stats, time.time() - started),
         )
-        write_summary(self.out, summary)
+        summary = write_summary(self.out, summary)
         if self.figures:
             from zenfdi.orchestrator.analysis.figures import render_figures
 
@@ -167,7 +167,7 @@ class Orchestrator:
             self.scenario.robots.count + 1,
             clock(start_wall),
             self.scenario.emulator.start_delay,
-            clock(start_wall + self.scenario.duration),
+            clock(start_wall + self.scenario.duration, date=False),
         )
         return start_wall
 

@@ -252,7 +252,11 @@ def age_record(age: AgeBound) -> AgeBoundRecord:
     )
 
 
-def write_summary(out: Path, summary: Summary) -> None:
+def write_summary(out: Path, summary: Summary) -> Summary:
+    """Write ``out/summary.json`` and return the summary as written (floats rounded), which is what
+    reading the file back gives."""
+    text = summary_json(summary)
     temporary = out / "summary.json.tmp"
-    temporary.write_text(summary_json(summary))
+    temporary.write_text(text)
     temporary.replace(out / "summary.json")
+    return Summary.model_validate_json(text)

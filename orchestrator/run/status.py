@@ -38,9 +38,20 @@ def status_text(
     )
 
 
-def clock(wall: float) -> str:
-    """A wall-clock time as a person reads it: ``21:03:12.470`` (local time, ms)."""
-    return dt.datetime.fromtimestamp(wall).strftime("%H:%M:%S.%f")[:-3]
+CLOCK = "%Y-%m-%d %H:%M:%S.%f"
+START_LOG = r"t = 0 at (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d\.\d{3})"  # the orchestrator's start line
+
+
+def clock(wall: float, date: bool = True) -> str:
+    """A wall-clock time as a person reads it: ``2026-12-18 21:03:12.470`` (local time, ms), or
+    without the date."""
+    text = dt.datetime.fromtimestamp(wall).strftime(CLOCK)[:-3]
+    return text if date else text.split(" ", 1)[1]
+
+
+def wall_of(text: str) -> float:
+    """The Unix time of a :func:`clock` text with its date (scripts reading the start line)."""
+    return dt.datetime.strptime(text, CLOCK).timestamp()
 
 
 class StatusLine:

@@ -24,6 +24,7 @@ from zenfdi.endpoints import free_port
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.orchestrator.results.summary import AlarmRecord
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.scenario import load_scenario
 from zenfdi.wire.codec import Header, pack, unpack
 
@@ -39,7 +40,7 @@ def summary_of(path) -> dict:
 
 
 def started_at(run: Zenfdi) -> float:
-    return float(run.expect(r"t = 0 at ([0-9.]+)", 60).group(1))
+    return wall_of(run.expect(START_LOG, 60).group(1))
 
 
 def test_emulator_flags_both_faulty_robots_like_the_lockstep_runner(tmp_path, processes):
@@ -104,7 +105,7 @@ def test_kill_9_of_an_agent_is_seen_within_a_second_and_the_run_goes_on(tmp_path
     assert run.wait(timeout=60) == 0
     summary = summary_of(tmp_path)
     assert [entry["robot"] for entry in summary["lost_agents"]] == [3]
-    start = float(run.expect(r"t = 0 at ([0-9.]+)", 1).group(1))
+    start = wall_of(run.expect(START_LOG, 1).group(1))
     assert start + summary["lost_agents"][0]["t"] - killed_at < 1.0
     assert summary["recorded_until"] > 7.0  # the others went on to the end
     assert {"what": "command_timeout", "robot": 3} in [

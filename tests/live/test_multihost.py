@@ -24,6 +24,7 @@ from tests.support.certs import make_team
 from tests.support.netns import Lan, unavailable
 from tests.support.processes import ROOT, Zenfdi, pid_alive, wait_until
 from zenfdi.access import ORCHESTRATOR, PLANT, robot_user
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.scenario import scenario_to_yaml
 from zenfdi.wire.keys import Keys
 
@@ -122,7 +123,7 @@ def test_cutting_the_link_between_hosts_stops_the_far_agents_and_the_run_still_w
         orchestrator, a_side, router_b, b_side = two_hosts(
             lan, tmp_path, processes, "tcp", "cut", "--set", "duration=14", "--set", "faults=[]"
         )
-        start = float(orchestrator.expect(r"t = 0 at ([0-9.]+)", 90).group(1))
+        start = wall_of(orchestrator.expect(START_LOG, 90).group(1))
         assert wait_until(lambda: time.time() > start + 3.0, 20.0)  # the run clock at t = 3 s
         lan.cut("host-b")
         # they stop once the orchestrator's liveliness lapses (3 s lease); a loaded host may take longer

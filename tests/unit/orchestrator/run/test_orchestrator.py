@@ -169,7 +169,8 @@ def test_off_a_terminal_the_run_logs_a_progress_line_every_few_seconds_with_time
     assert all("/3.0 s" in line and "late ticks" in line and "alarms raised" in line for line in progress)
     assert "alarms raised 0" in progress[0] and "alarms raised 0" not in progress[-1]  # the fault from t = 1 s
     ready = next(r.getMessage() for r in records if "t = 0 at" in r.getMessage())
-    assert re.search(r"t = 0 at \d\d:\d\d:\d\d\.\d{3} ", ready), ready  # a clock time, not Unix seconds
+    found = re.search(status_module.START_LOG, ready)  # a clock time, not Unix seconds
+    assert found and abs(status_module.wall_of(found.group(1)) - orchestrator.start_wall) < 1e-3, ready
 
 
 @pytest.mark.parametrize("poses", ["ticks", "steps"])
