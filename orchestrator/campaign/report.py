@@ -173,7 +173,7 @@ def dodge(xs: Sequence[Any], index: int, count: int) -> list[Any]:
     if count <= 1 or not all(isinstance(x, int | float) for x in xs) or len(xs) < 2:
         return list(xs)
     span = max(xs) - min(xs) or 1.0
-    return [x + (index - (count - 1) / 2) * 0.012 * span for x in xs]
+    return [x + (index - (count - 1) / 2) * 0.02 * span for x in xs]
 
 
 def detection_figure(rows: Sequence[Row], x: str, series: str | None, mode: str, path: Path) -> None:
