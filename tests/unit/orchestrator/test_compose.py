@@ -154,8 +154,8 @@ def test_a_process_told_to_exit_with_the_orchestrator_waits_for_its_token_to_go(
 
     from zenfdi.bus.memory import MemoryBus
     from zenfdi.cli.processes import wait_until_gone
-    from zenfdi.keys import Keys
     from zenfdi.shell import StopFlag
+    from zenfdi.wire.keys import Keys
 
     bus, keys = MemoryBus(), Keys("linger")
     token = bus.declare_alive(keys.alive_orchestrator)
