@@ -1,5 +1,5 @@
 """Several hosts for real: Linux network namespaces on a virtual switch stand in for machines
-(tests/support/netns.py), each with its own router, running the commands of the README's "Across hosts"
+(tests/support/netns.py), each with its own router, running the commands of docs/deployment.md's "Across hosts"
 and the compose file's services. Skipped, with the reason, where namespaces cannot be made.
 
 Every namespace, veth and process is removed when a test ends, whatever the way it ends; what a
@@ -43,7 +43,7 @@ def summary_of(folder: Path) -> dict:
 
 
 def two_hosts(lan: Lan, tmp: Path, processes: list[int], proto: str, run: str, *run_args: str):
-    """The README's two machines: on A the orchestrator (the hub router), the plant, robots 1-2; on B
+    """The two machines of docs/deployment.md: on A the orchestrator (the hub router), the plant, robots 1-2; on B
     a router joined to A and robots 3-5. Returns (orchestrator, processes on A, router B, agents on B)."""
     acl, certs = str(tmp / "acl"), str(tmp / "certs")
     tls = ["--tls", certs] if proto == "tls" else []
