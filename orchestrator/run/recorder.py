@@ -20,7 +20,14 @@ from zenfdi.bus import Bus
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.analysis.links import link_statistics
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, impairment, score
-from zenfdi.orchestrator.results.summary import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
+from zenfdi.orchestrator.results.summary import (
+    AgeBoundRecord,
+    AlarmRecord,
+    DropsByProcess,
+    LinkAlarmRecord,
+    Summary,
+    summary_json,
+)
 from zenfdi.orchestrator.results.traces import TraceWriter
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
@@ -169,6 +176,10 @@ class Recorder:
             counts[target] = counts.get(target, 0) + up
         return counts
 
+    def raised_count(self) -> int:
+        """Robot alarms raised so far."""
+        return sum(event.raised for event in self.alarm_events)
+
     def recorded_until(self) -> float:
         ends = [trace.last_t for trace in self._observer_traces.values() if trace.rows]
         return max(ends) if ends else 0.0
@@ -214,7 +225,6 @@ def summarize(
         **dict(scored),
         link_alarms=spans.listed(LISTED_LINK_ALARMS),
         link_alarms_total=len(spans),
-        alarms=len(recorder.alarm_events),
         plant_events=recorder.plant_events,
         dropped=DropsByProcess(
             recorder=recorder.drops.summary(),
@@ -242,7 +252,11 @@ def age_record(age: AgeBound) -> AgeBoundRecord:
     )
 
 
-def write_summary(out: Path, summary: Summary) -> None:
+def write_summary(out: Path, summary: Summary) -> Summary:
+    """Write ``out/summary.json`` and return the summary as written (floats rounded), which is what
+    reading the file back gives."""
+    text = summary_json(summary)
     temporary = out / "summary.json.tmp"
-    temporary.write_text(summary.model_dump_json(indent=2))
+    temporary.write_text(text)
     temporary.replace(out / "summary.json")
+    return Summary.model_validate_json(text)

@@ -1,5 +1,5 @@
 """Several hosts for real: Linux network namespaces on a virtual switch stand in for machines
-(tests/support/netns.py), each with its own router, running the commands of the README's "Across hosts"
+(tests/support/netns.py), each with its own router, running the commands of docs/deployment.md's "Across hosts"
 and the compose file's services. Skipped, with the reason, where namespaces cannot be made.
 
 Every namespace, veth and process is removed when a test ends, whatever the way it ends; what a
@@ -24,6 +24,7 @@ from tests.support.certs import make_team
 from tests.support.netns import Lan, unavailable
 from tests.support.processes import ROOT, Zenfdi, pid_alive, wait_until
 from zenfdi.access import ORCHESTRATOR, PLANT, robot_user
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.scenario import scenario_to_yaml
 from zenfdi.wire.keys import Keys
 
@@ -42,7 +43,7 @@ def summary_of(folder: Path) -> dict:
 
 
 def two_hosts(lan: Lan, tmp: Path, processes: list[int], proto: str, run: str, *run_args: str):
-    """The README's two machines: on A the orchestrator (the hub router), the plant, robots 1-2; on B
+    """The two machines of docs/deployment.md: on A the orchestrator (the hub router), the plant, robots 1-2; on B
     a router joined to A and robots 3-5. Returns (orchestrator, processes on A, router B, agents on B)."""
     acl, certs = str(tmp / "acl"), str(tmp / "certs")
     tls = ["--tls", certs] if proto == "tls" else []
@@ -122,7 +123,7 @@ def test_cutting_the_link_between_hosts_stops_the_far_agents_and_the_run_still_w
         orchestrator, a_side, router_b, b_side = two_hosts(
             lan, tmp_path, processes, "tcp", "cut", "--set", "duration=14", "--set", "faults=[]"
         )
-        start = float(orchestrator.expect(r"t = 0 at ([0-9.]+)", 90).group(1))
+        start = wall_of(orchestrator.expect(START_LOG, 90).group(1))
         assert wait_until(lambda: time.time() > start + 3.0, 20.0)  # the run clock at t = 3 s
         lan.cut("host-b")
         # they stop once the orchestrator's liveliness lapses (3 s lease); a loaded host may take longer
