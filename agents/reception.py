@@ -2,20 +2,35 @@
 messages from a bus) and the lockstep runner (which hands over the very messages, undecoded).
 
 - Each in-neighbour's Y_j goes through the link model j -> i (seeded per link, :mod:`zenfdi.network`),
-  except the initial estimate (stamped before t = 0), which is held at once, outside any impairment.
-- A released Y_j is held unless its sequence number is not newer than one already held or used: it is
-  then counted as stale (reordered or duplicated).
+  except the initial estimate (sequence number 0, stamped one period before t = 0), which is held at
+  once, outside any impairment.
+- A Y_j whose header is impossible for its sender is dropped and counted (``implausible``): the
+  sequence number of a Y is the index of the estimate it carries, ``seq = tick + 1`` on the sender's
+  tick grid (``t = (seq - 1) dt``; the initial estimate ``seq = 0``, ``t = -dt``), and no sender can
+  have stamped a tick later than the run clock allows (``t <= now + FUTURE_TOLERANCE``). So no message
+  moves a receiver's notion of "newest" past what its sender can have sent.
+- A released Y_j goes into a **playout buffer** by sequence number: it is rejected (counted stale) only
+  if it is not newer than the Y_j in use, or is already held (a duplicate). A Y overtaken by a later
+  one on the link (jitter, reordering) is kept and played out in its turn.
 - At tick n (run time t) the Y_j used is the newest held one published at run time ``<= t - lag``, with
-  ``lag`` one agent period (newest-message reception) or the age bound (fixed-lag reception): a Y_j
-  from the sender's tick n or later is never used at tick n (no-future rule). The initial estimate is
-  always usable: it stands for Y_j at every index up to 0, and counts as exactly ``lag`` old then.
+  ``lag`` one agent period (newest-message reception) or the base lag ``(D + 1) dt`` (fixed-lag
+  reception): a Y_j from the sender's tick n or later is never used at tick n (no-future rule). The
+  initial estimate stands for Y_j at every index up to 0, and counts as exactly ``lag`` old then.
 - The own pose used is the newest stamped at or before t (else the oldest held).
-- An age above the age bound raises a communication alarm on that source (0: the pose), cleared when
-  fresh data return; a Y_j older than ``network.neighbour_timeout`` is left out of the residual.
+- An age above the age bound (``AgeBound.limit``: the base lag plus the lag window) raises a
+  communication alarm on that source (0: the pose), cleared when fresh data return; every tick used
+  outside the bound is recorded (``violations``); a Y_j older than ``network.neighbour_timeout`` is left
+  out of the residual.
+
+Recovery hook (docs/math.md, "the playout buffer and recovery"): :meth:`Reception.wanted` says, at a
+tick, which (sender, sequence number) the buffer will play out within the remaining slack and does not
+hold, with the run time by which each is due; :meth:`Reception.receive_recovered` takes such a Y when it
+arrives (it counts as received at its arrival, and is used from the first tick at or after it).
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -30,16 +45,37 @@ from zenfdi.wire import messages as msg
 POSE = 0  # source number of a communication alarm on the own pose
 HELD = 64  # released Y_j kept per link beyond those fixed-lag reception holds back
 POSES_HELD = 16  # newest valid poses kept
+FUTURE_TOLERANCE = 0.5  # s a sender's stamp may be ahead of the receiver's run clock (clock offsets between hosts)
+GRID_TOLERANCE = 1e-6  # of a period: how far a stamp may be from its sequence number's tick
+
+
+@dataclass(frozen=True)
+class Wanted:
+    """A Y_j the playout buffer will need and does not hold (the recovery hook, :meth:`Reception.wanted`).
+
+    ``due``: run time of the tick that plays it out at the base lag; ``last``: run time of the last tick
+    at which it can still be used within the bound (base lag + window). A Y_j that arrives after
+    ``last`` can no longer change what is used within the bound.
+    """
+
+    sender: int
+    seq: int
+    due: float
+    last: float
 
 
 @dataclass
 class NeighbourLink:
-    """What robot i knows of one in-neighbour j: the Y_j it holds and the link's figures."""
+    """What robot i knows of one in-neighbour j: the playout buffer of Y_j and the link's figures."""
 
-    held: deque[msg.Estimate]  # released, by arrival, sequence numbers increasing
+    held: deque[msg.Estimate]  # released and not yet played out, sequence numbers increasing
     used: msg.Estimate | None = None  # the Y_j of the last tick
+    capacity: int = HELD
     received: int = 0
-    stale: int = 0  # arrived with a sequence number not newer than one already held (reordered, duplicated)
+    stale: int = 0  # released not newer than the Y_j in use, or already held (late, duplicated)
+    implausible: int = 0  # headers impossible for the sender (off its tick grid, or ahead of the run clock)
+    overflow: int = 0  # dropped because the buffer was full (the newest sequence numbers go first)
+    recovered: int = 0  # held from the recovery hook (counted in received too)
     latency: Quantiles = field(default_factory=Quantiles)  # s, publish -> receipt (transport only)
     delay: Quantiles = field(default_factory=Quantiles)  # s, publish -> release by the link model
     age: Quantiles = field(default_factory=Quantiles)  # s, age at use on the tick grid
@@ -48,35 +84,39 @@ class NeighbourLink:
 
     @classmethod
     def holding(cls, capacity: int) -> NeighbourLink:
-        return cls(held=deque(maxlen=capacity))
+        return cls(held=deque(), capacity=capacity)
 
-    def newest_seq(self) -> int:
-        """The newest sequence number held or used (-1: none): ``held`` is in increasing order."""
-        newest = self.held[-1].header.seq if self.held else -1
-        return max(newest, self.used.header.seq) if self.used is not None else newest
+    def used_seq(self) -> int:
+        """The sequence number of the Y_j in use (-1: none yet)."""
+        return self.used.header.seq if self.used is not None else -1
 
-    def hold(self, estimate: msg.Estimate, counted: bool) -> None:
-        if estimate.header.seq <= self.newest_seq():
+    def hold(self, estimate: msg.Estimate, counted: bool) -> bool:
+        """Put a released Y_j into the buffer, in sequence order; False (and counted stale) if it is not
+        newer than the one in use or is already held."""
+        seq, held = estimate.header.seq, self.held
+        if seq <= self.used_seq():
             self.stale += counted
-            return
-        self.held.append(estimate)
+            return False
+        at = len(held)
+        while at and held[at - 1].header.seq > seq:  # arrivals are nearly in order: walk from the end
+            at -= 1
+        if at and held[at - 1].header.seq == seq:
+            self.stale += counted
+            return False
+        held.insert(at, estimate)
+        if len(held) > self.capacity:  # only a flood fills it: keep what is played out soonest
+            held.pop()
+            self.overflow += 1
+            return at < len(held)
+        return True
 
-    def newest_usable(self, latest_t: float) -> msg.Estimate | None:
-        """The newest Y_j published at run time <= ``latest_t``; older ones are forgotten. The initial
-        estimate (published before t = 0) is always usable: it stands for Y_j at every time before 0."""
+    def newest_usable(self, latest_seq: int) -> msg.Estimate | None:
+        """The newest held Y_j with sequence number <= ``latest_seq``, taken out of the buffer with every
+        older one held (None: nothing held that may be used yet)."""
         held = self.held
-        if not held:
-            return None
         best = None
-        latest_t += TICK
-        for estimate in held:
-            header = estimate.header
-            if (header.t <= latest_t or header.t < 0.0) and (best is None or header.seq > best.header.seq):
-                best = estimate
-        if best is not None and held[0] is not best:
-            keep = best.header.seq
-            while held[0].header.seq < keep:
-                held.popleft()
+        while held and held[0].header.seq <= latest_seq:
+            best = held.popleft()
         return best
 
 
@@ -97,10 +137,13 @@ class Reception:
         self.robot, self.age = robot, age
         self.dt = scenario.agent_dt
         self.timeout = scenario.network.neighbour_timeout
-        # a Y is used once it is this old: one period (the newest), or the age bound itself (fixed lag)
+        # a Y is played out once it is this old: one period (the newest), or the base lag (fixed lag)
         fixed = scenario.agents.reception == "fixed_lag"
-        self.usable_lag = age.ages(age.lags) if fixed else self.dt
-        capacity = HELD + (age.lags + 1 if fixed else 0)  # fixed lag holds lags + 1 fresher Y_j back
+        self.base = age.lags if fixed else 0  # D: Y_j^(n - D) is played out at tick n
+        self.usable_lag = age.ages(self.base)
+        self.window = age.window if fixed else age.lags  # K: lags D..D+K keep the guarantee
+        ahead = math.ceil(FUTURE_TOLERANCE / self.dt) + 1
+        capacity = HELD + self.base + ahead  # the buffer holds what waits for its turn, and a margin
         self.neighbours = scenario.in_neighbours(robot)
         self.links = {j: NeighbourLink.holding(capacity) for j in self.neighbours}
         self.link_models = {j: LinkModel.for_link(scenario.network, scenario.seed, j, robot) for j in self.neighbours}
@@ -109,6 +152,9 @@ class Reception:
         self.pose: msg.Pose | None = None  # the pose of the last tick
         self.pose_alarm = False
         self.pose_age = Quantiles()
+        # (tick, sender j, lag used) of every tick a Y_j was used with a lag beyond D + K: what the
+        # violation's error bound needs (docs/math.md, "a guarantee that comes back")
+        self.violations: list[tuple[int, int, int]] = []
 
     # --- arrivals ---------------------------------------------------------------------------------
 
@@ -124,15 +170,28 @@ class Reception:
                 return pose
         return self.poses[0] if self.poses else None
 
+    def plausible(self, header: msg.Header, now: float) -> bool:
+        """Whether a Y_j's header is possible for its sender at run time ``now``: its stamp on the tick of
+        its sequence number, and no later than the run clock allows."""
+        dt = self.dt
+        if header.seq == 0:
+            return abs(header.t + dt) <= GRID_TOLERANCE * dt
+        return abs(header.t - (header.seq - 1) * dt) <= GRID_TOLERANCE * dt and header.t <= now + FUTURE_TOLERANCE
+
     def receive_estimate(self, j: int, estimate: msg.Estimate, received: float) -> None:
-        """A valid Y_j received at wall time ``received``: the initial estimate is held at once, any
-        other is offered to the link model j -> i."""
+        """A valid Y_j received at wall time ``received``: dropped if its header is impossible, else the
+        initial estimate is held at once and any other is offered to the link model j -> i."""
         header = estimate.header
-        if header.t < 0.0:  # the initial estimate: before the run, outside the link model
-            self.links[j].hold(estimate, counted=False)
+        now = received - self.start_wall
+        link = self.links[j]
+        if not self.plausible(header, now):
+            link.implausible += 1
             return
-        self.links[j].latency.add(received - header.wall)
-        self.link_models[j].offer(estimate, received - self.start_wall)
+        if header.seq == 0:  # the initial estimate: before the run, outside the link model
+            link.hold(estimate, counted=False)
+            return
+        link.latency.add(received - header.wall)
+        self.link_models[j].offer(estimate, now)
 
     def release(self, j: int, now: float) -> None:
         """Hold what the link model j -> i releases by run time ``now``."""
@@ -145,6 +204,43 @@ class Reception:
             link.delay.add(when - (estimate.header.wall - start))
             link.hold(estimate, counted=True)
 
+    # --- the recovery hook --------------------------------------------------------------------------
+
+    def wanted(self, t: float) -> list[Wanted]:
+        """At the tick of run time t (before :meth:`inputs` of that tick): every Y_j that the buffer would
+        play out at this tick or a later one within the bound and does not hold, oldest first.
+
+        Y_j with sequence number s is played out at tick ``s + D`` (``due``) and can stand in, within
+        the bound, until tick ``s + D + K`` (``last``). Those wanted are the s after the one in use, up
+        to the newest the sender has published by t (``s - 1 <= n - 1``), that are not held and whose
+        ``last`` tick is not past. A Y received by the recovery path before the run time of a tick is
+        used from that tick on (:meth:`receive_recovered`).
+        """
+        n = round(t / self.dt)
+        base, window, dt = self.base, self.window, self.dt
+        out: list[Wanted] = []
+        for j, link in self.links.items():
+            held = {e.header.seq for e in link.held}
+            first = max(link.used_seq() + 1, n - base - window, 1)
+            for seq in range(first, n + 1):  # the sender's tick n - 1 is the newest it can have published
+                if seq not in held:
+                    out.append(Wanted(j, seq, (seq + base) * dt, (seq + base + window) * dt))
+        return out
+
+    def receive_recovered(self, j: int, estimate: msg.Estimate, arrived: float) -> bool:
+        """A Y_j that came back through the recovery path at run time ``arrived`` (the link model of the
+        reply already applied by the caller): checked like any Y_j, then held as received at its arrival.
+        False if it was dropped (impossible, not newer than the one in use, or already held)."""
+        link = self.links[j]
+        if not self.plausible(estimate.header, arrived):
+            link.implausible += 1
+            return False
+        link.received += 1
+        link.delay.add(arrived - (estimate.header.wall - self.start_wall))
+        kept = link.hold(estimate, counted=True)
+        link.recovered += kept
+        return kept
+
     def ready(self) -> bool:
         """Every in-neighbour's initial estimate (or a later Y_j) is held."""
         return all(link.held or link.used for link in self.links.values())
@@ -156,12 +252,16 @@ class Reception:
         the communication alarms their ages and the age of ``pose`` raise or clear; ages are recorded."""
         heard: list[np.ndarray] = []
         events: list[LinkAlarmEvent] = []
-        latest, timeout = t - self.usable_lag, self.timeout
+        timeout = self.timeout
+        n = round(t / self.dt)
+        latest = max(n - self.base, 0)  # Y_j^(n - D); the initial estimate stands for every index up to 0
         for j, link in self.links.items():
             newest = link.newest_usable(latest)
             if newest is not None:
                 link.used = newest
             used = link.used
+            if used is not None and n - used.header.seq > self.base + self.window:
+                self.violations.append((n, j, n - used.header.seq))
             age = None if used is None else self.age_of(t, used)
             late = self.late(age)
             if late != link.alarm:
@@ -194,7 +294,7 @@ class Reception:
     def late(self, age: float | None) -> bool:
         if self.age.max_age is None:
             return False  # no age bound, no communication alarm
-        return age is None or age > self.age.max_age + TICK
+        return age is None or age > self.age.ages(self.base + self.window) + TICK
 
     # --- figures ----------------------------------------------------------------------------------
 
@@ -203,6 +303,9 @@ class Reception:
         return LinkStats(
             received=link.received,
             stale=link.stale,
+            implausible=link.implausible,
+            overflow=link.overflow,
+            recovered=link.recovered,
             offered=counters.offered,
             dropped_cut=counters.dropped_cut,
             dropped_loss=counters.dropped_loss,

@@ -162,7 +162,10 @@ class LinkStats(Record):
     """What agent i measured of one in-neighbour j (the link j -> i)."""
 
     received: int = Field(ge=0)  # decoded and released by the link model
-    stale: int = Field(ge=0)  # not newer than the Y_j held (reordered or duplicated)
+    stale: int = Field(ge=0)  # not newer than the Y_j in use, or already held (late, duplicated)
+    implausible: int = Field(default=0, ge=0)  # header impossible for its sender (tick grid, clock)
+    overflow: int = Field(default=0, ge=0)  # dropped by a full playout buffer (a flood)
+    recovered: int = Field(default=0, ge=0)  # held from the recovery path (in received too)
     offered: int = Field(ge=0)  # valid messages handed to the link model
     dropped_cut: int = Field(ge=0)  # down window, partition, absent switching arc
     dropped_loss: int = Field(ge=0)  # Bernoulli or burst loss

@@ -40,6 +40,7 @@ class AgeBound:
     proven: bool = False
     largest_admissible: float | None = None  # s, when computed
     note: str = ""
+    window: int = 0  # K: with fixed-lag reception, lags D..D+K keep the guarantee (docs/math.md, "the lag window")
 
     @property
     def lags(self) -> int:
@@ -143,6 +144,14 @@ def admissible_lags(scenario: Scenario) -> int:
     return largest_admissible_lags(lag_gain(kernels, adjacency, scenario.agents.k_o, scenario.agent_dt))
 
 
+def window_lags(scenario: Scenario) -> int:
+    """K: the lag window of fixed-lag reception, in whole agent periods."""
+    setting = scenario.thresholds.lag_window
+    if setting == "auto":
+        return 0
+    return math.floor(setting / scenario.agent_dt + TICK)
+
+
 def admit(scenario: Scenario, runner: Runner) -> AgeBound:
     """The age bound of the run, checked: an explicit ``max_age`` the analysis cannot prove is refused
     (:class:`ScenarioError` naming the largest admissible one); a derived one falls back to the
@@ -158,7 +167,9 @@ def admit(scenario: Scenario, runner: Runner) -> AgeBound:
     blocked = obstacles(scenario)
     if blocked:
         return replace(age, proven=False, note="; ".join(blocked))
-    if age.lags == 0 or scenario.agents.reception == "fixed_lag":  # the exact bound holds for any constant lag
+    if scenario.agents.reception == "fixed_lag":  # the exact bound holds for any constant lag
+        return replace(age, proven=True, window=window_lags(scenario))
+    if age.lags == 0:
         return replace(age, proven=True)
     largest = admissible_lags(scenario)
     admissible = age.ages(largest)

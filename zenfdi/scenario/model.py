@@ -232,6 +232,9 @@ class Thresholds(Strict):
     # s, the bound on the age of any neighbour's Y an agent uses (docs/math.md, "The observer as it runs"):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
     max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
+    # s, with fixed-lag reception: the lag window K dt above the base lag within which a late or lost Y
+    # keeps the guarantee (docs/math.md, "the lag window"); "auto": the widest the small-gain condition admits
+    lag_window: Literal["auto"] | Annotated[float, Field(ge=0.0, le=MAX_DELAY)] = "auto"
     initial_error_bound: Length | None = None  # m, y_bar_0; None: from the placement
     calibration: str | None = None  # path of the calibration file (relative to the scenario file)
     clear_hold: Time = 1.0  # s below the threshold before an alarm clears

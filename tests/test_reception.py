@@ -1,0 +1,163 @@
+"""The playout buffer of agents/reception.py against the orders, copies and forgeries a link or a lying
+sender can produce: under fixed-lag reception the Y_j used at tick n must be exactly Y_j^(n - D)
+whenever it arrived in time, whatever overtook it; a duplicate is never used twice; a header that
+its sender cannot have sent moves nothing; the recovery hook names exactly what is missing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import scenario_variant
+from zenfdi import messages as msg
+from zenfdi.agents.age import admit
+from zenfdi.agents.reception import Reception
+from zenfdi.wire import Header
+
+DT = 0.02
+
+
+def fixed_lag(max_age: float = 0.12, **overrides: object) -> Reception:
+    scenario = scenario_variant(agents__reception="fixed_lag", thresholds__max_age=max_age, faults=[], **overrides)
+    return Reception(scenario, 2, admit(scenario, "lockstep"))  # robot 2 hears robots 1 and 4
+
+
+def estimate(sender: int, seq: int) -> msg.Estimate:
+    """Y_sender^seq, carrying its own index so that the test can read which one was used."""
+    return msg.Estimate(Header(sender, seq, (seq - 1) * DT, 0.0), np.full((5, 2), float(seq)))
+
+
+def deliver(reception: Reception, sender: int, seq: int, at: float) -> None:
+    """Hand a Y straight to the buffer at run time ``at`` (no link model: the test is the link)."""
+    e = estimate(sender, seq)
+    assert reception.plausible(e.header, at)
+    reception.links[sender].hold(e, counted=True)
+
+
+def used_indices(reception: Reception, tick: int) -> dict[int, int]:
+    heard, _ = reception.inputs(tick * DT, None)
+    return {j: int(y[0, 0]) for j, y in zip(reception.links, heard, strict=True)}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_fixed_lag_plays_out_every_y_at_its_lag_whatever_order_it_arrives_in(seed):
+    # every Y arrives within the slack, in a random order with copies (jitter up to D periods,
+    # reordering, duplication): every tick must use Y^(n - D) exactly, and only copies count as stale
+    rng = np.random.default_rng(seed)
+    reception = fixed_lag()
+    lags = reception.base
+    assert lags == 5
+    for j in reception.links:
+        deliver(reception, j, 0, -DT)
+    arrivals: list[tuple[float, int, int]] = []
+    ticks = 400
+    for seq in range(1, ticks):
+        for j in reception.links:
+            sent = (seq - 1) * DT
+            for _copy in range(1 + int(rng.random() < 0.2)):
+                arrivals.append((sent + rng.uniform(0.0, lags * DT), j, seq))
+    arrivals.sort()
+    copies = len(arrivals) - 2 * (ticks - 1)
+    cursor = 0
+    for n in range(ticks):
+        while cursor < len(arrivals) and arrivals[cursor][0] <= n * DT:
+            _, j, seq = arrivals[cursor]
+            deliver(reception, j, seq, n * DT)
+            cursor += 1
+        assert used_indices(reception, n) == dict.fromkeys(reception.links, max(n - lags, 0))
+    assert sum(link.stale for link in reception.links.values()) <= copies
+    assert reception.violations == []
+
+
+def test_an_overtaken_y_is_played_out_not_dropped():
+    # the defect of issue 19: Y^3 overtaken by Y^4 used to be dropped, and its tick used Y^2
+    reception = fixed_lag(0.06)  # D = 2
+    for j in reception.links:
+        deliver(reception, j, 0, -DT)
+    for n in range(8):
+        for j in reception.links:
+            for seq in {2: [1], 3: [2, 4], 4: [3, 5], 5: [6], 6: [7], 7: [8]}.get(n, []):
+                deliver(reception, j, seq, n * DT)
+        assert used_indices(reception, n) == dict.fromkeys(reception.links, max(n - 2, 0)), n
+    assert all(link.stale == 0 for link in reception.links.values())
+
+
+def test_a_duplicate_or_a_replay_is_stale_and_never_used_twice():
+    reception = fixed_lag(0.06)
+    link = reception.links[1]
+    assert link.hold(estimate(1, 0), counted=False)
+    assert link.hold(estimate(1, 1), counted=True)
+    assert not link.hold(estimate(1, 1), counted=True)  # a copy of a held one
+    reception.inputs(3 * DT, None)  # plays out Y^1
+    assert link.used is not None and link.used.header.seq == 1
+    assert not link.hold(estimate(1, 1), counted=True) and not link.hold(estimate(1, 0), counted=True)  # replays
+    assert link.stale == 3
+
+
+def test_sequence_number_poisoning_moves_nothing():
+    # issue 20, item 2: a genuine Y_1 re-sent with sequence number 2^64 - 1 and t = -0.02 made robot 2
+    # reject every later genuine Y_1. Forged headers off the sender's tick grid, or ahead of the run
+    # clock, must be dropped and counted, and every genuine Y after them played out as before.
+    scenario = scenario_variant(agents__reception="fixed_lag", thresholds__max_age=0.06, faults=[])
+    reception = Reception(scenario, 2, admit(scenario, "lockstep"))
+    genuine = estimate(1, 3)
+    forged = [
+        msg.Estimate(Header(1, 2**64 - 1, -DT, 0.0), genuine.y),  # the attack of issue 20
+        msg.Estimate(Header(1, 2**63, (2**63 - 1) * DT, 0.0), genuine.y),  # on the grid, far ahead of the clock
+        msg.Estimate(Header(1, 1000, 999 * DT, 0.0), genuine.y),  # on the grid, 20 s ahead
+        msg.Estimate(Header(1, 7, 3 * DT, 0.0), genuine.y),  # off the grid
+        msg.Estimate(Header(1, 0, 0.5, 0.0), genuine.y),  # an initial estimate stamped in the run
+    ]
+    for j in reception.links:
+        reception.receive_estimate(j, estimate(j, 0), 0.0)
+    for n in range(60):
+        if n == 10:
+            for f in forged:
+                reception.receive_estimate(1, f, n * DT)
+        for j in reception.links:
+            reception.receive_estimate(j, estimate(j, n), n * DT)  # Y^n, published at tick n - 1
+            reception.release(j, n * DT)
+        assert used_indices(reception, n) == dict.fromkeys(reception.links, max(n - 2, 0)), n
+    link = reception.links[1]
+    assert link.implausible == len(forged) and link.stale == 0 and link.overflow == 0
+    assert reception.link_stats(1).implausible == len(forged)
+
+
+def test_a_flood_of_plausible_future_y_cannot_evict_what_is_due():
+    reception = fixed_lag(0.06)
+    link = reception.links[1]
+    link.hold(estimate(1, 0), counted=False)
+    for seq in range(1, 4):
+        link.hold(estimate(1, seq), counted=True)
+    for seq in range(30, 30 + 10 * link.capacity):  # the most a real sender can be ahead, many times over
+        link.hold(estimate(1, seq), counted=True)
+    assert len(link.held) <= link.capacity and link.overflow > 0
+    assert [e.header.seq for e in list(link.held)[:4]] == [0, 1, 2, 3]
+
+
+def test_the_recovery_hook_names_what_is_missing_and_takes_it_back_at_its_arrival():
+    scenario = scenario_variant(
+        agents__reception="fixed_lag", thresholds__max_age=0.06, thresholds__lag_window=0.04, faults=[]
+    )
+    reception = Reception(scenario, 2, admit(scenario, "lockstep"))
+    base, window = reception.base, reception.window
+    assert (base, window) == (2, 2)
+    for j in reception.links:
+        deliver(reception, j, 0, -DT)
+    lost = {(1, 4), (1, 5), (4, 5)}
+    for n in range(6):
+        for j in reception.links:
+            if n >= 1 and (j, n) not in lost:
+                deliver(reception, j, n, n * DT)
+        reception.inputs(n * DT, None)
+    for j in reception.links:
+        deliver(reception, j, 6, 6 * DT)  # Y^6, published at tick 5, the newest that can exist at tick 6
+    wanted = {(w.sender, w.seq): w for w in reception.wanted(6 * DT)}
+    assert set(wanted) == lost
+    assert wanted[(1, 4)].due == pytest.approx((4 + base) * DT) and wanted[(1, 4)].last == pytest.approx(8 * DT)
+    assert reception.receive_recovered(1, estimate(1, 4), 6.5 * DT)
+    assert not reception.receive_recovered(1, estimate(1, 4), 6.6 * DT)  # a second copy
+    assert used_indices(reception, 7) == {1: 4, 4: 4}  # Y^5 still missing on both: lag 3, within D + K = 4
+    assert reception.links[1].recovered == 1 and reception.violations == []
+    assert {(w.sender, w.seq) for w in reception.wanted(7 * DT)} == {(1, 5), (4, 5), (1, 7), (4, 7)}
+    assert (1, 5) not in {(w.sender, w.seq) for w in reception.wanted(10 * DT)}  # past its last usable tick
