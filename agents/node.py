@@ -79,6 +79,8 @@ def agent_stats(
         links={str(j): reception.link_stats(j) for j in reception.links},
         pose_age_s=reception.pose_age.summary(),
         loop=loop,
+        violations=[list(run) for run in reception.violations],
+        violations_dropped=reception.violations_dropped,
     )
 
 

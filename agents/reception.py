@@ -46,6 +46,7 @@ POSE = 0  # source number of a communication alarm on the own pose
 HELD = 64  # released Y_j kept per link beyond those fixed-lag reception holds back
 POSES_HELD = 16  # newest valid poses kept
 FUTURE_TOLERANCE = 0.5  # s a sender's stamp may be ahead of the receiver's run clock (clock offsets between hosts)
+VIOLATIONS_KEPT = 100_000  # runs of ticks beyond the bound recorded per agent
 GRID_TOLERANCE = 1e-6  # of a period: how far a stamp may be from its sequence number's tick
 
 
@@ -152,9 +153,11 @@ class Reception:
         self.pose: msg.Pose | None = None  # the pose of the last tick
         self.pose_alarm = False
         self.pose_age = Quantiles()
-        # (tick, sender j, lag used) of every tick a Y_j was used with a lag beyond D + K: what the
-        # violation's error bound needs (docs/math.md, "a guarantee that comes back")
-        self.violations: list[tuple[int, int, int]] = []
+        # [sender j, seq used, first tick, last tick] of every run of ticks at which Y_j^seq was used with
+        # a lag beyond D + K (lag n - seq at tick n): what the violation's error bound needs (docs/math.md,
+        # "a guarantee that comes back"); the first VIOLATIONS_KEPT runs, the rest only counted
+        self.violations: list[list[int]] = []
+        self.violations_dropped = 0
 
     # --- arrivals ---------------------------------------------------------------------------------
 
@@ -261,7 +264,7 @@ class Reception:
                 link.used = newest
             used = link.used
             if used is not None and n - used.header.seq > self.base + self.window:
-                self.violations.append((n, j, n - used.header.seq))
+                self.violated(j, used.header.seq, n)
             age = None if used is None else self.age_of(t, used)
             late = self.late(age)
             if late != link.alarm:
@@ -283,6 +286,17 @@ class Reception:
             events.append(LinkAlarmEvent(POSE, late_pose, pose_age, t))
         self.pose_alarm = late_pose and bounded
         return heard, events
+
+    def violated(self, j: int, seq: int, n: int) -> None:
+        """Record that tick n used Y_j^seq beyond the bound, extending the run of ticks it continues."""
+        for run in reversed(self.violations[-len(self.links) :]):
+            if run[0] == j and run[1] == seq and run[3] == n - 1:
+                run[3] = n
+                return
+        if len(self.violations) < VIOLATIONS_KEPT:
+            self.violations.append([j, seq, n, n])
+        else:
+            self.violations_dropped += 1
 
     def age_of(self, t: float, estimate: msg.Estimate) -> float:
         """Age at use on the tick grid. Y_j(0), published before the start, stands for Y_j at every

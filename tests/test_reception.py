@@ -161,3 +161,33 @@ def test_the_recovery_hook_names_what_is_missing_and_takes_it_back_at_its_arriva
     assert reception.links[1].recovered == 1 and reception.violations == []
     assert {(w.sender, w.seq) for w in reception.wanted(7 * DT)} == {(1, 5), (4, 5), (1, 7), (4, 7)}
     assert (1, 5) not in {(w.sender, w.seq) for w in reception.wanted(10 * DT)}  # past its last usable tick
+
+
+@pytest.mark.parametrize(
+    "network",
+    [
+        {"jitter": {"kind": "uniform", "scale": 0.1}},  # the command of issue 19
+        {"delay": 0.05, "reorder": 0.3},
+        {"jitter": {"kind": "uniform", "scale": 0.06}, "duplicate": 0.2, "reorder": 0.2, "reorder_delay": 0.04},
+    ],
+    ids=["jitter", "reorder", "jitter-duplicate-reorder"],
+)
+def test_the_paper_run_under_jitter_reordering_and_duplication_uses_every_y_at_its_lag(tmp_path, network):
+    # issue 19: under jitter 7 288 of 17 979 delivered Y were counted stale, ages reached 0.20 s for a
+    # derived max_age of 0.12 s, and 4 965 communication alarms were raised. Every delay here is within
+    # the derived bound: no Y may be stale but the copies, every age at use must be the base lag exactly
+    from zenfdi.orchestrator.lockstep import simulate
+
+    overrides = {f"network__default__{key}": value for key, value in network.items()}
+    scenario = scenario_variant(agents__reception="fixed_lag", thresholds__lag_window=0.0, **overrides)
+    summary = simulate(scenario, tmp_path, figures=False)
+    assert summary.age_bound is not None and summary.age_bound.proven
+    assert summary.link_alarms == [] and summary.false_alarms == []
+    assert summary.guarantee is not None and summary.guarantee.outside_ticks == 0
+    links = [link for agent in summary.agents.values() for link in agent.links.values()]
+    assert sum(link.stale for link in links) <= sum(link.duplicated for link in links)
+    lag = summary.age_bound.max_age
+    assert all(
+        link.age_s.max == pytest.approx(lag) and link.age_s.p50 == pytest.approx(lag, rel=2e-3) for link in links
+    )
+    assert all(fault.detected_by_all for fault in summary.faults)

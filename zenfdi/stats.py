@@ -199,6 +199,10 @@ class AgentStats(Record):
     links: dict[str, LinkStats]  # by in-neighbour number
     pose_age_s: Percentiles  # |tick time - pose time| of the own measurement used
     loop: LoopTiming | None = None
+    # [sender, seq used, first tick, last tick]: runs of ticks that used a Y beyond the age bound
+    # (base lag + window), and how many runs were not kept (docs/math.md, "a guarantee that comes back")
+    violations: list[list[int]] = []
+    violations_dropped: int = Field(default=0, ge=0)
 
 
 class PlantEventRecord(Record):

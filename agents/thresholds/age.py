@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
+import numpy as np
+
 from zenfdi.errors import ScenarioError
 from zenfdi.scenario import LinkSettings, Scenario
 
@@ -41,6 +43,11 @@ class AgeBound:
     largest_admissible: float | None = None  # s, when computed
     note: str = ""
     window: int = 0  # K: with fixed-lag reception, lags D..D+K keep the guarantee (docs/math.md, "the lag window")
+
+    @property
+    def limit(self) -> float | None:
+        """s: the largest age at use the guarantee covers: ``max_age``, and the lag window above it."""
+        return None if self.max_age is None else self.ages(self.lags + self.window)
 
     @property
     def lags(self) -> int:
@@ -144,12 +151,52 @@ def admissible_lags(scenario: Scenario) -> int:
     return largest_admissible_lags(lag_gain(kernels, adjacency, scenario.agents.k_o, scenario.agent_dt))
 
 
-def window_lags(scenario: Scenario) -> int:
-    """K: the lag window of fixed-lag reception, in whole agent periods."""
+WINDOW_LOOP_GAIN = 0.5  # the loop gain K * gain that lag_window: auto allows (thresholds about 2x fixed-lag's)
+
+
+def window_loop_gain(scenario: Scenario, lags: int) -> float:
+    """The loop gain of one tick of lag window above a base lag D of fixed-lag reception on the
+    scenario's graph: a window of K ticks is admissible iff K times it is below 1 (docs/math.md, "the
+    lag window")."""
+    from zenfdi.agents.thresholds.window import window_gain, window_kernels
+
+    adjacency, k_o, dt = scenario.adjacency(), scenario.agents.k_o, scenario.agent_dt
+    return float(np.max(window_gain(window_kernels(adjacency, k_o, dt, lags), adjacency, k_o, dt)))
+
+
+def widest_window_lags(scenario: Scenario, lags: int, loop_gain: float = 1.0) -> int:
+    """The widest lag window K (whole agent periods) above a base lag D with ``K * gain < loop_gain``
+    (``<=`` below 1): 1 is the small-gain condition itself, the widest admissible."""
+    gain = window_loop_gain(scenario, lags)
+    if gain <= 0.0:
+        return 10**9
+    if loop_gain >= 1.0:
+        return math.ceil(1.0 / gain) - 1
+    return math.floor(loop_gain / gain + TICK)
+
+
+def window_lags(scenario: Scenario, lags: int) -> tuple[int, str]:
+    """K of fixed-lag reception above the base lag D, and a note when it is not what was asked: an
+    explicit window beyond the widest admissible is refused (:class:`ScenarioError` naming it); ``auto``
+    takes the widest whose loop gain is at most ``WINDOW_LOOP_GAIN`` (the steady thresholds grow like
+    1 / (1 - loop gain): the widest admissible makes them 10-50 times those of fixed-lag reception on
+    the paper graph, and flags nothing), and says so when that is none at all."""
     setting = scenario.thresholds.lag_window
+    dt = scenario.agent_dt
     if setting == "auto":
-        return 0
-    return math.floor(setting / scenario.agent_dt + TICK)
+        window = widest_window_lags(scenario, lags, WINDOW_LOOP_GAIN)
+        if window == 0:
+            return 0, "no lag window fits the loop gain of lag_window: auto: a late or lost Y voids the guarantee"
+        return window, ""
+    widest = widest_window_lags(scenario, lags)
+    window = math.floor(setting / dt + TICK)
+    if window > widest:
+        raise ScenarioError(
+            f"thresholds.lag_window: expected at most {widest * dt:g} s ({widest} agent periods, the widest window "
+            f"the small-gain condition admits above a base lag of {lags} periods with k_o = {scenario.agents.k_o:g}) "
+            f"but found {setting:g}"
+        )
+    return window, ""
 
 
 def admit(scenario: Scenario, runner: Runner) -> AgeBound:
@@ -168,7 +215,8 @@ def admit(scenario: Scenario, runner: Runner) -> AgeBound:
     if blocked:
         return replace(age, proven=False, note="; ".join(blocked))
     if scenario.agents.reception == "fixed_lag":  # the exact bound holds for any constant lag
-        return replace(age, proven=True, window=window_lags(scenario))
+        window, note = window_lags(scenario, age.lags)
+        return replace(age, proven=True, window=window, note=note)
     if age.lags == 0:
         return replace(age, proven=True)
     largest = admissible_lags(scenario)

@@ -21,6 +21,7 @@ from zenfdi.agents.thresholds.discrete import (
     lagged_terms,
     residual_kernels,
 )
+from zenfdi.agents.thresholds.window import window_kernels, window_threshold
 from zenfdi.cache import cached
 from zenfdi.graph import laplacian
 from zenfdi.placement import placement_diameter
@@ -91,21 +92,25 @@ def scenario_error_bound(scenario: Scenario) -> float:
     )
 
 
-Route = Literal["paper", "calibrated", "continuous", "discrete", "bootstrapped"]
+Route = Literal["paper", "calibrated", "continuous", "discrete", "bootstrapped", "window"]
 
 
 def route(scenario: Scenario, age: AgeBound) -> Route:
     """Which bound the scenario's observers get: ``paper`` and ``calibrated`` as their modes say;
     ``exact`` without a proven age bound is the continuous-time bound of instant communication;
-    with one, the exact bound of the constant-lag observer (``discrete``: fixed-lag reception, or no
-    lag), or that of the synchronous observer bootstrapped over the lags (``bootstrapped``: the
-    newest-message reception with lags, which needs every observer's row)."""
+    with one, the exact bound of the constant-lag observer (``discrete``: fixed-lag reception with no
+    lag window, or no lag), that of the synchronous observer bootstrapped over the lags
+    (``bootstrapped``: the newest-message reception with lags), or that of the constant-lag observer
+    bootstrapped over its lag window (``window``: fixed-lag reception with one); the last two need
+    every observer's row."""
     mode = scenario.thresholds.mode
     if mode == "paper" or mode == "calibrated":  # noqa: PLR1714 - narrows the Literal for the type checker
         return mode
     if not age.proven:
         return "continuous"
-    if age.lags == 0 or scenario.agents.reception == "fixed_lag":
+    if scenario.agents.reception == "fixed_lag":
+        return "window" if age.window else "discrete"
+    if age.lags == 0:
         return "discrete"
     return "bootstrapped"
 
@@ -128,33 +133,76 @@ def threshold_table(
         values = th.calibrated_threshold(continuous_terms(lap, k_o, dt, ticks, observers), observers, steady, y0)
     elif way == "continuous":
         values = th.exact_threshold(continuous_terms(lap, k_o, dt, ticks, observers), observers, k_o, nu, eta, y0)
-    elif way in ("discrete", "bootstrapped"):
-        values = age_aware_threshold(scenario, observers, age, y0, way == "bootstrapped")
+    elif way in ("discrete", "bootstrapped", "window"):
+        margin = 1.0 + scenario.thresholds.reentry_margin  # room for a violation's error term
+        values = age_aware_threshold(scenario, observers, age, y0, way) * margin
     else:
         raise ValueError("calibrated thresholds need the calibration (calibration_of)")  # internal: a caller's slip
     return th.ThresholdTable(mode=scenario.thresholds.mode, values=values, observers=observers)
 
 
-def age_aware_threshold(
-    scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float, bootstrapped: bool
-) -> np.ndarray:
+def age_aware_threshold(scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float, way: Route) -> np.ndarray:
     """The exact bound of the observer as it runs (docs/math.md, "The observer as it
-    runs"): the exact bound of the constant-lag observer, or (``bootstrapped``) that of the
-    synchronous observer bootstrapped over the lags."""
+    runs"), by :func:`route`: the exact bound of the constant-lag observer (``discrete``), that of
+    the synchronous observer bootstrapped over the lags (``bootstrapped``), or that of the
+    constant-lag observer bootstrapped over the lag window (``window``); before the re-entry margin."""
     adjacency = scenario.adjacency()
     k_o, dt = scenario.agents.k_o, scenario.agent_dt
     nu = scenario.plant.measurement_noise + scenario.plant.model_uncertainty * age.pose_age  # the pose's own age
     eta = scenario.plant.model_uncertainty
     ticks = scenario.ticks + 1
     weights = Weights(initial_error_bound=y0, model_uncertainty=eta, measurement_noise=nu)
-    if not bootstrapped:
+    if way == "discrete":
         terms = discrete_terms(adjacency, k_o, dt, age.lags, ticks, observers, weights)
         return th.exact_threshold(terms, observers, k_o, nu, eta, y0)
+    if way == "window":
+        return lag_window_threshold(adjacency, k_o, dt, age.lags, age.window, ticks, weights)[:, list(observers)]
     everyone = tuple(range(scenario.robots.count))  # the bootstrap couples every observer
     terms = discrete_terms(adjacency, k_o, dt, 0, ticks, everyone, weights)
     synchronous = every_tick(th.exact_threshold(terms, everyone, k_o, nu, eta, y0), ticks)  # stepped tick by tick
     kernels = residual_kernels(laplacian(adjacency), k_o, dt)
     return bootstrapped_threshold(synchronous, kernels, adjacency, k_o, dt, age.lags)[:, list(observers)]
+
+
+WINDOW_VERSION = 1  # of window.window_threshold's numbers: part of their cache key
+
+
+def lag_window_threshold(
+    adjacency: np.ndarray, k_o: float, dt: float, lags: int, window: int, ticks: int, weights: Weights
+) -> np.ndarray:
+    """(T, N observers, K) :func:`window.window_threshold` over the exact bound of the constant-lag
+    observer, every observer (the bootstrap couples them), through the host's cache."""
+    everyone = tuple(range(adjacency.shape[0]))
+    y0, eta, nu = weights.initial_error_bound, weights.model_uncertainty, weights.measurement_noise
+
+    def compute() -> dict[str, np.ndarray]:
+        terms = discrete_terms(adjacency, k_o, dt, lags, ticks, everyone, weights)
+        exact = every_tick(th.exact_threshold(terms, everyone, k_o, nu, eta, y0), ticks)
+        kernels = window_kernels(adjacency, k_o, dt, lags)
+        return {"values": window_threshold(exact, kernels, adjacency, k_o, dt, window)}
+
+    inputs = {
+        "algorithm": [TERMS_VERSION, WINDOW_VERSION],
+        "adjacency": adjacency,
+        "k_o": k_o,
+        "dt": dt,
+        "lags": lags,
+        "window": window,
+        "ticks": ticks,
+        "weights": [y0, eta, nu],
+    }
+    return cached("window-thresholds", inputs, compute, shared=True)["values"]
+
+
+def bound_of_the_run(scenario: Scenario, age: AgeBound) -> np.ndarray:
+    """(T, N observers, K) the proven bound of every observer before the re-entry margin (what a
+    violation's error term is compared with, :mod:`zenfdi.orchestrator.analysis.guarantee`)."""
+    way = route(scenario, age)
+    if way not in ("discrete", "bootstrapped", "window"):
+        raise ValueError(f"no proven bound on route {way!r}")  # internal: a caller's slip
+    count = scenario.robots.count
+    values = age_aware_threshold(scenario, range(count), age, scenario_error_bound(scenario), way)
+    return every_tick(values, scenario.ticks + 1)
 
 
 def thresholds_for(scenario: Scenario, observers: Sequence[int], age: AgeBound) -> th.ThresholdTable:

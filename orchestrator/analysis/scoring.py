@@ -115,18 +115,25 @@ class LinkAlarmSpans:
         return float(times.min()) if times.size else None
 
 
-class AgeBoundHeld:
-    """Whether the age bound held at observer i at time t, and everywhere up to t."""
+class Premise:
+    """Whether the premise of the proof held for the whole team up to time t: no communication alarm
+    (an age beyond the bound) anywhere before t, or, with ``outside`` intervals [start, end) of the
+    guarantee (:mod:`zenfdi.orchestrator.analysis.guarantee`), t in none of them. None when nothing is
+    proven."""
 
-    def __init__(self, spans: LinkAlarmSpans | None) -> None:
-        self.observer, _, self.start, self.end = (spans or LinkAlarmSpans()).columns()
-        self.first = float(self.start.min()) if self.start.size else INF
+    def __init__(
+        self, spans: LinkAlarmSpans | None, proven: bool, outside: Sequence[tuple[float, float]] | None = None
+    ) -> None:
+        self.proven = proven
+        if outside is None:
+            _, _, start, _ = (spans or LinkAlarmSpans()).columns()
+            outside = [(float(start.min()), INF)] if start.size else []
+        self.outside = list(outside)
 
-    def at(self, observer: int, t: float) -> bool:
-        return not bool(np.any((self.observer == observer) & (self.start <= t) & (t < self.end)))
-
-    def everywhere_until(self, t: float) -> bool:
-        return t < self.first
+    def held(self, t: float) -> bool | None:
+        if not self.proven:
+            return None
+        return not any(start <= t < end for start, end in self.outside)
 
 
 def _actuator_or_measurement_on(faults: Sequence[Fault], robot: int, t: float) -> bool:
@@ -239,7 +246,7 @@ def score_message_fault(
 
 
 def false_alarms(
-    faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool], held: AgeBoundHeld
+    faults: Sequence[Fault], events: Sequence[AlarmRecord], impaired: Callable[[float], bool], premise: Premise
 ) -> list[FalseAlarm]:
     """Every alarm raised on a robot with no fault active at that moment (and no message fault)."""
     return [
@@ -248,8 +255,7 @@ def false_alarms(
             target=e.target,
             t=e.t,
             network_impaired=impaired(e.t),
-            age_bound_held=held.at(e.observer, e.t),
-            age_bound_held_everywhere=held.everywhere_until(e.t),
+            premise_held=premise.held(e.t),
         )
         for e in sorted(events, key=lambda e: e.t)
         if e.raised and not explained(faults, e)
@@ -265,10 +271,14 @@ def score(
     injected: frozenset[int] = frozenset(),
     recorded_until: float | None = None,
     link_spans: LinkAlarmSpans | None = None,
+    proven: bool = False,
+    outside: Sequence[tuple[float, float]] | None = None,
 ) -> Score:
     """Score ``events`` against ``faults`` for a team of ``count`` robots over ``duration`` s;
     ``impaired(t)`` says whether the network was impaired at t; ``injected`` lists the indices of
-    faults added at run time; ``link_spans`` the communication alarms.
+    faults added at run time; ``link_spans`` the communication alarms; ``proven`` whether the thresholds
+    are proven, and ``outside`` the intervals outside their guarantee (else: from the first
+    communication alarm on).
 
     Isolation is correct for a fault when some observer flags its robot during the fault and no
     observer raises an unexplained alarm on another robot during that time.
@@ -287,7 +297,7 @@ def score(
             scored.append(
                 score_fault(index, fault, faults, events, intervals, count, recorded, impaired, index in injected)
             )
-    wrong = false_alarms(faults, events, impaired, AgeBoundHeld(link_spans))
+    wrong = false_alarms(faults, events, impaired, Premise(link_spans, proven, outside))
     missed = [
         MissedDetection(robot=f.robot, kind=f.kind, start=f.start, observer=int(i))
         for f in scored

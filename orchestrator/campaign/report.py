@@ -51,7 +51,7 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             "max_age_s": summary.age_bound.max_age if summary.age_bound else None,
             "age_proven": summary.age_bound.proven if summary.age_bound else None,
             "false_alarms": len(summary.false_alarms),
-            "false_alarms_age_held": sum(a.age_bound_held_everywhere for a in summary.false_alarms),
+            "false_alarms_premise_held": sum(bool(a.premise_held) for a in summary.false_alarms),
             "link_alarms": summary.link_alarm_count,
             "false_alarm_rate_per_robot_hour": summary.false_alarm_rate_per_robot_hour,
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
@@ -312,7 +312,7 @@ def point_table(rows: Sequence[Row]) -> list[str]:
     lines = [
         "| point | "
         + " | ".join(f"robot {r} detected by all | robot {r} median delay s" for r in robots)
-        + " | false alarms (age bound held) | link alarms | proven | measured loss | measured delay p50 ms "
+        + " | false alarms (premise held) | link alarms | proven | measured loss | measured delay p50 ms "
         "| y age p99 ms |",
         "|---|" + "---|---|" * len(robots) + "---|---|---|---|---|---|",
     ]
@@ -327,7 +327,7 @@ def point_table(rows: Sequence[Row]) -> list[str]:
             cells += [f"{rate([r['detected_by_all'] for r in mine]):.2f}", f"{median(delays):.2f}"]
         unique = list({r["seed"]: r for r in point_rows}.values())
         false = sum(r["false_alarms"] for r in unique)
-        held = sum(r.get("false_alarms_age_held") or 0 for r in unique)
+        held = sum(r.get("false_alarms_premise_held") or 0 for r in unique)
         proven = rate([r.get("age_proven") for r in unique])
         links = sum(r.get("link_alarms") or 0 for r in unique)
         measured = (

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from zenfdi.errors import ZenfdiError
 from zenfdi.stats import AgentStats, Drops, Percentiles, PlantEventRecord, PlantStats, Record
@@ -62,6 +62,26 @@ class AgeBoundRecord(Record):
     proven: bool  # the thresholds hold for every age pattern up to max_age
     largest_admissible: float | None  # s, when computed
     note: str
+    window: int = 0  # K: fixed-lag reception keeps the guarantee for lags D..D+K
+
+
+class GuaranteeRecord(Record):
+    """Where the run was inside its guarantee (docs/math.md, "a guarantee that comes back"), present
+    only where the thresholds are proven."""
+
+    base_lag_s: float  # s: the age at which Y are played out, (D + 1) dt
+    window_s: float  # s: K dt above it, within which a late or lost Y keeps the guarantee
+    reentry_margin: float  # thresholds are (1 + margin) times the bound: room for a violation's error
+    ticks: int
+    violation_ticks: int  # ticks at which some agent used a Y beyond the bound
+    violation_fraction: float
+    expected_violation_fraction: float  # what the configured loss model makes expect (Bernoulli, Gilbert-Elliott)
+    outside_ticks: int  # ticks at which the premise did not hold for the whole team
+    outside_fraction: float
+    restored: int  # times the guarantee came back after being lost
+    records_complete: bool  # every agent's record of its violations was received whole (else: no re-entry)
+    outside: list[list[float]]  # the first [start, end) intervals outside the guarantee, s
+    outside_total: int
 
 
 class Delay(Record):
@@ -108,8 +128,17 @@ class FalseAlarm(Record):
     target: int = Field(ge=1)
     t: float
     network_impaired: bool
-    age_bound_held: bool  # no communication alarm of this observer was active at t
-    age_bound_held_everywhere: bool  # no communication alarm of any observer had been raised up to t
+    # the premise of the proof held for the whole team up to this alarm (every Y and pose every agent
+    # used was within the age bound, or every violation had been accounted for: docs/math.md, "what the
+    # guarantee says"); left out where nothing is proven
+    premise_held: bool | None = None
+
+    @model_serializer(mode="wrap")
+    def _without_unproven(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        out = handler(self)
+        if out.get("premise_held") is None:
+            out.pop("premise_held", None)
+        return out
 
 
 class MessageFaultScore(Record):
@@ -221,6 +250,7 @@ class Summary(Record):
     recorded_until: float
     robots: int
     age_bound: AgeBoundRecord | None
+    guarantee: GuaranteeRecord | None = None  # where the thresholds are proven
     faults: list[FaultScore]
     message_faults: list[MessageFaultScore]
     false_alarms: list[FalseAlarm]

@@ -18,6 +18,7 @@ from typing import Any, Literal
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
 from zenfdi.errors import WireError
+from zenfdi.orchestrator.analysis.guarantee import guarantee_record
 from zenfdi.orchestrator.analysis.links import link_statistics
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, impairment, score
 from zenfdi.orchestrator.results.summary import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
@@ -198,10 +199,22 @@ def summarize(
     impaired = impairment(scenario.network, arcs, link_changes)
     recorded_until = recorder.recorded_until()
     spans = recorder.link_alarm_spans
-    scored = score(
-        faults, recorder.alarm_events, recorder.count, scenario.duration, impaired, injected, recorded_until, spans
-    )
+    proven = age is not None and age.proven
     agents = dict(sorted(recorder.agent_stats.items()))
+    found = guarantee_record(scenario, age, agents, spans, scenario.ticks) if age is not None else None
+    guarantee, outside = found if found is not None else (None, None)
+    scored = score(
+        faults,
+        recorder.alarm_events,
+        recorder.count,
+        scenario.duration,
+        impaired,
+        injected,
+        recorded_until,
+        spans,
+        proven=proven,
+        outside=outside,
+    )
     return Summary(
         scenario=scenario.name,
         runner=runner,
@@ -211,6 +224,7 @@ def summarize(
         recorded_until=recorded_until,
         robots=recorder.count,
         age_bound=age_record(age) if age is not None else None,
+        guarantee=guarantee,
         **dict(scored),
         link_alarms=spans.listed(LISTED_LINK_ALARMS),
         link_alarms_total=len(spans),
@@ -239,6 +253,7 @@ def age_record(age: AgeBound) -> AgeBoundRecord:
         proven=age.proven,
         largest_admissible=age.largest_admissible,
         note=age.note,
+        window=age.window,
     )
 
 

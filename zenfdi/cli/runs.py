@@ -56,7 +56,11 @@ def print_table(summary: Summary) -> None:
             f"  robot {message_fault.robot} {message_fault.kind} from {message_fault.start} s (message fault): "
             f"robots blamed: {blamed}; {seen}"
         )
-    print(f"  false alarms: {len(summary.false_alarms)}, communication alarms: {summary.link_alarm_count}")
+    held = [a for a in summary.false_alarms if a.premise_held]
+    premise = (
+        f" ({len(held)} with the premise of the proof held)" if summary.age_bound and summary.age_bound.proven else ""
+    )
+    print(f"  false alarms: {len(summary.false_alarms)}{premise}, communication alarms: {summary.link_alarm_count}")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -38,7 +38,7 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
     asks for, and the steady thresholds of its mode at that bound (what the README quotes)."""
     import numpy as np
 
-    from zenfdi.agents.thresholds.age import admissible_lags, admit
+    from zenfdi.agents.thresholds.age import admissible_lags, admit, widest_window_lags
     from zenfdi.agents.thresholds.tables import thresholds_for
 
     scenario = scenario_of(args)
@@ -55,6 +55,12 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
         print(f"  max_age on the {runner}: {age.max_age:g} s ({age.requested}: {age.reason}); proven: {age.proven}")
         if age.note:
             print(f"  {age.note}")
+        widest = widest_window_lags(scenario, age.lags)
+        dt = scenario.agent_dt
+        print(
+            f"  widest admissible lag window above the base lag {age.ages(age.lags):g} s (fixed-lag reception): "
+            f"{widest * dt:g} s ({widest} agent periods); in use: {age.window * dt:g} s"
+        )
     count = scenario.robots.count
     table = thresholds_for(scenario, range(count), age)
     kind = "discrete-time, age-aware" if age.proven else "instant communication"

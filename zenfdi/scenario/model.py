@@ -235,6 +235,10 @@ class Thresholds(Strict):
     # s, with fixed-lag reception: the lag window K dt above the base lag within which a late or lost Y
     # keeps the guarantee (docs/math.md, "the lag window"); "auto": the widest the small-gain condition admits
     lag_window: Literal["auto"] | Annotated[float, Field(ge=0.0, le=MAX_DELAY)] = "auto"
+    # proven thresholds are (1 + reentry_margin) times the bound: a violation of the age bound is
+    # absorbed, and the guarantee comes back, once its error term is below the margin (docs/math.md,
+    # "a guarantee that comes back"); 0: lost for good at the first violation
+    reentry_margin: float = Field(default=0.0, ge=0.0, le=10.0)
     initial_error_bound: Length | None = None  # m, y_bar_0; None: from the placement
     calibration: str | None = None  # path of the calibration file (relative to the scenario file)
     clear_hold: Time = 1.0  # s below the threshold before an alarm clears

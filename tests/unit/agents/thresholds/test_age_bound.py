@@ -72,7 +72,7 @@ def fixed_lag_aligned(scenario, observer: int, target: int, at: int, lags: int) 
 
 
 def test_fixed_lag_reception_holds_at_half_a_second_and_is_tight():
-    scenario = paper(duration=40.0, thresholds__max_age=0.5, agents__reception="fixed_lag")
+    scenario = paper(duration=40.0, thresholds__max_age=0.5, agents__reception="fixed_lag", thresholds__lag_window=0.0)
     age = admit(scenario, "lockstep")
     assert age.proven and age.lags == 24
     at = 1900
@@ -155,7 +155,9 @@ def test_fixed_lag_reception_at_half_a_second_flags_both_paper_faults_everywhere
     from zenfdi.orchestrator.lockstep.runner import simulate
 
     summary = simulate(
-        scenario_variant(network__default__delay=0.48, agents__reception="fixed_lag"), tmp_path, figures=False
+        scenario_variant(network__default__delay=0.48, agents__reception="fixed_lag", thresholds__lag_window=0.0),
+        tmp_path,
+        figures=False,
     )
     assert summary.age_bound is not None and summary.age_bound.proven and summary.age_bound.lags == 24
     assert summary.false_alarms == [] and summary.link_alarms == []

@@ -72,11 +72,20 @@ def test_communication_alarm_spans_pair_each_raise_with_its_clearing_and_mark_fa
     ]
     assert len(spans) == 3 and len(spans.listed(2)) == 2
     assert spans.first_raised(1, 2, 2.0, 10.0) == 4.0 and spans.first_raised(2, 2, 0.0, 10.0) is None
-    result = score([], [event(2.0, 1, 3, True), event(3.5, 1, 3, True), event(2.5, 3, 3, True)], 3, 10.0,
-                   link_spans=spans)  # fmt: skip
-    held = {(a.observer, a.t): a.age_bound_held for a in result.false_alarms}
-    assert held == {(1, 2.0): False, (3, 2.5): True, (1, 3.5): True}
-    assert not any(a.age_bound_held_everywhere for a in result.false_alarms)
+    events = [event(0.5, 2, 3, True), event(2.0, 1, 3, True), event(3.5, 1, 3, True), event(2.5, 3, 3, True)]
+    # the premise is the whole team's: lost at the first communication alarm anywhere (1.0 s), even at
+    # an observer whose own links were fine, and even once that alarm cleared
+    result = score([], events, 3, 10.0, link_spans=spans, proven=True)
+    held = {(a.observer, a.t): a.premise_held for a in result.false_alarms}
+    assert held == {(2, 0.5): True, (1, 2.0): False, (3, 2.5): False, (1, 3.5): False}
+    # with intervals outside the guarantee (re-entry), held again outside them
+    result = score([], events, 3, 10.0, link_spans=spans, proven=True, outside=[(1.0, 2.2)])
+    assert [a.premise_held for a in result.false_alarms] == [True, False, True, True]
+    # nothing proven: no premise, and the field is left out of the summary
+    unproven = score([], events, 3, 10.0, link_spans=spans)
+    assert all(a.premise_held is None for a in unproven.false_alarms)
+    assert "premise_held" not in unproven.false_alarms[0].model_dump(mode="json")
+    assert result.false_alarms[0].model_dump(mode="json")["premise_held"] is True
 
 
 def test_a_storm_of_communication_alarms_takes_tens_of_bytes_a_span():
