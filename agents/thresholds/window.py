@@ -122,7 +122,12 @@ def window_threshold(
     mu = np.zeros((ticks, count, count))  # (n, target k, observer i)
     cumulative = np.zeros((ticks + 1, count, count))  # sum of mu (E, with violations) over ticks before n
     total = cumulative if base is None else np.zeros((ticks + 1, count, count))  # sum of mu + E
-    history = np.zeros((ticks, count, count))  # B^m (m, k, j)
+    history = np.zeros((count, ticks, count))  # B^m (k, m, j): a window of m is one view per target
+    # the head's |Psi| + Psi, oldest lag first, as one (K, N, head N) matrix per target: the
+    # convolution over the head is then one batched matrix-vector product with history[:, n - head : n]
+    reversed_head = np.ascontiguousarray(
+        np.transpose(kernels.positive[::-1], (1, 2, 0, 3)).reshape(count, count, head * count)
+    )
     states = np.zeros((ticks + 1, count, count))  # X^n (n, k, j)
     exact_kn = np.transpose(exact, (0, 2, 1))
     base_kn = None if base is None else np.transpose(base, (0, 2, 1))
@@ -136,9 +141,12 @@ def window_threshold(
         b_now = dt * (cumulative[upper] - cumulative[lower]) @ a_t if window else np.zeros((count, count))
         for i, j, seq, _first, _last in active.get(n, ()):
             b_now[:, i] += dt * (total[max(n - lags - window, seq)] - total[seq])[:, j]
-        history[n] = b_now
+        history[:, n] = b_now
         used = min(n, head)
-        conv = np.einsum("skij,skj->ki", kernels.positive[:used], history[n - used : n][::-1]) if used else 0.0
+        conv = np.zeros((count, count))
+        if used:
+            recent = history[:, n - used : n].reshape(count, used * count, 1)
+            conv = np.matmul(reversed_head[:, :, (head - used) * count :], recent)[..., 0]
         x_now, x_late = states[n], states[n - lags] if n >= lags else np.zeros((count, count))
         conv = conv - (x_late @ a_t - kernels.self_weight * x_now)  # minus sum_s Psi(s) B^(n-1-s)
         mu[n] = exact_kn[n] + k_o * b_now + k_o**2 * dt * np.maximum(conv, 0.0)

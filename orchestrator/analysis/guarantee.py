@@ -13,11 +13,12 @@ at the first violation.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from zenfdi.agents.thresholds.age import AgeBound
+from zenfdi.agents.thresholds.age import TICK, AgeBound
 from zenfdi.agents.thresholds.tables import bound_of_the_run
 from zenfdi.agents.thresholds.window import Run, window_kernels, window_threshold
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans
@@ -28,31 +29,56 @@ from zenfdi.stats import AgentStats
 LISTED_INTERVALS = 50  # intervals outside the guarantee written to the summary
 
 
-def lost_in_a_row(settings: LinkSettings, messages: int) -> float:
-    """The stationary probability that ``messages`` consecutive messages of the link are all lost: its
-    Bernoulli loss, and its Gilbert-Elliott chain (stepped once per message, then the loss of the state
-    it is in on top of the Bernoulli loss, as :mod:`zenfdi.network` does)."""
+def late_chance(settings: LinkSettings, slack: float) -> float:
+    """The probability that a message of the link is released more than ``slack`` s after it was sent:
+    its fixed delay, jitter and reordering hold-back (:mod:`zenfdi.network`)."""
+
+    def beyond(x: float) -> float:  # P(jitter > x)
+        jitter = settings.jitter
+        if x < 0.0:
+            return 1.0
+        if jitter.kind == "none" or jitter.scale == 0.0:
+            return 0.0
+        if jitter.kind == "uniform":
+            return max(0.0, 1.0 - x / jitter.scale)
+        if jitter.kind == "exponential":
+            return math.exp(-x / jitter.scale)
+        return math.erfc(x / (jitter.scale * math.sqrt(2.0)))  # half-normal
+
+    room = slack + TICK - settings.delay
+    held_back = settings.reorder if settings.reorder else 0.0
+    return (1.0 - held_back) * beyond(room) + held_back * beyond(room - settings.reorder_delay)
+
+
+def unavailable_in_a_row(settings: LinkSettings, slacks: Sequence[float]) -> float:
+    """The stationary probability that consecutive messages of the link, each needed within its slack
+    (s after it was sent), are all lost or late: its Bernoulli loss, and its Gilbert-Elliott chain
+    (stepped once per message, then the loss of the state it is in on top, as :mod:`zenfdi.network`
+    does); lateness independent of loss."""
     p = settings.loss
+    late = [late_chance(settings, slack) for slack in slacks]
     burst = settings.burst
     if burst is None:
-        return p**messages
+        return math.prod(p + (1.0 - p) * x for x in late)
     to_bad, to_good = burst.p_good_to_bad, burst.p_bad_to_good
     stationary = np.array([to_good, to_bad]) / (to_good + to_bad)
     steps = np.array([[1.0 - to_bad, to_bad], [to_good, 1.0 - to_good]])
-    lost = np.diag([1.0 - (1.0 - p) * (1.0 - burst.loss_good), 1.0 - (1.0 - p) * (1.0 - burst.loss_bad)])
-    chance = stationary @ steps @ lost  # the state is stepped before each message
-    for _ in range(messages - 1):
-        chance = chance @ steps @ lost
+    lost = np.array([1.0 - (1.0 - p) * (1.0 - burst.loss_good), 1.0 - (1.0 - p) * (1.0 - burst.loss_bad)])
+    chance = stationary
+    for x in late:  # the state is stepped before each message
+        chance = (chance @ steps) * (lost + (1.0 - lost) * x)
     return float(chance.sum())
 
 
-def expected_violation_fraction(scenario: Scenario, age: AgeBound, window: int) -> float:
-    """The fraction of ticks at which some agent uses a Y beyond the bound, if every Y that is not lost
-    arrives within the base lag: a link j -> i is beyond it at tick n when the ``window + 1`` Y from
-    ``Y_j^(n-D-K)`` to ``Y_j^(n-D)`` are all lost; links independent."""
+def expected_violation_fraction(scenario: Scenario, base: int, window: int) -> float:
+    """The fraction of ticks at which some agent uses a Y beyond the bound: link j -> i is beyond it at
+    tick n when none of ``Y_j^(n-D-K) .. Y_j^(n-D)`` has been released by then (``Y_j^s`` is sent
+    ``(n - s + 1) dt`` before tick n); links independent."""
+    dt = scenario.agent_dt
+    slacks = [(d + 1) * dt for d in range(base, base + window + 1)]
     inside = 1.0
     for j, i in scenario.listened_arcs():
-        inside *= 1.0 - lost_in_a_row(scenario.network.settings(j, i), window + 1)
+        inside *= 1.0 - unavailable_in_a_row(scenario.network.settings(j, i), slacks)
     return 1.0 - inside
 
 
@@ -73,7 +99,7 @@ def guarantee_record(
     fixed = scenario.agents.reception == "fixed_lag"
     base, window = (age.lags, age.window) if fixed else (0, age.lags)
     margin = scenario.thresholds.reentry_margin
-    expected = expected_violation_fraction(scenario, age, window)
+    expected = expected_violation_fraction(scenario, base, window)
     runs: list[Run] = []
     complete = len(agents) == count
     for robot, stats in agents.items():

@@ -51,7 +51,11 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             "max_age_s": summary.age_bound.max_age if summary.age_bound else None,
             "age_proven": summary.age_bound.proven if summary.age_bound else None,
             "false_alarms": len(summary.false_alarms),
-            "false_alarms_premise_held": sum(bool(a.premise_held) for a in summary.false_alarms),
+            "false_alarms_premise_held": sum(a.premise_held is True for a in summary.false_alarms),
+            "false_alarms_premise_not_held": sum(a.premise_held is False for a in summary.false_alarms),
+            "outside_fraction": summary.guarantee.outside_fraction if summary.guarantee else None,
+            "violation_fraction": summary.guarantee.violation_fraction if summary.guarantee else None,
+            "expected_violation_fraction": summary.guarantee.expected_violation_fraction if summary.guarantee else None,
             "link_alarms": summary.link_alarm_count,
             "false_alarm_rate_per_robot_hour": summary.false_alarm_rate_per_robot_hour,
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
@@ -398,8 +402,8 @@ def report(
     lines += ["## Per grid point (means over seeds)", "", *point_table(rows)]
     lines += [
         "",
-        "False alarms: in all seeds of the point; in brackets those raised while the age bound had held at every"
-        " observer so far (a proven threshold promises none of those). Link alarms: communication alarms raised."
+        "False alarms: in all seeds of the point; in brackets those raised while the premise of the proof held for"
+        " the whole team (a proven threshold promises none of those). Link alarms: communication alarms raised."
         " Proven: the share of runs whose thresholds are proven for their age bound.",
     ]
     if inflation:

@@ -61,6 +61,13 @@ def print_table(summary: Summary) -> None:
         f" ({len(held)} with the premise of the proof held)" if summary.age_bound and summary.age_bound.proven else ""
     )
     print(f"  false alarms: {len(summary.false_alarms)}{premise}, communication alarms: {summary.link_alarm_count}")
+    guarantee = summary.guarantee
+    if guarantee is not None:
+        print(
+            f"  guarantee: outside in {guarantee.outside_fraction:.2%} of ticks (restored {guarantee.restored} times); "
+            f"ticks beyond the bound {guarantee.violation_fraction:.2%}, expected from the loss model "
+            f"{guarantee.expected_violation_fraction:.2%}"
+        )
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
