@@ -46,7 +46,7 @@ POSE = 0  # source number of a communication alarm on the own pose
 HELD = 64  # released Y_j kept per link beyond those fixed-lag reception holds back
 POSES_HELD = 16  # newest valid poses kept
 FUTURE_TOLERANCE = 0.5  # s a sender's stamp may be ahead of the receiver's run clock (clock offsets between hosts)
-VIOLATIONS_KEPT = 100_000  # runs of ticks beyond the bound recorded per agent
+VIOLATIONS_KEPT = 20_000  # runs of ticks beyond the bound recorded per agent (about 4 MB)
 GRID_TOLERANCE = 1e-6  # of a period: how far a stamp may be from its sequence number's tick
 
 
@@ -155,7 +155,8 @@ class Reception:
         self.pose_age = Quantiles()
         # [sender j, seq used, first tick, last tick] of every run of ticks at which Y_j^seq was used with
         # a lag beyond D + K (lag n - seq at tick n): what the violation's error bound needs (docs/math.md,
-        # "a guarantee that comes back"); the first VIOLATIONS_KEPT runs, the rest only counted
+        # "a guarantee that comes back"), where the thresholds are proven; the first VIOLATIONS_KEPT
+        # runs, the rest only counted
         self.violations: list[list[int]] = []
         self.violations_dropped = 0
 
@@ -263,7 +264,7 @@ class Reception:
             if newest is not None:
                 link.used = newest
             used = link.used
-            if used is not None and n - used.header.seq > self.base + self.window:
+            if self.age.proven and used is not None and n - used.header.seq > self.base + self.window:
                 self.violated(j, used.header.seq, n)
             age = None if used is None else self.age_of(t, used)
             late = self.late(age)

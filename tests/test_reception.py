@@ -191,3 +191,37 @@ def test_the_paper_run_under_jitter_reordering_and_duplication_uses_every_y_at_i
         link.age_s.max == pytest.approx(lag) and link.age_s.p50 == pytest.approx(lag, rel=2e-3) for link in links
     )
     assert all(fault.detected_by_all for fault in summary.faults)
+
+
+@pytest.mark.parametrize("reception", ["newest", "fixed_lag"])
+def test_a_robot_poisoning_its_own_sequence_numbers_changes_nothing_at_its_receivers(tmp_path, monkeypatch, reception):
+    # issue 20, item 2, through the agents' own decode path (the reference runner: real agent nodes on a
+    # memory bus): robot 1 re-sends its Y with sequence number 2^64 - 1 and t = -0.02 (which made robot
+    # 2 reject every later genuine Y_1: 17 false alarms in a fault-free run), and with sequence numbers
+    # on its tick grid but far ahead of the run clock. Robot 2 must go on using robot 1's genuine Y.
+    from zenfdi.bus.memory import MemoryBus
+    from zenfdi.orchestrator import reference
+    from zenfdi.wire import Header
+
+    buses = []
+
+    def capture(*args, **kwargs):
+        bus = MemoryBus(*args, **kwargs)
+        buses.append(bus)
+        return bus
+
+    monkeypatch.setattr(reference, "MemoryBus", capture)
+    scenario = scenario_variant(duration=8.0, faults=[], agents__reception=reception, thresholds__lag_window=0.0)
+    keys = reference.Keys("lockstep")
+
+    def forge(n: int, outputs: list) -> None:
+        if n % 50 == 10:
+            y = outputs[0].y[0]
+            for seq, t in [(2**64 - 1, -0.02), (n + 10_000, (n + 9_999) * DT), (2**62, (2**62 - 1) * DT)]:
+                buses[0].publish(keys.y(1), msg.encode(msg.Estimate(Header(1, seq, t, n * DT), y)))
+
+    summary = reference.simulate_with_nodes(scenario, tmp_path, figures=False, on_tick=forge)
+    assert summary.false_alarms == [] and summary.link_alarms == []
+    link = summary.agents["2"].links["1"]
+    assert link.implausible == 3 * 8  # every forgery dropped and counted, by cause
+    assert link.stale == 0 and link.age_s.max == pytest.approx(summary.age_bound.max_age)

@@ -90,7 +90,7 @@ def intervals(outside: np.ndarray, dt: float) -> list[tuple[float, float]]:
 
 
 def guarantee_record(
-    scenario: Scenario, age: AgeBound, agents: Mapping[str, AgentStats], spans: LinkAlarmSpans, ticks: int
+    scenario: Scenario, age: AgeBound, agents: Mapping[int, AgentStats], spans: LinkAlarmSpans, ticks: int
 ) -> tuple[GuaranteeRecord, list[tuple[float, float]]] | None:
     """The run's guarantee figures and the intervals outside it, or None when nothing is proven."""
     if not age.proven or age.max_age is None:
@@ -104,7 +104,7 @@ def guarantee_record(
     complete = len(agents) == count
     for robot, stats in agents.items():
         complete = complete and stats.violations_dropped == 0
-        runs += [(int(robot) - 1, j - 1, seq, first, last) for j, seq, first, last in stats.violations]
+        runs += [(robot - 1, j - 1, seq, first, last) for j, seq, first, last in stats.violations]
     _, sources, starts, _ = spans.columns()
     pose_late = starts[sources == 0]
     violated = np.zeros(ticks, dtype=bool)
@@ -125,6 +125,7 @@ def guarantee_record(
         reentry_margin=margin,
         ticks=ticks,
         violation_ticks=int(violated.sum()),
+        violation_runs=len(runs),
         violation_fraction=float(violated.mean()) if ticks else 0.0,
         expected_violation_fraction=expected,
         outside_ticks=int(outside.sum()),
@@ -146,4 +147,4 @@ def beyond_margin(
     mu = bound_of_the_run(scenario, age)[:ticks]
     kernels = window_kernels(adjacency, k_o, dt, base)
     error = window_threshold(np.zeros_like(mu), kernels, adjacency, k_o, dt, window, runs, mu)
-    return (error > margin * mu).any(axis=(1, 2))
+    return np.asarray((error > margin * mu).any(axis=(1, 2)), dtype=bool)

@@ -9,6 +9,7 @@ point's verdict. Reads results, runs nothing; points without results are listed 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 from collections.abc import Sequence
@@ -18,6 +19,7 @@ from typing import Any
 
 from zenfdi.errors import ZenfdiError
 from zenfdi.orchestrator.results import Summary, read_summary
+from zenfdi.scenario import LinkSettings
 from zenfdi.scenario.io import read_yaml
 
 CAMPAIGN = Path(__file__).resolve().parents[2] / "configs" / "campaigns" / "loss-tolerant.yaml"
@@ -34,14 +36,20 @@ class Point:
     summaries: list[Summary] = field(default_factory=list)
 
     @property
+    def settings(self) -> LinkSettings:
+        return LinkSettings.model_validate(self.network)
+
+    @property
     def base_lag(self) -> float:
-        net = self.network
-        extra = net.get("delay", 0.0) + (net.get("jitter") or {}).get("scale", 0.0)
+        link = self.settings
+        extra = link.delay + link.jitter.scale + (link.reorder_delay if link.reorder else 0.0)
         return round(extra + 0.02, 3)
 
     @property
     def jitter(self) -> str:
-        return "uniform" if self.network.get("jitter") else "none"
+        link = self.settings
+        kind = link.jitter.kind if link.jitter.scale else "none"
+        return kind + (f", reorder {link.reorder:.0%}" if link.reorder else "")
 
     @property
     def loss(self) -> str:
@@ -50,21 +58,30 @@ class Point:
         return f"{self.network.get('loss', 0.0):.0%}"
 
 
+def link_key(settings: dict[str, Any]) -> str:
+    """One link's settings, every default filled in, as a comparable string."""
+    return json.dumps(LinkSettings.model_validate(settings).model_dump(mode="json"), sort_keys=True)
+
+
 def points(campaign: dict[str, Any], results: Path) -> list[Point]:
-    """Every point of the grid (variants x the one sweep), in the campaign's order, with its summaries."""
+    """Every point of the grid (variants x the one sweep), in the campaign's order, with the summaries of
+    its seeds: a run folder belongs to the point of its variant (in its name) and its link settings (in
+    its scenario.yaml), so results of a campaign file with fewer variants or points count too."""
     variants = list(campaign.get("variants", {}))
     (values,) = campaign["sweep"].values()
     grid = [
         Point(v * len(values) + s, name, dict(net)) for v, name in enumerate(variants) for s, net in enumerate(values)
     ]
-    folders = {int(p.name[1 : p.name.index("-")]): p for p in (results / "runs").glob("p*") if "-" in p.name}
-    for point in grid:
-        folder = folders.get(point.index)
-        if folder is None:
+    by_key = {(p.variant, link_key(p.network)): p for p in grid}
+    for seed in sorted((results / "runs").glob("p*/seed-*")):
+        name = seed.parent.name
+        if "variant=" not in name or not (seed / "summary.json").exists():
             continue
-        for seed in sorted(folder.glob("seed-*")):
-            if (seed / "summary.json").exists():
-                point.summaries.append(read_summary(seed / "summary.json"))
+        variant = name.split("variant=", 1)[1].split("_", 1)[0]
+        link = read_yaml(seed / "scenario.yaml").get("network", {}).get("default", {})
+        point = by_key.get((variant, link_key(link)))
+        if point is not None:
+            point.summaries.append(read_summary(seed / "summary.json"))
     return grid
 
 

@@ -74,6 +74,7 @@ class GuaranteeRecord(Record):
     reentry_margin: float  # thresholds are (1 + margin) times the bound: room for a violation's error
     ticks: int
     violation_ticks: int  # ticks at which some agent used a Y beyond the bound
+    violation_runs: int | None = None  # runs of ticks beyond the bound the agents recorded (one sender, one Y)
     violation_fraction: float
     expected_violation_fraction: float  # what the configured loss model makes expect (Bernoulli, Gilbert-Elliott)
     outside_ticks: int  # ticks at which the premise did not hold for the whole team

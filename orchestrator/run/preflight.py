@@ -31,6 +31,8 @@ def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
     the instant-communication thresholds, a fault that cannot be observed."""
     if scenario.thresholds.mode == "exact" and age.requested == "derived" and not age.proven:
         log.warning("no proven threshold: %s", age.note)
+    elif age.proven and age.note:  # proven, with no lag window: a late or lost Y voids the guarantee
+        log.warning("%s", age.note)
     for index, fault in enumerate(scenario.faults):
         if fault.start >= scenario.duration:
             log.warning(

@@ -203,6 +203,8 @@ def summarize(
     agents = dict(sorted(recorder.agent_stats.items()))
     found = guarantee_record(scenario, age, agents, spans, scenario.ticks) if age is not None else None
     guarantee, outside = found if found is not None else (None, None)
+    # the records are summed up in the guarantee (violation_runs): summary.json does not repeat them
+    agents = {robot: stats.model_copy(update={"violations": []}) for robot, stats in agents.items()}
     scored = score(
         faults,
         recorder.alarm_events,
