@@ -140,3 +140,15 @@ def test_a_violation_beyond_the_window_is_bounded_by_its_error_term_and_the_guar
     assert outside[300] and outside[600] and not outside[:300].any()
     assert not outside[450:600].any() and not outside[800:].any()  # restored after each burst
     assert (outcome.ratio[~outside] <= 1.0).all()
+
+
+def test_the_thresholds_command_prints_the_widest_window_for_the_scenarios_base_lag(capsys):
+    from tests.conftest import CONFIGS
+    from zenfdi.cli import main
+
+    path = str(CONFIGS / "paper-simulation.yaml")
+    overrides = ["--set", "agents.reception=fixed_lag", "--set", "network.default.delay=0.48", "--set", "duration=5"]
+    assert main(["thresholds", path, *overrides]) == 0
+    out = capsys.readouterr().out
+    assert "widest admissible lag window above the base lag 0.5 s (fixed-lag reception): 0.1 s (5 agent periods)" in out
+    assert "in use: 0.04 s" in out
