@@ -209,6 +209,17 @@ def margin_figure(sweeps: dict[str, list[MarginPoint]], path: Path) -> None:
 # --- report ---------------------------------------------------------------------------------------
 
 
+def plotted_fields(spec: CampaignSpec) -> list[str]:
+    """The swept fields figures and the inflation table can be drawn against: numbers only (the mode is
+    a facet, not an axis; a sweep over whole sections, as configs/campaigns/loss-tolerant.yaml's links,
+    is none)."""
+    return [
+        f
+        for f in spec.sweep
+        if f != "thresholds.mode" and all(isinstance(v, int | float) and not isinstance(v, bool) for v in spec.sweep[f])
+    ]
+
+
 def axis_pairs(fields: Sequence[str]) -> list[tuple[str, str | None]]:
     """Each swept field against the first other one as series (at most two fields plotted)."""
     if not fields:
@@ -235,7 +246,7 @@ def render_figures(
     inflation: dict[str, dict[Any, tuple[float, float, float]]],
 ) -> list[str]:
     figures.mkdir(exist_ok=True)
-    fields = [f for f in spec.sweep if f != "thresholds.mode"]  # the mode is a facet, not an axis
+    fields = plotted_fields(spec)
     facet = facet_field(spec)
     facets = sorted({r[facet] for r in rows})
     images = []
@@ -271,10 +282,10 @@ def threshold_inflation(
     """facet -> first swept value -> (min, median, max) over observers and targets of the run's last
     thresholds divided by those at the facet's first value (the other axes at their first values, seed
     the first one): how much a threshold grows with what is swept (e.g. mu(tau)/mu(0) against delay)."""
-    fields = [f for f in spec.sweep if f != "thresholds.mode"]
+    fields = plotted_fields(spec)
     if not fields:
         return {}
-    first = {f: spec.sweep[f][0] for f in fields[1:]}
+    first = {f: spec.sweep[f][0] for f in spec.sweep if f not in (fields[0], "thresholds.mode")}
     chosen: dict[str, dict[Any, np.ndarray]] = {}
     for run, folder in zip(runs, folders, strict=True):
         if run.seed != spec.seeds[0] or any(run.params.get(f) != v for f, v in first.items()):
@@ -407,7 +418,7 @@ def report(
         " Proven: the share of runs whose thresholds are proven for their age bound.",
     ]
     if inflation:
-        lines += ["", "## Threshold inflation", "", *inflation_table(inflation, next(iter(spec.sweep)))]
+        lines += ["", "## Threshold inflation", "", *inflation_table(inflation, plotted_fields(spec)[0])]
     lines += ["", "## Threshold margin against false alarms", "", *margin_table(sweeps)]
     lines += ["", "## Figures", ""] + [f"![{name}](figures/{name})" for name in images]
     lines += ["", "Per-run results: `runs/<point>/seed-<s>/`; every run and fault as a row: `campaign.csv`.", ""]
