@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from zenfdi.agents.discrete import Weights, lagged_terms
-from zenfdi.agents.tables import every_tick
-from zenfdi.agents.thresholds import exact_threshold
-from zenfdi.agents.window import window_kernels, window_threshold
+from zenfdi.agents.thresholds.continuous import exact_threshold
+from zenfdi.agents.thresholds.discrete import Weights, lagged_terms
+from zenfdi.agents.thresholds.tables import every_tick
+from zenfdi.agents.thresholds.window import window_kernels, window_threshold
 from zenfdi.graph import adjacency
 
 PAPER_ARCS = [(1, 2), (2, 3), (3, 4), (4, 5), (5, 1), (4, 2)]

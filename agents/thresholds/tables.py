@@ -141,7 +141,9 @@ def threshold_table(
     return th.ThresholdTable(mode=scenario.thresholds.mode, values=values, observers=observers)
 
 
-def age_aware_threshold(scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float, way: Route) -> np.ndarray:
+def age_aware_threshold(
+    scenario: Scenario, observers: Sequence[int], age: AgeBound, y0: float, way: Route
+) -> np.ndarray:
     """The exact bound of the observer as it runs (docs/math.md, "The observer as it
     runs"), by :func:`route`: the exact bound of the constant-lag observer (``discrete``), that of
     the synchronous observer bootstrapped over the lags (``bootstrapped``), or that of the

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from zenfdi.errors import ZenfdiError
-from zenfdi.orchestrator.results import Summary, read_summary
+from zenfdi.orchestrator.results.summary import Summary, read_summary
 from zenfdi.scenario import LinkSettings
 from zenfdi.scenario.io import read_yaml
 

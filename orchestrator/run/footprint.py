@@ -46,7 +46,7 @@ class Footprint:
 def estimate(scenario: Scenario, runner: str, age: AgeBound, agents_here: bool = True) -> Footprint:
     count, ticks = scenario.robots.count, scenario.ticks + 1
     row = ticks * count * FLOAT_BYTES  # one observer's table
-    rows_per_agent = count if route(scenario, age) == "bootstrapped" else 1  # the bootstrap needs every row
+    rows_per_agent = count if route(scenario, age) in ("bootstrapped", "window") else 1  # a bootstrap needs every row
     if runner == "lockstep":
         tables = TABLE_PEAK * count * row
         memory = SHARED_BYTES + PROCESS_BYTES + tables + TRACE_MEMORY_BYTES

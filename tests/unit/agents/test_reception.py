@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from zenfdi import messages as msg
-from zenfdi.agents.age import admit
 from zenfdi.agents.reception import Reception
-from zenfdi.wire import Header
+from zenfdi.agents.thresholds.age import admit
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
 
 DT = 0.02
 
@@ -176,7 +176,7 @@ def test_the_paper_run_under_jitter_reordering_and_duplication_uses_every_y_at_i
     # issue 19: under jitter 7 288 of 17 979 delivered Y were counted stale, ages reached 0.20 s for a
     # derived max_age of 0.12 s, and 4 965 communication alarms were raised. Every delay here is within
     # the derived bound: no Y may be stale but the copies, every age at use must be the base lag exactly
-    from zenfdi.orchestrator.lockstep import simulate
+    from zenfdi.orchestrator.lockstep.runner import simulate
 
     overrides = {f"network__default__{key}": value for key, value in network.items()}
     scenario = scenario_variant(agents__reception="fixed_lag", thresholds__lag_window=0.0, **overrides)
@@ -199,9 +199,10 @@ def test_a_robot_poisoning_its_own_sequence_numbers_changes_nothing_at_its_recei
     # memory bus): robot 1 re-sends its Y with sequence number 2^64 - 1 and t = -0.02 (which made robot
     # 2 reject every later genuine Y_1: 17 false alarms in a fault-free run), and with sequence numbers
     # on its tick grid but far ahead of the run clock. Robot 2 must go on using robot 1's genuine Y.
+    from tests.support import reference
     from zenfdi.bus.memory import MemoryBus
-    from zenfdi.orchestrator import reference
-    from zenfdi.wire import Header
+    from zenfdi.wire.codec import Header
+    from zenfdi.wire.keys import Keys
 
     buses = []
 
@@ -212,7 +213,7 @@ def test_a_robot_poisoning_its_own_sequence_numbers_changes_nothing_at_its_recei
 
     monkeypatch.setattr(reference, "MemoryBus", capture)
     scenario = scenario_variant(duration=8.0, faults=[], agents__reception=reception, thresholds__lag_window=0.0)
-    keys = reference.Keys("lockstep")
+    keys = Keys("lockstep")
 
     def forge(n: int, outputs: list) -> None:
         if n % 50 == 10:

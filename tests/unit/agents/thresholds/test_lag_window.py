@@ -8,13 +8,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests import adversary
 from tests.conftest import scenario_variant
-from tests.test_age_bound import QUIET_START, fixed_lag_aligned
-from zenfdi.agents.age import admit, widest_window_lags
-from zenfdi.agents.discrete import bootstrapped_threshold, lagged_terms, residual_kernels
-from zenfdi.agents.thresholds import exact_threshold
-from zenfdi.agents.window import window_kernels, window_threshold
+from tests.support import adversary
+from tests.unit.agents.thresholds.test_age_bound import QUIET_START, fixed_lag_aligned
+from zenfdi.agents.thresholds.age import admit, widest_window_lags
+from zenfdi.agents.thresholds.continuous import exact_threshold
+from zenfdi.agents.thresholds.discrete import bootstrapped_threshold, lagged_terms, residual_kernels
+from zenfdi.agents.thresholds.window import window_kernels, window_threshold
 from zenfdi.errors import ScenarioError
 from zenfdi.graph import laplacian
 
@@ -110,7 +110,7 @@ def test_a_violation_beyond_the_window_is_bounded_by_its_error_term_and_the_guar
     # every link in the window, except bursts held far beyond it (lost messages): mu + E, with E the
     # error term of the recorded violations (agents/window.py), is never crossed by worst-case noise;
     # E decays, and the ticks at which it is below the margin are inside the (1 + margin) thresholds
-    from zenfdi.agents.tables import age_aware_threshold, every_tick, initial_error_bound
+    from zenfdi.agents.thresholds.tables import age_aware_threshold, every_tick, scenario_error_bound
 
     scenario = windowed(0.08, 0.02, duration=20.0, thresholds__reentry_margin=0.05)  # D = 3, K = 1
     age = admit(scenario, "lockstep")
@@ -130,7 +130,7 @@ def test_a_violation_beyond_the_window_is_bounded_by_its_error_term_and_the_guar
         if scenario.adjacency()[i, j] and lag(n, j, i) > base + window
     ]
     assert len(runs) == 9
-    mu = every_tick(age_aware_threshold(scenario, range(5), age, initial_error_bound(scenario)), ticks)
+    mu = every_tick(age_aware_threshold(scenario, range(5), age, scenario_error_bound(scenario), "window"), ticks)
     adjacency = scenario.adjacency()
     kernels = window_kernels(adjacency, 2.0, 0.02, base)
     error = window_threshold(np.zeros_like(mu), kernels, adjacency, 2.0, 0.02, window, runs, mu)
