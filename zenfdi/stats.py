@@ -162,7 +162,10 @@ class LinkStats(Record):
     """What agent i measured of one in-neighbour j (the link j -> i)."""
 
     received: int = Field(ge=0)  # decoded and released by the link model
-    stale: int = Field(ge=0)  # not newer than the Y_j held (reordered or duplicated)
+    stale: int = Field(ge=0)  # not newer than the Y_j in use, or already held (late, duplicated)
+    implausible: int = Field(default=0, ge=0)  # header impossible for its sender (tick grid, clock)
+    overflow: int = Field(default=0, ge=0)  # dropped by a full playout buffer (a flood)
+    recovered: int = Field(default=0, ge=0)  # held from the recovery path (in received too)
     offered: int = Field(ge=0)  # valid messages handed to the link model
     dropped_cut: int = Field(ge=0)  # down window, partition, absent switching arc
     dropped_loss: int = Field(ge=0)  # Bernoulli or burst loss
@@ -196,6 +199,10 @@ class AgentStats(Record):
     links: dict[str, LinkStats]  # by in-neighbour number
     pose_age_s: Percentiles  # |tick time - pose time| of the own measurement used
     loop: LoopTiming | None = None
+    # [sender, seq used, first tick, last tick]: runs of ticks that used a Y beyond the age bound
+    # (base lag + window), and how many runs were not kept (docs/math.md, "a guarantee that comes back")
+    violations: list[list[int]] = []
+    violations_dropped: int = Field(default=0, ge=0)
 
 
 class PlantEventRecord(Record):

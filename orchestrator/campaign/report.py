@@ -51,7 +51,11 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             "max_age_s": summary.age_bound.max_age if summary.age_bound else None,
             "age_proven": summary.age_bound.proven if summary.age_bound else None,
             "false_alarms": len(summary.false_alarms),
-            "false_alarms_age_held": sum(a.age_bound_held_everywhere for a in summary.false_alarms),
+            "false_alarms_premise_held": sum(a.premise_held is True for a in summary.false_alarms),
+            "false_alarms_premise_not_held": sum(a.premise_held is False for a in summary.false_alarms),
+            "outside_fraction": summary.guarantee.outside_fraction if summary.guarantee else None,
+            "violation_fraction": summary.guarantee.violation_fraction if summary.guarantee else None,
+            "expected_violation_fraction": summary.guarantee.expected_violation_fraction if summary.guarantee else None,
             "link_alarms": summary.link_alarm_count,
             "false_alarm_rate_per_robot_hour": summary.false_alarm_rate_per_robot_hour,
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
@@ -277,6 +281,17 @@ def margin_figure(sweeps: dict[str, list[MarginPoint]], path: Path) -> None:
 # --- report ---------------------------------------------------------------------------------------
 
 
+def plotted_fields(spec: CampaignSpec) -> list[str]:
+    """The swept fields figures and the inflation table can be drawn against: numbers only (the mode is
+    a facet, not an axis; a sweep over whole sections, as configs/campaigns/loss-tolerant.yaml's links,
+    is none)."""
+    return [
+        f
+        for f in spec.sweep
+        if f != "thresholds.mode" and all(isinstance(v, int | float) and not isinstance(v, bool) for v in spec.sweep[f])
+    ]
+
+
 def axis_pairs(fields: Sequence[str]) -> list[tuple[str, str | None]]:
     """Each swept field against the first other one as series (at most two fields plotted)."""
     if not fields:
@@ -303,7 +318,7 @@ def render_figures(
     inflation: dict[str, dict[Any, tuple[float, float, float]]],
 ) -> list[str]:
     figures.mkdir(exist_ok=True)
-    fields = [f for f in spec.sweep if f != "thresholds.mode"]  # the mode is a facet, not an axis
+    fields = plotted_fields(spec)
     facet = facet_field(spec)
     facets = sorted({r[facet] for r in rows})
     images = []
@@ -340,10 +355,10 @@ def threshold_inflation(
     """facet -> first swept value -> (min, median, max) over observers and targets of the run's last
     thresholds divided by those at the facet's first value (the other axes at their first values, seed
     the first one): how much a threshold grows with what is swept (e.g. mu(tau)/mu(0) against delay)."""
-    fields = [f for f in spec.sweep if f != "thresholds.mode"]
+    fields = plotted_fields(spec)
     if not fields:
         return {}
-    first = {f: spec.sweep[f][0] for f in fields[1:]}
+    first = {f: spec.sweep[f][0] for f in spec.sweep if f not in (fields[0], "thresholds.mode")}
     chosen: dict[str, dict[Any, np.ndarray]] = {}
     for run, folder in zip(runs, folders, strict=True):
         if run.seed != spec.seeds[0] or any(run.params.get(f) != v for f, v in first.items()):
@@ -408,7 +423,7 @@ def point_table(rows: Sequence[Row]) -> list[str]:
     lines = [
         "| point | "
         + " | ".join(f"robot {r} detected by all | robot {r} median delay s" for r in robots)
-        + " | false alarms (age bound held) | link alarms | proven | measured loss | measured delay p50 ms "
+        + " | false alarms (premise held) | link alarms | proven | measured loss | measured delay p50 ms "
         "| y age p99 ms |",
         "|---|" + "---|---|" * len(robots) + "---|---|---|---|---|---|",
     ]
@@ -423,7 +438,7 @@ def point_table(rows: Sequence[Row]) -> list[str]:
             cells += [f"{rate([r['detected_by_all'] for r in mine]):.2f}", f"{median(delays):.2f}"]
         unique = list({r["seed"]: r for r in point_rows}.values())
         false = sum(r["false_alarms"] for r in unique)
-        held = sum(r.get("false_alarms_age_held") or 0 for r in unique)
+        held = sum(r.get("false_alarms_premise_held") or 0 for r in unique)
         proven = rate([r.get("age_proven") for r in unique])
         links = sum(r.get("link_alarms") or 0 for r in unique)
         measured = (
@@ -494,12 +509,12 @@ def report(
     lines += ["## Per grid point (means over seeds)", "", *point_table(rows)]
     lines += [
         "",
-        "False alarms: in all seeds of the point; in brackets those raised while the age bound had held at every"
-        " observer so far (a proven threshold promises none of those). Link alarms: communication alarms raised."
+        "False alarms: in all seeds of the point; in brackets those raised while the premise of the proof held for"
+        " the whole team (a proven threshold promises none of those). Link alarms: communication alarms raised."
         " Proven: the share of runs whose thresholds are proven for their age bound.",
     ]
     if inflation:
-        lines += ["", "## Threshold inflation", "", *inflation_table(inflation, next(iter(spec.sweep)))]
+        lines += ["", "## Threshold inflation", "", *inflation_table(inflation, plotted_fields(spec)[0])]
     lines += ["", "## Threshold margin against false alarms", "", *margin_table(sweeps)]
     lines += ["", "## Figures", ""] + [f"![{name}](figures/{name})" for name in images]
     lines += ["", "Per-run results: `runs/<point>/seed-<s>/`; every run and fault as a row: `campaign.csv`.", ""]

@@ -32,6 +32,8 @@ def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
     the instant-communication thresholds, a fault that cannot be observed."""
     if scenario.thresholds.mode == "exact" and age.requested == "derived" and not age.proven:
         log.warning("no proven threshold: %s", age.note)
+    elif age.proven and age.note:  # proven, with no lag window: a late or lost Y voids the guarantee
+        log.warning("%s", age.note)
     if scenario.agents.reception == "fixed_lag" and delayed(scenario.network):
         log.info("reception: fixed_lag (the default on delayed links: %s)", AUTO_RECEPTION_WHY)
     for index, fault in enumerate(scenario.faults):
