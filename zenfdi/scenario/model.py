@@ -256,7 +256,8 @@ class Thresholds(Strict):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
     max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
     # s, with fixed-lag reception: the lag window K dt above the base lag within which a late or lost Y
-    # keeps the guarantee (docs/math.md, "the lag window"); "auto": the widest the small-gain condition admits
+    # keeps the guarantee (docs/math.md, "the lag window"); "auto": the widest whose loop gain is at most 1/2
+    # (the widest admissible makes the thresholds 10-50 times those of fixed-lag and flags nothing)
     lag_window: Literal["auto"] | Annotated[float, Field(ge=0.0, le=MAX_DELAY)] = "auto"
     # proven thresholds are (1 + reentry_margin) times the bound: a violation of the age bound is
     # absorbed, and the guarantee comes back, once its error term is below the margin (docs/math.md,
