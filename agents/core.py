@@ -21,7 +21,7 @@ from zenfdi.agents.observer import (
     residual,
     residual_norms,
 )
-from zenfdi.agents.tasks import TaskReference, control_law
+from zenfdi.agents.tasks import Reference, TaskReference, control_law
 from zenfdi.scenario import Scenario
 
 
@@ -36,7 +36,7 @@ class AgentParams:
     k_o: float
     k_c: float
     clear_hold: float  # s
-    reference: TaskReference
+    reference: Reference  # a TaskReference; per observer once an accommodation re-spaces the formation
     thresholds: np.ndarray  # (T, B, N) m: mu_ik on the tick grid; the last row holds for every later tick
 
     @classmethod

@@ -145,6 +145,13 @@ class Reception:
             link.delay.add(when - (estimate.header.wall - start))
             link.hold(estimate, counted=True)
 
+    def forget(self, j: int) -> None:
+        """Stop listening to in-neighbour j (excluded from the team): its Y no longer enters the sum."""
+        self.links.pop(j, None)
+        self.link_models.pop(j, None)
+        if j in self.neighbours:
+            self.neighbours = [n for n in self.neighbours if n != j]
+
     def ready(self) -> bool:
         """Every in-neighbour's initial estimate (or a later Y_j) is held."""
         return all(link.held or link.used for link in self.links.values())

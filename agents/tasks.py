@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -120,6 +121,12 @@ def formation_offsets(task: Task, count: int, t: float) -> np.ndarray:
         offsets = np.asarray(stage.offsets, float)
         return offsets - offsets.mean(axis=0)
     raise TypeError(f"unknown formation kind {stage!r}")
+
+
+class Reference(Protocol):
+    """What the control law needs of a task: desired positions ((N, 2) or per observer (B, N, 2)) and their rate."""
+
+    def positions_at(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,15 @@ every agent ticks on the poses stamped t_n and the Y_j its neighbours published 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from zenfdi.agents.accommodation.decision import VoteBook
+from zenfdi.agents.accommodation.team import Accommodator, vote_links
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.node import agent_stats, link_alarm_changes
 from zenfdi.agents.observer import neighbour_sum
@@ -32,6 +35,7 @@ from zenfdi.agents.reception import Reception
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
+from zenfdi.network import LinkModel
 from zenfdi.orchestrator.results.summary import Summary
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
@@ -103,6 +107,15 @@ class Team:
         self.state: AgentState | None = None
         self.ticks = 0
         self.rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # telemetry not handed over yet
+        # accommodation (issue 23): None with ``accommodation: none``, which leaves every step as it was
+        self.accommodator: Accommodator | None = None
+        self.vote_links: list[dict[int, LinkModel]] = []
+        if scenario.accommodation.mode != "none":
+            self.accommodator = Accommodator.create(scenario, range(count), thresholds, age, self.params.reference)
+            self.params = dataclasses.replace(
+                self.params, thresholds=self.accommodator.table, reference=self.accommodator.reference
+            )
+            self.vote_links = [vote_links(scenario, robot) for robot in range(1, count + 1)]
         for robot in range(1, count + 1):
             for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
                 bus.advertise(key, must_arrive=True)
@@ -158,9 +171,14 @@ class Team:
             heard.append(used)
         # np.array of equal-shaped arrays is np.stack's result at a fifth of its cost for these small ones
         own = np.array([p.x for p in poses]) - np.array([p.applied for p in poses])  # each pose's measured_y
+        measured = own
+        if self.accommodator is not None:
+            own = self.accommodator.own_y(own)
         self.state, out = agent_step(
             self.state, self.params, own, np.array(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
         )
+        if self.accommodator is not None:
+            out = self._accommodate(tick, t, out, measured)
         self.ticks += 1
         for b, member in enumerate(self.members):
             header, y, alarms = member.sender.tick(out, b, t, t)
@@ -170,6 +188,38 @@ class Team:
                 self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
         self.rows.append((t, out.residuals, out.thresholds, out.x_hat))
         return out
+
+    def _accommodate(self, tick: int, t: float, out: AgentOutputs, measured: np.ndarray) -> AgentOutputs:
+        """Votes in, decisions and estimators, votes out; what an exclusion changes in the links and params."""
+        acc = self.accommodator
+        if acc is None or self.state is None:
+            raise RuntimeError("accommodation only with an accommodator, once started")  # internal
+        for b, links in enumerate(self.vote_links):
+            for link in links.values():
+                for _when, book in link.release(t):
+                    acc.receive_votes(b, book)
+        before = acc.members.copy()
+        commands = acc.after_step(tick, self.state.alarms.active, measured, out.command)
+        for b, member in enumerate(self.members):
+            for k in np.flatnonzero(before[b] & ~acc.members[b]):
+                self._forget(member, int(k) + 1)
+        self.params = dataclasses.replace(self.params, reference=acc.reference)
+        if acc.votes_due(tick):
+            for b, robot in enumerate(range(1, self.count + 1)):
+                book: VoteBook = acc.books[b]
+                for receiver in range(self.count):
+                    link = self.vote_links[receiver].get(robot)
+                    if link is not None and acc.members[receiver, b]:
+                        link.offer(book, t)
+        return dataclasses.replace(out, command=commands)
+
+    def _forget(self, member: Member, robot: int) -> None:
+        """Member stops listening to an excluded robot: its Y link and its vote link."""
+        inbox = member.inboxes.pop(robot, None)
+        if inbox is not None:
+            self.outboxes[robot - 1] = [box for box in self.outboxes[robot - 1] if box is not inbox]
+        member.reception.forget(robot)
+        self.vote_links[member.robot - 1].pop(robot, None)
 
     def hand_over_telemetry(self, recorder: Recorder) -> None:
         """The ticks recorded since the last call, to the recorder, as each agent's telemetry batches."""

@@ -4,6 +4,7 @@ Units: positions in m, velocities in m/s, times in s, rates in Hz, angles in rad
 numbered 1..N in every field of a scenario.
 """
 
+from zenfdi.scenario.accommodation import Accommodation, Compensation
 from zenfdi.scenario.base import PLANAR, Strict, Vector
 from zenfdi.scenario.faults import (
     ACTUATOR_FAULT_TYPES,
@@ -71,6 +72,7 @@ __all__ = [
     "MESSAGE_FAULT_TYPES",
     "PLANAR",
     "THRESHOLD_MODES",
+    "Accommodation",
     "ActuatorFault",
     "AdditiveFault",
     "Agents",
@@ -78,6 +80,7 @@ __all__ = [
     "BurstLoss",
     "Centroid",
     "CircleFormation",
+    "Compensation",
     "ConstantCentroid",
     "EffectivenessFault",
     "Emulator",

@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from zenfdi import graph as graphs
+from zenfdi.scenario.accommodation import Accommodation
 from zenfdi.scenario.base import (
     MAX_AGENT_RATE,
     MAX_DELAY,
@@ -271,6 +272,7 @@ class Scenario(Strict):
     thresholds: Thresholds = Thresholds()
     network: Network = Network()
     emulator: Emulator = Emulator()
+    accommodation: Accommodation = Accommodation()
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
@@ -285,6 +287,7 @@ class Scenario(Strict):
         if self.thresholds.mode == "calibrated" and not self.thresholds.calibration:
             raise ValueError("thresholds.calibration: expected a calibration file for mode 'calibrated' but found none")
         graphs.check_strongly_connected(self.adjacency())
+        _check_accommodation(self)
         return self
 
     # derived quantities, computed from the frozen fields
@@ -401,3 +404,13 @@ def _check_robot_references(scenario: Scenario) -> None:
     for index, (j, i) in enumerate(scenario.graph.arcs or []):
         if j not in robots or i not in robots or i == j:
             raise ValueError(f"graph.arcs.{index}: expected two different robots in 1..{count} but found [{j}, {i}]")
+
+
+def _check_accommodation(scenario: Scenario) -> None:
+    """A quorum the team can reach: at most the N - 1 observers other than the target."""
+    quorum = scenario.accommodation.quorum
+    if quorum is not None and quorum > scenario.robots.count - 1:
+        raise ValueError(
+            f"accommodation.quorum: expected at most the {scenario.robots.count - 1} observers other than the "
+            f"target but found {quorum}"
+        )
