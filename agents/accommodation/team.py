@@ -42,9 +42,9 @@ from zenfdi.agents.accommodation.reduced import (
     strongly_connected,
 )
 from zenfdi.agents.accommodation.slots import SlotReference, reassign
+from zenfdi.agents.tasks import TaskReference
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import every_tick
-from zenfdi.agents.tasks import TaskReference
 from zenfdi.network import LinkModel, cut_windows
 from zenfdi.scenario import Scenario
 from zenfdi.seeding import Stream, generator
@@ -141,6 +141,10 @@ class Accommodator:
 
     def votes_due(self, tick: int) -> bool:
         return tick % self.decision.vote_every == 0
+
+    def outgoing(self, row: int, tick: int) -> VoteBook:
+        """The vote message observer ``row`` sends at ``tick``: its book."""
+        return self.books[row]
 
     def receive_votes(self, row: int, book: VoteBook) -> None:
         self.books[row] = merge(self.books[row], book, self.observers[row], ~self.members[row])

@@ -32,11 +32,12 @@ from zenfdi.agents.node import agent_stats, link_alarm_changes
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import Reception
+from zenfdi.agents.tasks import TaskReference
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.network import LinkModel
-from zenfdi.orchestrator.results.summary import Summary
+from zenfdi.orchestrator.results.summary import AlarmRecord, Summary
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.plant.node import PlantNode, plant_rng
@@ -206,7 +207,7 @@ class Team:
         self.params = dataclasses.replace(self.params, reference=acc.reference)
         if acc.votes_due(tick):
             for b, robot in enumerate(range(1, self.count + 1)):
-                book: VoteBook = acc.books[b]
+                book: VoteBook = acc.outgoing(b, tick)
                 for receiver in range(self.count):
                     link = self.vote_links[receiver].get(robot)
                     if link is not None and acc.members[receiver, b]:
@@ -248,6 +249,48 @@ class Team:
             self.bus.publish(self.keys.stats(member.robot), msg.encode(final))
 
 
+class Track:
+    """The true positions, the slots steered to and the team as seen by one robot that stays in it, at
+    every tick: what the accommodation is scored on (kept only when the scenario names ``accommodation``)."""
+
+    def __init__(self, team: Team) -> None:
+        self.team = team
+        self.base = TaskReference.compile(team.scenario.task, team.count)
+        self.t: list[float] = []
+        self.points: list[np.ndarray] = []
+        self.desired: list[np.ndarray] = []
+        self.members: list[np.ndarray] = []
+        self.rows: list[int] = []
+
+    def add(self, t: float, points: np.ndarray) -> None:
+        self.t.append(t)
+        self.points.append(points.copy())
+        acc = self.team.accommodator
+        if acc is None:
+            self.desired.append(self.base.positions_at(t)[0])
+            self.members.append(np.ones(self.team.count, bool))
+            return
+        staying = [b for b in range(self.team.count) if acc.members[b, b] and not acc.halted[b]]
+        row = staying[0] if staying else 0
+        self.desired.append(acc.reference.positions_at(t)[0][row])
+        self.members.append(acc.members[row].copy())
+
+    def write(self, out: Path, scenario: Scenario, alarms: list[AlarmRecord]) -> None:
+        from zenfdi.orchestrator.analysis.accommodation import score_accommodation, team_errors, write_accommodation
+
+        t, points, desired = np.array(self.t), np.array(self.points), np.array(self.desired)
+        members = np.array(self.members)
+        centroid, formation = team_errors(points, desired, members)
+        acc = self.team.accommodator
+        events = [dataclasses.asdict(e) for e in acc.events] if acc is not None else []
+        score = score_accommodation(
+            scenario.accommodation.mode, scenario.faults, events, alarms, t, formation, centroid, scenario.duration
+        )
+        score["events"] = events
+        series = {"t": t, "centroid": centroid, "formation": formation, "points": points, "desired": desired}
+        write_accommodation(out, {**series, "members": members}, score)
+
+
 def simulate(
     scenario: Scenario,
     out: Path,
@@ -275,8 +318,11 @@ def simulate(
     plant.telemetry_sink = recorder.record_plant_telemetry
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
     team.start(plant.measure_poses(0.0, 0.0))
+    track = Track(team) if "accommodation" in scenario.model_fields_set else None
     for n in range(scenario.ticks):
         now.t = n * agent_dt
+        if track is not None:
+            track.add(n * agent_dt, plant.state.points)
         outputs = team.tick(n)
         if on_tick is not None:
             on_tick(n, outputs)
@@ -298,7 +344,10 @@ def simulate(
     team.hand_over_telemetry(recorder)
     team.finish(end)
     plant.finish(end)
-    return write_results(scenario, recorder, out, age, figures)
+    summary = write_results(scenario, recorder, out, age, figures)
+    if track is not None:
+        track.write(Path(out), scenario, recorder.alarm_events)
+    return summary
 
 
 def write_results(scenario: Scenario, recorder: Recorder, out: Path, age: AgeBound, figures: bool) -> Summary:
