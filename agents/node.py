@@ -14,10 +14,14 @@ data at hand (their ages count). Malformed messages are dropped and counted.
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from zenfdi.agents.accommodation.decision import VoteBook
+from zenfdi.agents.accommodation.team import Accommodator, vote_links
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.publishing import Sender
@@ -32,6 +36,8 @@ from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
 from zenfdi.wire.receive import decoded
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -119,8 +125,21 @@ class AgentNode:
         self._last_handshake = -float("inf")
         self._handshake_every = handshake_every(self.count)
         self._now = 0.0
+        self._events_logged = 0
         for key in (keys.y(robot), keys.cmd(robot), keys.telemetry(robot)):
             bus.advertise(key)
+        # accommodation (issue 23): None with ``accommodation: none``, which leaves every tick as it was
+        self.accommodator: Accommodator | None = None
+        if scenario.accommodation.mode != "none":
+            self.accommodator = Accommodator.create(
+                scenario, [self.index], thresholds[:, None, :], age, self.params.reference
+            )
+            self.params = dataclasses.replace(
+                self.params, thresholds=self.accommodator.table, reference=self.accommodator.reference
+            )
+            self._vote_links = vote_links(scenario, robot)
+            self._vote_subs = {j: bus.subscribe(keys.votes(j), depth=16, stamped=True) for j in self.neighbours}
+            bus.advertise(keys.votes(robot))
         for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
             bus.advertise(key, must_arrive=True)
 
@@ -213,9 +232,12 @@ class AgentNode:
         heard, events = self.reception.inputs(t, pose)
         self.publish_link_alarms(events)
         total, count = neighbour_sum(heard, self.count)
-        self.state, out = agent_step(
-            self.state, self.params, pose.measured_y[None], total[None], np.array([count]), tick, t, self.dt
-        )
+        own = pose.measured_y[None]
+        if self.accommodator is not None:
+            own = self.accommodator.own_y(own)
+        self.state, out = agent_step(self.state, self.params, own, total[None], np.array([count]), tick, t, self.dt)
+        if self.accommodator is not None:
+            out = self._accommodate(tick, t, wall, out, pose.measured_y[None])
         self._last_tick = tick
         self.ticks += 1
         header, y, alarms = self.sender.tick(out, 0, t, wall, send_y=publish)
@@ -230,6 +252,39 @@ class AgentNode:
             self.flush_telemetry(wall)
             self._telemetry_due = self.scenario.emulator.telemetry_every
         return out
+
+    def _accommodate(self, tick: int, t: float, wall: float, out: AgentOutputs, measured: np.ndarray) -> AgentOutputs:
+        """Vote books in (through their links' models), decisions and the estimator, the book out; an
+        excluded robot's Y and votes are no longer listened to."""
+        acc = self.accommodator
+        if acc is None or self.state is None:
+            raise RuntimeError("accommodation only with an accommodator, once initialized")  # internal
+        for j, subscription in list(self._vote_subs.items()):
+            expect = msg.Expect.robot(self.count, j)
+            for _key, votes, received in decoded(msg.Votes, subscription.drain(), expect, self.drops, "votes"):
+                self._vote_links[j].offer(votes, received - self.start_wall)
+            for _when, votes in self._vote_links[j].release(t):
+                acc.receive_votes(0, VoteBook(votes.stamp, votes.since, votes.compensated, votes.gave_up))
+        before = acc.members[0].copy()
+        commands = acc.after_step(tick, self.state.alarms.active, measured, out.command)
+        for k in np.flatnonzero(before & ~acc.members[0]):
+            robot = int(k) + 1
+            self.reception.forget(robot)
+            self._y_subs.pop(robot, None)
+            self._vote_subs.pop(robot, None)
+            self._vote_links.pop(robot, None)
+            self.neighbours = self.reception.neighbours
+        for event in acc.events[self._events_logged :]:
+            log.info("robot %d: %s robot %d at t = %g s", self.robot, event.kind, event.robot, event.t)
+        self._events_logged = len(acc.events)
+        self.params = dataclasses.replace(self.params, reference=acc.reference)
+        if acc.votes_due(tick):
+            book = acc.outgoing(0, tick)
+            votes = msg.Votes(
+                Header(self.robot, self.seq + 1, t, wall), book.stamp, book.since, book.compensated, book.gave_up
+            )
+            self.bus.publish(self.keys.votes(self.robot), msg.encode(votes))
+        return dataclasses.replace(out, command=commands)
 
     def publish_link_alarms(self, events: list[LinkAlarmEvent]) -> None:
         for change in link_alarm_changes(self.robot, self.seq, events, self._now + self.start_wall):

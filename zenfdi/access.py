@@ -89,10 +89,14 @@ def process_grants(scenario: Scenario, keys: Keys) -> dict[str, Grants]:
     count = scenario.robots.count
     robots = range(1, count + 1)
     out: dict[str, Grants] = {}
+    votes = scenario.accommodation.mode != "none"  # the vote books flow on the arcs the Y flow on
     for i in robots:
+        neighbours = scenario.in_neighbours(i)
         out[robot_user(i)] = Grants(
-            publishes=(keys.y(i), keys.cmd(i), keys.alarm(i), keys.link_alarm(i), keys.telemetry(i), keys.stats(i)),
-            subscribes=(*(keys.y(j) for j in scenario.in_neighbours(i)), keys.pose(i), keys.controls),
+            publishes=(keys.y(i), keys.cmd(i), keys.alarm(i), keys.link_alarm(i), keys.telemetry(i), keys.stats(i))
+            + ((keys.votes(i),) if votes else ()),
+            subscribes=(*(keys.y(j) for j in neighbours), keys.pose(i), keys.controls)
+            + (tuple(keys.votes(j) for j in neighbours) if votes else ()),
             queries=(keys.scenario,),
             tokens=(keys.alive_agent(i),),
             watches=(keys.alive_orchestrator,),

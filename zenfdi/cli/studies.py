@@ -62,6 +62,15 @@ def cmd_thresholds(args: argparse.Namespace) -> int:
     for i in range(count):
         print(f"  {i + 1}: " + " ".join(f"{v:8.3f}" for v in table.values[-1, i]))
     print(f"  min {np.min(table.values[-1]):.3f}  max {np.max(table.values[-1]):.3f}")
+    from zenfdi.agents.accommodation.reduced import surviving_exclusions
+
+    survives = surviving_exclusions(scenario)
+    cut = [k for k in range(1, count + 1) if k not in survives]
+    print(
+        f"single exclusions the graph survives (strongly connected without the robot): "
+        f"{', '.join(map(str, survives)) or 'none'}"
+        + (f"; without any of {', '.join(map(str, cut))} it is not (accommodation halts instead)" if cut else "")
+    )
     return 0
 
 

@@ -43,6 +43,10 @@ class Keys:
     def y(self, robot: int) -> str:
         return f"{self.root}/robot/{robot}/y"
 
+    def votes(self, robot: int) -> str:
+        """Robot ``robot``'s vote book (accommodation): read by its out-neighbours, as its Y."""
+        return f"{self.root}/robot/{robot}/votes"
+
     def pose(self, robot: int) -> str:
         return f"{self.root}/robot/{robot}/pose"
 

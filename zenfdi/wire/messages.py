@@ -100,6 +100,47 @@ class Estimate:
 
 
 @dataclass(frozen=True)
+class Votes:
+    """``robot/<i>/votes``: robot i's book of every observer's flags (accommodation, docs/accommodation.md):
+    per origin v the tick of its newest row ``stamp`` (N,), the tick each flag of v has been up from
+    ``since`` (N, N), and the ticks from which v says it compensates / cannot compensate (N,); -1: none.
+    Ticks travel as float64 (exact below 2^53) and must be whole numbers of at least -1."""
+
+    KIND: ClassVar[str] = "votes"
+    header: Header
+    stamp: np.ndarray
+    since: np.ndarray
+    compensated: np.ndarray
+    gave_up: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        return {
+            "stamp": self.stamp.astype(float),
+            "since": self.since.astype(float),
+            "compensated": self.compensated.astype(float),
+            "gave_up": self.gave_up.astype(float),
+        }
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> Votes:
+        count = expect.count
+        arrays = [
+            body.array(name, shape)
+            for name, shape in (
+                ("stamp", (count,)),
+                ("since", (count, count)),
+                ("compensated", (count,)),
+                ("gave_up", (count,)),
+            )
+        ]
+        for name, array in zip(("stamp", "since", "compensated", "gave_up"), arrays, strict=True):
+            if not (np.all(array == np.floor(array)) and np.all(array >= -1) and np.all(array < 2**53)):
+                raise WireError(f"{name}: expected whole ticks of at least -1 but found {array.ravel()[:4]}")
+        stamp, since, compensated, gave_up = (a.astype(np.int64) for a in arrays)
+        return cls(header, stamp, since, compensated, gave_up)
+
+
+@dataclass(frozen=True)
 class Pose:
     """``robot/<i>/pose``: the measured position x_{i,m} (2,) m at run time ``header.t``, and
     ``applied`` (2,) m, the integral of the command the robot's actuators held since t = 0 (what the

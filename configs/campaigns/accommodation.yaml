@@ -1,0 +1,22 @@
+# Accommodation after isolation (issue 23; docs/accommodation.md): the paper simulation's two faults
+# (robot 3 additive at 20 s, robot 2 stops at 30 s), and the same with a second fault of robot 3 at
+# 50 s, after its first has been compensated or it has been excluded; x accommodation x delay x loss,
+# 5 seeds, on the lockstep runner. The base graph is the paper's with every arc both ways
+# (configs/accommodation.yaml says why).
+#   zenfdi campaign configs/campaigns/accommodation.yaml --out results/accommodation --jobs 2
+#   python -m zenfdi.orchestrator.analysis.accommodation_report results/accommodation docs/campaigns/accommodation
+name: accommodation
+base: ../accommodation.yaml
+runner: lockstep
+seeds: [0, 1, 2, 3, 4]
+variants:
+  paper: {}
+  second-fault:
+    faults:
+      - {robot: 3, kind: additive, vector: [0.3, 0.3], start: 20.0}
+      - {robot: 2, kind: stop, start: 30.0}
+      - {robot: 3, kind: additive, vector: [-0.3, 0.2], start: 50.0}
+sweep:
+  accommodation.mode: [none, exclude, compensate, both]
+  network.default.delay: [0.0, 0.1]
+  network.default.loss: [0.0, 0.1]
