@@ -42,7 +42,7 @@ from zenfdi.agents.accommodation.reduced import (
     strongly_connected,
 )
 from zenfdi.agents.accommodation.slots import SlotReference, reassign
-from zenfdi.agents.tasks import TaskReference
+from zenfdi.agents.tasks import Reference, TaskReference
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import every_tick
 from zenfdi.network import LinkModel, cut_windows
@@ -97,9 +97,12 @@ class Accommodator:
 
     @classmethod
     def create(
-        cls, scenario: Scenario, observers: Sequence[int], table: np.ndarray, age: AgeBound, base: TaskReference
+        cls, scenario: Scenario, observers: Sequence[int], table: np.ndarray, age: AgeBound, base: Reference
     ) -> Accommodator:
-        """``table`` (T, B, N) m: the batch's thresholds as the run starts."""
+        """``table`` (T, B, N) m: the batch's thresholds as the run starts; ``base`` the task's reference
+        (a :class:`TaskReference`, as :meth:`AgentParams.from_scenario` makes it)."""
+        if not isinstance(base, TaskReference):
+            raise TypeError(f"expected the task's TaskReference but found {type(base).__name__}")  # internal
         count, rows = scenario.robots.count, len(observers)
         full = every_tick(table, scenario.ticks + 1).copy()
         everyone = np.ones(count, bool)

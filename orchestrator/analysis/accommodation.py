@@ -141,7 +141,7 @@ def score_accommodation(
 
 def write_accommodation(out: Path, series: dict[str, np.ndarray], score: dict[str, Any]) -> None:
     """``accommodation.npz`` (t, centroid, formation, points, desired, members) and ``accommodation.json``."""
-    np.savez_compressed(out / "accommodation.npz", **series)
+    np.savez_compressed(out / "accommodation.npz", **series)  # type: ignore[arg-type]  # numpy's stub: **kwds
     (out / "accommodation.json").write_text(json.dumps(_finite(score), indent=1, allow_nan=False) + "\n")
 
 

@@ -73,7 +73,7 @@ def table(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
         variant, mode, delay, loss = key
         right = sum(sum(1 for e in r["score"]["excluded"] if e["rightly"]) for r in group)
         wrong = sum(len(r["score"]["excluded_wrongly"]) for r in group)
-        to_excl = {3: [], 2: []}
+        to_excl: dict[int, list[float]] = {3: [], 2: []}
         recoveries, within, total = [], 0, 0
         for r in group:
             for e in r["score"]["excluded"]:

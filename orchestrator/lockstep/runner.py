@@ -196,9 +196,9 @@ class Team:
         if acc is None or self.state is None:
             raise RuntimeError("accommodation only with an accommodator, once started")  # internal
         for b, links in enumerate(self.vote_links):
-            for link in links.values():
-                for _when, book in link.release(t):
-                    acc.receive_votes(b, book)
+            for model in links.values():
+                for _when, received in model.release(t):
+                    acc.receive_votes(b, received)
         before = acc.members.copy()
         commands = acc.after_step(tick, self.state.alarms.active, measured, out.command)
         for b, member in enumerate(self.members):
@@ -209,9 +209,9 @@ class Team:
             for b, robot in enumerate(range(1, self.count + 1)):
                 book: VoteBook = acc.outgoing(b, tick)
                 for receiver in range(self.count):
-                    link = self.vote_links[receiver].get(robot)
-                    if link is not None and acc.members[receiver, b]:
-                        link.offer(book, t)
+                    vote_link = self.vote_links[receiver].get(robot)
+                    if vote_link is not None and acc.members[receiver, b]:
+                        vote_link.offer(book, t)
         return dataclasses.replace(out, command=commands)
 
     def _forget(self, member: Member, robot: int) -> None:

@@ -291,3 +291,23 @@ def test_a_lying_robot_cannot_get_a_healthy_robot_excluded(tmp_path, monkeypatch
     simulate(variant(accommodation="exclude"), tmp_path, figures=False)
     r = result(tmp_path)
     assert 1 not in [e["robot"] for e in r["excluded"]] and r["excluded_wrongly"] == []
+
+
+def test_an_exclusion_that_would_cut_the_graph_halts_the_team_instead(tmp_path, caplog):
+    """The paper's directed graph survives no exclusion: the team says so and stands still."""
+    scenario = scenario_variant("paper-simulation", accommodation="exclude", duration=30.0)
+    with caplog.at_level("WARNING"):
+        simulate(scenario, tmp_path, figures=False)
+    r = result(tmp_path)
+    assert r["excluded"] == []
+    halted = {observer for observer, robot in r["halted"] if robot == 3}
+    assert halted >= {1, 2, 4, 5}
+    assert any("not strongly connected" in m for m in caplog.messages)
+    first = min(e["t"] for e in r["events"] if e["kind"] == "halt")
+    with np.load(tmp_path / "accommodation.npz") as data:
+        t, points = data["t"], data["points"]
+    later = t > first + 0.1
+    moved = np.linalg.norm(points[later][-1] - points[later][0], axis=1)
+    assert (
+        moved[[0, 1, 3, 4]].max() < 0.02
+    )  # the healthy robots stand still (noise only); robot 3 drifts with its fault
