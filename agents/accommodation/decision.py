@@ -113,7 +113,9 @@ def switch_ticks(book: VoteBook, params: DecisionParams, members: np.ndarray, gr
     out = np.full(count, NONE)
     done = book.since + params.hold  # (V, K): when each held flag completed its hold
     held = (book.since >= 0) & (done <= book.stamp[:, None]) & members[:, None]
-    for k in np.flatnonzero(members):
+    if not held.any():  # the common case: no flag has held anywhere
+        return out
+    for k in np.flatnonzero(members & held.any(axis=0)):
         voters = members.copy()
         voters[k] = False
         valid = held[:, k] & voters
