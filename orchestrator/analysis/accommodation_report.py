@@ -110,6 +110,26 @@ def table(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
     return lines, goal
 
 
+def agreement(rows: list[dict[str, Any]]) -> tuple[int, int]:
+    """Exclusions decided at one tick by every robot still in the team (the excluded one aside), of all."""
+    same = total = 0
+    for row in rows:
+        gone: set[int] = set()
+        for entry in row["score"]["excluded"]:
+            robot = entry["robot"]
+            times = {
+                e["t"]
+                for e in row["score"]["events"]
+                if e["kind"] == "exclude" and e["robot"] == robot and e["observer"] != robot
+            }
+            deciders = {e["observer"] for e in row["score"]["events"] if e["kind"] == "exclude" and e["robot"] == robot}
+            team = set(range(1, int(row["summary"]["robots"]) + 1)) - gone - {robot}
+            total += 1
+            same += len(times) == 1 and team <= deciders
+            gone.add(robot)
+    return same, total
+
+
 def error_figure(rows: list[dict[str, Any]], out: Path, variant: str) -> Path | None:
     chosen = {
         r["mode"]: r for r in rows if r["variant"] == variant and r["seed"] == 0 and r["delay"] == 0 and r["loss"] == 0
@@ -171,6 +191,7 @@ def write_report(campaign: Path, out: Path) -> Path:
     rows = runs(campaign)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     lines, goal = table(rows)
+    same, total = agreement(rows)
     figures = [
         f
         for variant in ("paper", "second-fault")
@@ -190,7 +211,8 @@ def write_report(campaign: Path, out: Path) -> Path:
         f"within {GOAL_WINDOW:g} s: {goal['both_recovered']}/{goal['both_exclusions']};",
         f"- healthy robots excluded, every mode and run: {goal['wrong']};",
         f"- the second fault (robot 3 at 50 s, after its first was compensated) detected with `both`: "
-        f"{goal['second_detected']}/{goal['second_runs']} runs.",
+        f"{goal['second_detected']}/{goal['second_runs']} runs;",
+        f"- exclusions decided at one tick by every robot still in the team: {same}/{total}.",
         "",
         "## Every grid point (5 seeds each)",
         "",
