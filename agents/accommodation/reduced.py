@@ -24,6 +24,10 @@ from zenfdi.errors import ScenarioError
 from zenfdi.graph import check_strongly_connected, laplacian
 from zenfdi.scenario import OffsetFormation, Scenario
 
+# m: the threshold on an excluded robot, one no residual reaches (finite, so that traces, alarm records and
+# the margin sweep, which scale thresholds, stay numbers)
+UNWATCHED = 1.0e6
+
 
 def reduced_adjacency(adjacency: np.ndarray, members: np.ndarray) -> np.ndarray:
     """The graph of the robots in ``members`` (N,) bool: every arc to or from an excluded robot dropped, (M, M)."""
@@ -120,7 +124,7 @@ def reduced_block(
 ) -> np.ndarray:
     """(total_ticks - switch_tick, N, N) m: every observer's thresholds from ``switch_tick`` on, those of
     the team of ``members`` (N,) bool started then with initial error bound ``y0``; an excluded robot's
-    row and column are infinite. ``model_uncertainty``: eta_bar if not the scenario's (a compensated
+    row and column are :data:`UNWATCHED`. ``model_uncertainty``: eta_bar if not the scenario's (a compensated
     robot's inflated bound)."""
     ticks_left = max(total_ticks - switch_tick, 1)
     reduced = reduced_scenario(scenario, members, y0, ticks_left)
@@ -136,7 +140,7 @@ def reduced_block(
     size, count = int(members.sum()), scenario.robots.count
     values = every_tick(threshold_table(reduced, range(size), age, steady).values, ticks_left)
     kept = np.flatnonzero(members)
-    block = np.full((ticks_left, count, count), np.inf)
+    block = np.full((ticks_left, count, count), UNWATCHED)
     block[np.ix_(np.arange(ticks_left), kept, kept)] = values
     return block
 

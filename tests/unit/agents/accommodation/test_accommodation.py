@@ -10,7 +10,7 @@ import pytest
 from tests.conftest import scenario_variant
 from zenfdi.agents.accommodation import compensation as comp
 from zenfdi.agents.accommodation.decision import DecisionParams, VoteBook, decide, merge, switch_ticks, write_own_row
-from zenfdi.agents.accommodation.reduced import reduced_block, reduced_scenario, surviving_exclusions
+from zenfdi.agents.accommodation.reduced import UNWATCHED, reduced_block, reduced_scenario, surviving_exclusions
 from zenfdi.agents.accommodation.slots import assign
 from zenfdi.agents.accommodation.team import Accommodator
 from zenfdi.agents.tasks import TaskReference
@@ -190,7 +190,7 @@ def test_reduced_thresholds_equal_a_team_of_n_minus_1_from_the_start_once_the_sw
     assert np.all(np.diff(gap[::50]) <= 1e-12)  # ...then its term decays...
     # ...to the thresholds of a team of N - 1 from the start (46 s on, the slowest mode leaves 1e-3 of them)
     assert gap[-1] < 1e-5 * gap[0] and gap[-1] < 1e-3 * direct[-1].min()
-    assert np.isinf(block[:, 1, :]).all() and np.isinf(block[:, :, 1]).all()
+    assert (block[:, 1, :] == UNWATCHED).all() and (block[:, :, 1] == UNWATCHED).all()
 
 
 def test_the_switch_starts_from_the_bound_that_held_before_it():
