@@ -311,3 +311,22 @@ def test_an_exclusion_that_would_cut_the_graph_halts_the_team_instead(tmp_path, 
     assert (
         moved[[0, 1, 3, 4]].max() < 0.02
     )  # the healthy robots stand still (noise only); robot 3 drifts with its fault
+
+
+def test_a_faulty_robot_that_denies_its_flags_and_claims_to_compensate_is_still_excluded(tmp_path, monkeypatch):
+    """Robot 2 (stopped at 30 s) says it flags nothing and has compensated since t = 0: the claim buys
+    it the inflated thresholds on its column, and no grace; the others still exclude it."""
+    honest = Accommodator.outgoing
+
+    def lying(self, row, tick):
+        book = honest(self, row, tick)
+        if row != 1:
+            return book
+        since, compensated = book.since.copy(), book.compensated.copy()
+        since[1], compensated[1] = -1, 0
+        return VoteBook(stamp=book.stamp, since=since, compensated=compensated, gave_up=book.gave_up)
+
+    monkeypatch.setattr(Accommodator, "outgoing", lying)
+    simulate(variant(accommodation="exclude"), tmp_path, figures=False)
+    r = result(tmp_path)
+    assert [e["robot"] for e in r["excluded"]] == [3, 2] and r["excluded_wrongly"] == []
