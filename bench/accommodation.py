@@ -11,7 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.scenario import load_scenario
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "accommodation.yaml"
