@@ -18,21 +18,26 @@ every agent ticks on the poses stamped t_n and the Y_j its neighbours published 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from zenfdi.agents.accommodation.decision import VoteBook
+from zenfdi.agents.accommodation.team import Accommodator, vote_links
 from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step, initial_agent_state
 from zenfdi.agents.node import agent_stats, link_alarm_changes
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import Reception
+from zenfdi.agents.tasks import TaskReference
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
-from zenfdi.orchestrator.results.summary import Summary
+from zenfdi.network import LinkModel
+from zenfdi.orchestrator.results.summary import AlarmRecord, Summary
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.plant.node import PlantNode, plant_rng
@@ -103,6 +108,15 @@ class Team:
         self.state: AgentState | None = None
         self.ticks = 0
         self.rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # telemetry not handed over yet
+        # accommodation (issue 23): None with ``accommodation: none``, which leaves every step as it was
+        self.accommodator: Accommodator | None = None
+        self.vote_links: list[dict[int, LinkModel]] = []
+        if scenario.accommodation.mode != "none":
+            self.accommodator = Accommodator.create(scenario, range(count), thresholds, age, self.params.reference)
+            self.params = dataclasses.replace(
+                self.params, thresholds=self.accommodator.table, reference=self.accommodator.reference
+            )
+            self.vote_links = [vote_links(scenario, robot) for robot in range(1, count + 1)]
         for robot in range(1, count + 1):
             for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
                 bus.advertise(key, must_arrive=True)
@@ -158,9 +172,14 @@ class Team:
             heard.append(used)
         # np.array of equal-shaped arrays is np.stack's result at a fifth of its cost for these small ones
         own = np.array([p.x for p in poses]) - np.array([p.applied for p in poses])  # each pose's measured_y
+        measured = own
+        if self.accommodator is not None:
+            own = self.accommodator.own_y(own)
         self.state, out = agent_step(
             self.state, self.params, own, np.array(sums), np.array(heard, dtype=np.intp), tick, t, self.dt
         )
+        if self.accommodator is not None:
+            out = self._accommodate(tick, t, out, measured)
         self.ticks += 1
         for b, member in enumerate(self.members):
             header, y, alarms = member.sender.tick(out, b, t, t)
@@ -170,6 +189,38 @@ class Team:
                 self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
         self.rows.append((t, out.residuals, out.thresholds, out.x_hat))
         return out
+
+    def _accommodate(self, tick: int, t: float, out: AgentOutputs, measured: np.ndarray) -> AgentOutputs:
+        """Votes in, decisions and estimators, votes out; what an exclusion changes in the links and params."""
+        acc = self.accommodator
+        if acc is None or self.state is None:
+            raise RuntimeError("accommodation only with an accommodator, once started")  # internal
+        for b, links in enumerate(self.vote_links):
+            for model in links.values():
+                for _when, received in model.release(t):
+                    acc.receive_votes(b, received)
+        before = acc.members.copy()
+        commands = acc.after_step(tick, self.state.alarms.active, measured, out.command)
+        for b, member in enumerate(self.members):
+            for k in np.flatnonzero(before[b] & ~acc.members[b]):
+                self._forget(member, int(k) + 1)
+        self.params = dataclasses.replace(self.params, reference=acc.reference)
+        if acc.votes_due(tick):
+            for b, robot in enumerate(range(1, self.count + 1)):
+                book: VoteBook = acc.outgoing(b, tick)
+                for receiver in range(self.count):
+                    vote_link = self.vote_links[receiver].get(robot)
+                    if vote_link is not None and acc.members[receiver, b]:
+                        vote_link.offer(book, t)
+        return dataclasses.replace(out, command=commands)
+
+    def _forget(self, member: Member, robot: int) -> None:
+        """Member stops listening to an excluded robot: its Y link and its vote link."""
+        inbox = member.inboxes.pop(robot, None)
+        if inbox is not None:
+            self.outboxes[robot - 1] = [box for box in self.outboxes[robot - 1] if box is not inbox]
+        member.reception.forget(robot)
+        self.vote_links[member.robot - 1].pop(robot, None)
 
     def hand_over_telemetry(self, recorder: Recorder) -> None:
         """The ticks recorded since the last call, to the recorder, as each agent's telemetry batches."""
@@ -196,6 +247,48 @@ class Team:
             stats = agent_stats(member.robot, self.ticks, 0, member.sender.published, member.drops, member.reception)
             final = msg.AgentFinal(Header(member.robot, member.sender.seq, 0.0, end), stats)
             self.bus.publish(self.keys.stats(member.robot), msg.encode(final))
+
+
+class Track:
+    """The true positions, the slots steered to and the team as seen by one robot that stays in it, at
+    every tick: what the accommodation is scored on (kept only when the scenario names ``accommodation``)."""
+
+    def __init__(self, team: Team) -> None:
+        self.team = team
+        self.base = TaskReference.compile(team.scenario.task, team.count)
+        self.t: list[float] = []
+        self.points: list[np.ndarray] = []
+        self.desired: list[np.ndarray] = []
+        self.members: list[np.ndarray] = []
+        self.rows: list[int] = []
+
+    def add(self, t: float, points: np.ndarray) -> None:
+        self.t.append(t)
+        self.points.append(points.copy())
+        acc = self.team.accommodator
+        if acc is None:
+            self.desired.append(self.base.positions_at(t)[0])
+            self.members.append(np.ones(self.team.count, bool))
+            return
+        staying = [b for b in range(self.team.count) if acc.members[b, b] and not acc.halted[b]]
+        row = staying[0] if staying else 0
+        self.desired.append(acc.reference.positions_at(t)[0][row])
+        self.members.append(acc.members[row].copy())
+
+    def write(self, out: Path, scenario: Scenario, alarms: list[AlarmRecord]) -> None:
+        from zenfdi.orchestrator.analysis.accommodation import score_accommodation, team_errors, write_accommodation
+
+        t, points, desired = np.array(self.t), np.array(self.points), np.array(self.desired)
+        members = np.array(self.members)
+        centroid, formation = team_errors(points, desired, members)
+        acc = self.team.accommodator
+        events = [dataclasses.asdict(e) for e in acc.events] if acc is not None else []
+        score = score_accommodation(
+            scenario.accommodation.mode, scenario.faults, events, alarms, t, formation, centroid, scenario.duration
+        )
+        score["events"] = events
+        series = {"t": t, "centroid": centroid, "formation": formation, "points": points, "desired": desired}
+        write_accommodation(out, {**series, "members": members}, score)
 
 
 def simulate(
@@ -225,8 +318,11 @@ def simulate(
     plant.telemetry_sink = recorder.record_plant_telemetry
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
     team.start(plant.measure_poses(0.0, 0.0))
+    track = Track(team) if "accommodation" in scenario.model_fields_set else None
     for n in range(scenario.ticks):
         now.t = n * agent_dt
+        if track is not None:
+            track.add(n * agent_dt, plant.state.points)
         outputs = team.tick(n)
         if on_tick is not None:
             on_tick(n, outputs)
@@ -248,7 +344,10 @@ def simulate(
     team.hand_over_telemetry(recorder)
     team.finish(end)
     plant.finish(end)
-    return write_results(scenario, recorder, out, age, figures)
+    summary = write_results(scenario, recorder, out, age, figures)
+    if track is not None:
+        track.write(Path(out), scenario, recorder.alarm_events)
+    return summary
 
 
 def write_results(scenario: Scenario, recorder: Recorder, out: Path, age: AgeBound, figures: bool) -> Summary:
