@@ -22,12 +22,13 @@ from zenfdi.agents.core import AgentOutputs, AgentParams, AgentState, agent_step
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import LinkAlarmEvent, NeighbourLink, Reception
-from zenfdi.agents.thresholds.age import AgeBound
+from zenfdi.agents.recovery import Recovery, recovery_for
+from zenfdi.agents.thresholds.age import AgeBound, Runner
 from zenfdi.bus import Bus
 from zenfdi.network import LinkModel
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
 from zenfdi.shell import handshake_every
-from zenfdi.stats import AgentStats, DropCounter, LoopTiming
+from zenfdi.stats import AgentStats, DropCounter, LoopTiming, RecoveryStats
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
@@ -68,8 +69,10 @@ def agent_stats(
     drops: DropCounter,
     reception: Reception,
     loop: LoopTiming | None = None,
+    recovery: RecoveryStats | None = None,
 ) -> AgentStats:
-    """An agent's final statistics (``loop``: the shell's deadline figures, None in lockstep)."""
+    """An agent's final statistics (``loop``: the shell's deadline figures, None in lockstep;
+    ``recovery``: with agents.recovery.enabled)."""
     return AgentStats(
         robot=robot,
         ticks=ticks,
@@ -81,6 +84,7 @@ def agent_stats(
         loop=loop,
         violations=[list(run) for run in reception.violations],
         violations_dropped=reception.violations_dropped,
+        recovery=recovery,
     )
 
 
@@ -89,9 +93,17 @@ class AgentNode:
     (a batch of one) at each tick, publishes Y_i, its command, alarm changes and telemetry."""
 
     def __init__(
-        self, bus: Bus, scenario: Scenario, robot: int, thresholds: np.ndarray, keys: Keys, age: AgeBound
+        self,
+        bus: Bus,
+        scenario: Scenario,
+        robot: int,
+        thresholds: np.ndarray,
+        keys: Keys,
+        age: AgeBound,
+        runner: Runner = "emulator",
     ) -> None:
-        """``thresholds`` (T, N) m: this observer's row of the threshold table."""
+        """``thresholds`` (T, N) m: this observer's row of the threshold table; ``runner``: which one
+        drives the node (the recovery's transport allowance)."""
         self.bus, self.scenario, self.keys, self.age = bus, scenario, keys, age
         self.robot = robot  # 1-based
         self.index = robot - 1
@@ -110,6 +122,7 @@ class AgentNode:
         self._y_subs = {j: bus.subscribe(keys.y(j), depth=64, stamped=True) for j in self.neighbours}
         self.state: AgentState | None = None
         self.drops = DropCounter()
+        self.recovery: Recovery | None = recovery_for(bus, scenario, keys, robot, self.reception, self.drops, runner)
         self.ticks = 0
         self.catch_up_ticks = 0  # ticks stepped late, after the process missed their deadline
         self._telemetry = TelemetryRows()
@@ -170,6 +183,8 @@ class AgentNode:
             ):
                 self.reception.receive_estimate(j, estimate, received)
             self.reception.release(j, self._now)
+            if self.recovery is not None:
+                self.recovery.collect(j, self._now, self.start_wall)
 
     # --- before the start ------------------------------------------------------------------------
 
@@ -222,9 +237,14 @@ class AgentNode:
         self.ticks += 1
         header, y, alarms = self.sender.tick(out, 0, t, wall, send_y=publish)
         if y is not None:
-            self.bus.publish(self.keys.y(self.robot), msg.encode(msg.Estimate(header, y)))
+            estimate = msg.Estimate(header, y)
+            self.bus.publish(self.keys.y(self.robot), msg.encode(estimate))
+            if self.recovery is not None:
+                self.recovery.published(estimate)
         if publish:
             self.bus.publish(self.keys.cmd(self.robot), msg.encode(msg.Command(header, out.command[0])))
+            if self.recovery is not None:
+                self.recovery.ask(t, wall)
         for change in alarms:
             self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
         self._telemetry.add(t, out.residuals[0], out.thresholds[0], out.x_hat[0])
@@ -267,12 +287,22 @@ class AgentNode:
         """Only the receiver of a link applies its change."""
         if target == self.robot and source in self.reception.link_models:
             self.reception.link_models[source].change(settings)
+            if self.recovery is not None:
+                self.recovery.change(source, settings)
 
     # --- end -------------------------------------------------------------------------------------
 
     def stats(self, loop: LoopTiming | None = None) -> AgentStats:
+        recovery = self.recovery.stats() if self.recovery is not None else None
         return agent_stats(
-            self.robot, self.ticks, self.catch_up_ticks, self.sender.published, self.drops, self.reception, loop
+            self.robot,
+            self.ticks,
+            self.catch_up_ticks,
+            self.sender.published,
+            self.drops,
+            self.reception,
+            loop,
+            recovery,
         )
 
     def finish(self, wall: float, loop: LoopTiming | None = None) -> AgentStats:

@@ -90,6 +90,18 @@ def watch_output(process: subprocess.Popen[str], watched: Watched) -> None:
     watched.started.set()
 
 
+def launch(argv: list[str]) -> tuple[subprocess.Popen[str], Watched, threading.Thread]:
+    """Start ``zenfdi run`` and wait (10 min at most) until its output says t = 0, or it ends."""
+    process = subprocess.Popen(
+        argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    watched = Watched()
+    reader = threading.Thread(target=watch_output, args=(process, watched), daemon=True)
+    reader.start()
+    watched.started.wait(timeout=600)
+    return process, watched, reader
+
+
 def kind_of(name: str) -> str:
     return "agents" if name.startswith("agent-") else name
 
@@ -126,13 +138,7 @@ def run_case(robots: int, rate: float, duration: float, settings: list[str], lis
             argv += ["--listen", listen.replace("{tmp}", tmp)]
         load = os.getloadavg()[0]
         launched = time.time()
-        process = subprocess.Popen(
-            argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-        )
-        watched = Watched()
-        reader = threading.Thread(target=watch_output, args=(process, watched), daemon=True)
-        reader.start()
-        watched.started.wait(timeout=600)
+        process, watched, reader = launch(argv)
         steady: dict[str, float] = {}
         startup_cpu: dict[str, float] = {}
         window = 0.0

@@ -89,10 +89,18 @@ def process_grants(scenario: Scenario, keys: Keys) -> dict[str, Grants]:
     count = scenario.robots.count
     robots = range(1, count + 1)
     out: dict[str, Grants] = {}
+    arcs = scenario.listened_arcs()
     for i in robots:
         out[robot_user(i)] = Grants(
-            publishes=(keys.y(i), keys.cmd(i), keys.alarm(i), keys.link_alarm(i), keys.telemetry(i), keys.stats(i)),
-            subscribes=(*(keys.y(j) for j in scenario.in_neighbours(i)), keys.pose(i), keys.controls),
+            publishes=(
+                *(keys.y(i), keys.cmd(i), keys.alarm(i), keys.link_alarm(i), keys.telemetry(i), keys.stats(i)),
+                *recovery_publishes(scenario, keys, i, arcs),
+            ),
+            subscribes=(
+                *(keys.y(j) for j in scenario.in_neighbours(i)),
+                *(keys.pose(i), keys.controls),
+                *recovery_subscribes(scenario, keys, i, arcs),
+            ),
             queries=(keys.scenario,),
             tokens=(keys.alive_agent(i),),
             watches=(keys.alive_orchestrator,),
@@ -121,6 +129,23 @@ def process_grants(scenario: Scenario, keys: Keys) -> dict[str, Grants]:
     )
     out[INJECT] = Grants(queries=(keys.inject,))
     return out
+
+
+def recovery_publishes(scenario: Scenario, keys: Keys, robot: int, arcs: list[tuple[int, int]]) -> tuple[str, ...]:
+    """With recovery (docs/recovery.md): the requests ``robot`` sends its in-neighbours, on keys that
+    name it (so no robot can ask in another's name), and the Y it sends again to its out-neighbours."""
+    if not scenario.agents.recovery.enabled:
+        return ()
+    asks = tuple(keys.recovery_request(j, robot) for j, i in arcs if i == robot)
+    return asks + tuple(keys.recovered(robot, i) for j, i in arcs if j == robot)
+
+
+def recovery_subscribes(scenario: Scenario, keys: Keys, robot: int, arcs: list[tuple[int, int]]) -> tuple[str, ...]:
+    """With recovery: the requests of ``robot``'s out-neighbours, and the Y its in-neighbours send it again."""
+    if not scenario.agents.recovery.enabled:
+        return ()
+    asked = tuple(keys.recovery_request(robot, i) for j, i in arcs if j == robot)
+    return asked + tuple(keys.recovered(j, robot) for j, i in arcs if i == robot)
 
 
 @dataclass(frozen=True)

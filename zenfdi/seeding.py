@@ -17,6 +17,7 @@ class Stream(IntEnum):
     PLACEMENT = 0  # initial positions of a uniform_box placement
     PLANT = 1  # measurement noise and model uncertainty
     LINK = 2  # one per directed link j -> i: loss, jitter, duplication, reordering
+    RECOVERY = 3  # one per link j -> i and leg (0 request, 1 reply): the retransmissions' own draws
 
 
 def generator(seed: int, stream: Stream, *key: int) -> np.random.Generator:

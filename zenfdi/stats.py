@@ -176,6 +176,31 @@ class LinkStats(Record):
     age_s: Percentiles  # on the tick grid: tick that uses it - tick that published it
 
 
+class RecoveryStats(Record):
+    """What agent i's recovery cost and brought (docs/recovery.md): as a receiver, then as a sender."""
+
+    requests: int = Field(ge=0)  # requests sent
+    request_bytes: int = Field(ge=0)
+    asked: int = Field(ge=0)  # Y named in them
+    replies: int = Field(ge=0)  # Y sent again that came back over the transport
+    reply_bytes: int = Field(ge=0)
+    lost_request: int = Field(ge=0)  # of those, dropped because the emulated link lost their request
+    lost_reply: int = Field(ge=0)  # of those, lost by the emulated link on their way back
+    in_time: int = Field(ge=0)  # recovered Y taken into the playout buffer by their last usable tick
+    too_late: int = Field(ge=0)  # recovered Y that came after it (or after a newer Y was in use)
+    redundant: int = Field(ge=0)  # recovered Y already held (the original arrived after all)
+    served: int = Field(ge=0)  # Y this agent sent again as a sender
+    served_bytes: int = Field(ge=0)
+    refused: int = Field(ge=0)  # requests it did not answer: undecodable
+
+
+def total_recovery(stats: list[RecoveryStats]) -> RecoveryStats | None:
+    """The team's recovery figures: every agent's summed (None when no agent recovers)."""
+    if not stats:
+        return None
+    return RecoveryStats(**{name: sum(getattr(s, name) for s in stats) for name in RecoveryStats.model_fields})
+
+
 class LoopTiming(Record):
     """How a process's fixed-rate loop kept its deadlines (absent in the lockstep runner)."""
 
@@ -203,6 +228,7 @@ class AgentStats(Record):
     # (base lag + window), and how many runs were not kept (docs/math.md, "a guarantee that comes back")
     violations: list[list[int]] = []
     violations_dropped: int = Field(default=0, ge=0)
+    recovery: RecoveryStats | None = None  # with agents.recovery.enabled
 
 
 class PlantEventRecord(Record):

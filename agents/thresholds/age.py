@@ -107,13 +107,30 @@ def derived_max_age(scenario: Scenario, runner: Runner) -> tuple[float, str, tup
     if network.down or network.partitions:
         unbounded.append("links cut by down windows or partitions")
     allowance = transport_allowance(scenario, runner)
-    value = scenario.agent_dt + worst + allowance
+    retry = retransmission_slack(scenario, worst, allowance)
+    value = scenario.agent_dt + worst + allowance + retry
     parts = [f"one agent period {scenario.agent_dt:g} s"]
     if worst:
         parts.append(f"delay + bounded jitter + reordering {worst:g} s (link {worst_link})")
     if allowance:
         parts.append(f"transport allowance {allowance:g} s (emulator)")
+    if retry:
+        parts.append(f"one retransmission {retry:g} s (agents.recovery.slack)")
     return value, " + ".join(parts), tuple(dict.fromkeys(unbounded))
+
+
+def retransmission_slack(scenario: Scenario, worst: float, allowance: float) -> float:
+    """s of ``agents.recovery.slack`` (docs/recovery.md): with "auto", what one lost Y needs to be asked
+    for again and used on the slowest link (``worst``: its delay + jitter bound + reordering): the
+    wait before it counts as missing (``worst`` + one period + ``allowance``), both legs of the
+    retransmission (2 ``worst``) and one period to the tick that uses it."""
+    recovery = scenario.agents.recovery
+    if not recovery.enabled:
+        return 0.0
+    if recovery.slack != "auto":
+        return float(recovery.slack)
+    dt = scenario.agent_dt
+    return (worst + dt + allowance) + 2.0 * worst + dt
 
 
 def resolve_age_bound(scenario: Scenario, runner: Runner) -> AgeBound:

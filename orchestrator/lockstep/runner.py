@@ -29,6 +29,7 @@ from zenfdi.agents.node import agent_stats, link_alarm_changes
 from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import Reception
+from zenfdi.agents.recovery import Recovery, recovery_for
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
@@ -66,7 +67,8 @@ class Member:
     reception: Reception
     inboxes: dict[int, Inbox]  # by in-neighbour
     sender: Sender
-    drops: DropCounter = field(default_factory=DropCounter)  # nothing is decoded: stays empty
+    drops: DropCounter = field(default_factory=DropCounter)  # only recovery's messages are decoded
+    recovery: Recovery | None = None  # with agents.recovery.enabled: its requests and answers go over the bus
 
     def take(self, now: float) -> None:
         """What the agent's tick drains: every Y_j sent since, offered to its link model, then released."""
@@ -75,6 +77,8 @@ class Member:
                 self.reception.receive_estimate(j, estimate, received)
             inbox.clear()
             self.reception.release(j, now)
+            if self.recovery is not None:
+                self.recovery.collect(j, now, 0.0)
 
 
 class Team:
@@ -95,6 +99,11 @@ class Team:
             )
             for robot in range(1, count + 1)
         ]
+        for member in self.members:  # recovery's requests on the memory bus, answered at once, at run time
+            member.recovery = recovery_for(
+                bus, scenario, keys, member.robot, member.reception, member.drops, "lockstep"
+            )
+        self.recovering = [m.recovery for m in self.members if m.recovery is not None]
         # the inbox of every link j -> i, by sender j: where what j sends goes
         self.outboxes: list[list[Inbox]] = [[] for _ in range(count)]
         for member in self.members:
@@ -165,9 +174,14 @@ class Team:
         for b, member in enumerate(self.members):
             header, y, alarms = member.sender.tick(out, b, t, t)
             if y is not None:
-                self._send(member.robot, msg.Estimate(header, y), t)
+                estimate = msg.Estimate(header, y)
+                self._send(member.robot, estimate, t)
+                if member.recovery is not None:
+                    member.recovery.published(estimate)
             for change in alarms:
                 self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
+        for recovery in self.recovering:  # once every Y of the tick is out, as each agent after its step
+            recovery.ask(t, t)
         self.rows.append((t, out.residuals, out.thresholds, out.x_hat))
         return out
 
@@ -193,7 +207,10 @@ class Team:
                         member.reception.receive_estimate(j, estimate, received)
                     member.reception.release(j, last)
         for member in self.members:
-            stats = agent_stats(member.robot, self.ticks, 0, member.sender.published, member.drops, member.reception)
+            recovery = member.recovery.stats() if member.recovery is not None else None
+            stats = agent_stats(
+                member.robot, self.ticks, 0, member.sender.published, member.drops, member.reception, None, recovery
+            )
             final = msg.AgentFinal(Header(member.robot, member.sender.seq, 0.0, end), stats)
             self.bus.publish(self.keys.stats(member.robot), msg.encode(final))
 

@@ -13,7 +13,7 @@ from typing import Any, Literal
 from pydantic import ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from zenfdi.errors import ZenfdiError
-from zenfdi.stats import AgentStats, Drops, Percentiles, PlantEventRecord, PlantStats, Record
+from zenfdi.stats import AgentStats, Drops, Percentiles, PlantEventRecord, PlantStats, Record, RecoveryStats
 
 
 class AlarmRecord(Record):
@@ -268,6 +268,7 @@ class Summary(Record):
     agents: dict[str, AgentStats]
     network: NetworkFigures
     plant: PlantStats | None
+    recovery: RecoveryStats | None = None  # the team's, with agents.recovery.enabled (docs/recovery.md)
     # emulator only
     run_id: str | None = None
     interrupted: str | None = None

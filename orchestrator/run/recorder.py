@@ -24,7 +24,7 @@ from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, i
 from zenfdi.orchestrator.results.summary import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
 from zenfdi.orchestrator.results.traces import TraceWriter
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
-from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
+from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats, total_recovery
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys, robot_of
 from zenfdi.wire.receive import decoded
@@ -240,6 +240,7 @@ def summarize(
         agents={str(r): s for r, s in agents.items()},
         network=link_statistics(scenario, agents),
         plant=recorder.plant_stats,
+        recovery=total_recovery([s.recovery for s in agents.values() if s.recovery is not None]),
         **emulator,
     )
 

@@ -49,7 +49,7 @@ def simulate_with_nodes(
     warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(count), age)
     recorder = Recorder(bus, scenario, keys, out)
-    agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys, age) for i in range(count)]
+    agents = [AgentNode(bus, scenario, i + 1, table.row(i), keys, age, runner="lockstep") for i in range(count)]
     plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
     plant.publish_poses(0.0, 0.0)

@@ -28,6 +28,16 @@ class MemorySubscription:
         return drain_queue(self._samples)
 
 
+class MemoryHandler:
+    """A subscription that hands each sample to its handler at once, in the publisher's thread."""
+
+    def __init__(self, key_expr: str, handler: Callable[[str, bytes], None]) -> None:
+        self.key_expr, self._handler = key_expr, handler
+
+    def deliver(self, key: str, payload: bytes, received: float) -> None:
+        self._handler(key, payload)
+
+
 class MemoryAliveWatch:
     """A liveliness watch of the memory bus."""
 
@@ -68,11 +78,11 @@ class MemoryBus:
     def __init__(self, clock: Callable[[], float] = lambda: 0.0) -> None:
         self._clock = clock
         self._lock = threading.Lock()
-        self._subscriptions: list[MemorySubscription] = []
+        self._subscriptions: list[MemorySubscription | MemoryHandler] = []
         self._watches: list[MemoryAliveWatch] = []
         self._alive: set[str] = set()
         self._handlers: dict[str, Callable[[bytes], bytes]] = {}
-        self._routes: dict[str, list[MemorySubscription]] = {}  # key -> matching subscriptions
+        self._routes: dict[str, list[MemorySubscription | MemoryHandler]] = {}  # key -> matching subscriptions
         self.published = 0
 
     def advertise(self, key: str, must_arrive: bool = False) -> None:
@@ -95,6 +105,11 @@ class MemoryBus:
             self._subscriptions.append(subscription)
             self._routes = {}
         return subscription
+
+    def handle(self, key_expr: str, handler: Callable[[str, bytes], None]) -> None:
+        with self._lock:
+            self._subscriptions.append(MemoryHandler(key_expr, handler))
+            self._routes = {}
 
     def declare_alive(self, key: str) -> MemoryToken:
         self.set_alive(key, True)

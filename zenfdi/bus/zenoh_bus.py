@@ -241,6 +241,7 @@ class ZenohBus:
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
         self._queryables: list[zenoh.Queryable] = []
+        self._handlers: list[zenoh.Subscriber] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     @classmethod
@@ -265,6 +266,17 @@ class ZenohBus:
         if stamped:
             return ZenohSubscription(self.session, key_expr, depth)
         return QueuedSubscription(self.session, key_expr, depth)
+
+    def handle(self, key_expr: str, handler: Callable[[str, bytes], None]) -> None:
+        """The handler runs in the Zenoh thread that received the sample (``indirect=False``), as the
+        stamped subscriptions' callback does; what it publishes must be advertised beforehand."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            handler(str(sample.key_expr), sample.payload.to_bytes())
+
+        self._handlers.append(
+            self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(on_sample, indirect=False))
+        )
 
     def declare_alive(self, key: str) -> zenoh.LivelinessToken:
         return self.session.liveliness().declare_token(key)

@@ -29,6 +29,7 @@ from zenfdi.scenario.base import (
 )
 from zenfdi.scenario.faults import BiasedYFault, Fault
 from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
+from zenfdi.scenario.recovery import Recovery
 
 Length = Annotated[float, Field(gt=0.0, le=MAX_LENGTH)]  # m (or m/s): positive and of a robot team's size
 Time = Annotated[float, Field(ge=0.0, le=MAX_DURATION)]  # s
@@ -116,6 +117,16 @@ class Agents(Strict):
     # max_age before, holding fresher ones back, so that every delay becomes the same constant lag
     # (docs/math.md, "fixed-lag reception")
     reception: Literal["newest", "fixed_lag"] = "newest"
+    recovery: Recovery = Recovery()  # ask a sender again for a missed Y (docs/recovery.md)
+
+    @model_validator(mode="after")
+    def _recovery_needs_fixed_lag(self) -> Agents:
+        if self.recovery.enabled and self.reception != "fixed_lag":
+            raise ValueError(
+                "recovery.enabled: expected reception fixed_lag (newest-message reception never uses an "
+                f"older Y, so nothing recovered would be used) but found reception {self.reception}"
+            )
+        return self
 
 
 # --- task -----------------------------------------------------------------------------------------

@@ -46,6 +46,14 @@ class Keys:
     def pose(self, robot: int) -> str:
         return f"{self.root}/robot/{robot}/pose"
 
+    def recovery_request(self, sender: int, asker: int) -> str:
+        """Where robot ``asker`` asks robot ``sender`` again for Y it missed (recovery, docs/recovery.md)."""
+        return f"{self.root}/robot/{sender}/ask/{asker}"
+
+    def recovered(self, sender: int, asker: int) -> str:
+        """Where robot ``sender`` sends robot ``asker`` the Y it asked for again."""
+        return f"{self.root}/robot/{sender}/resend/{asker}"
+
     def cmd(self, robot: int) -> str:
         return f"{self.root}/robot/{robot}/cmd"
 

@@ -473,3 +473,41 @@ class InjectAnswer:
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> InjectAnswer:
         return cls(ok=body.flag("ok"), message=body.text("message", 4096), header=header)
+
+
+# --- recovery (docs/recovery.md) -------------------------------------------------------------------
+
+MAX_RECOVERY_TICKS = 64  # Y a request may name (agents.recovery.max_ticks at most)
+MAX_TICK = 50_000_000  # zenfdi.scenario's MAX_TICKS: no run has a later tick
+
+
+def _integers(body: Body, name: str, low: int, high: int) -> list[int]:
+    """A list field of 1 to :data:`MAX_RECOVERY_TICKS` exact integers in ``low..high``."""
+    value = body.get(name)
+    if type(value) is not list:
+        raise WireError(f"{name}: expected a list of integers but found {type(value).__name__}")
+    if not 1 <= len(value) <= MAX_RECOVERY_TICKS:
+        raise WireError(f"{name}: expected 1 to {MAX_RECOVERY_TICKS} items but found {len(value)}")
+    for item in value:
+        if type(item) is not int or not low <= item <= high:
+            raise WireError(f"{name}: expected integers in {low}..{high} but found {item!r:.40}")
+    return value
+
+
+@dataclass(frozen=True)
+class RecoveryRequest:
+    """``robot/<j>/ask/<i>``: robot i (the header's sender, bound to the key) asks robot j to send
+    again these Y_j, by sequence number (``Y_j^s`` has ``seq = s``, published at j's tick s - 1), 1 to
+    :data:`MAX_RECOVERY_TICKS` of them. Robot j sends each it still holds on ``robot/<j>/resend/<i>``
+    as the very :class:`Estimate` it published."""
+
+    KIND: ClassVar[str] = "recover"
+    header: Header
+    seqs: tuple[int, ...]
+
+    def fields(self) -> dict[str, Any]:
+        return {"seqs": list(self.seqs)}
+
+    @classmethod
+    def read(cls, header: Header, body: Body, expect: Expect) -> RecoveryRequest:
+        return cls(header, tuple(_integers(body, "seqs", 1, MAX_TICK + 1)))

@@ -91,6 +91,10 @@ class AuditedBus:
         self._note("answer", key)
         self.inner.answer(key, handler)
 
+    def handle(self, key_expr: str, handler) -> None:
+        self._note("subscribe", key_expr)
+        self.inner.handle(key_expr, handler)
+
     def close(self) -> None:
         self.inner.close()
 
@@ -99,12 +103,17 @@ def user_of(role: str) -> str:
     return robot_user(int(role.split("-")[1])) if role.startswith("agent-") else role
 
 
-@pytest.fixture(scope="module")
-def audited_run(tmp_path_factory) -> tuple[dict[str, set[tuple[str, str]]], object]:
-    """A whole run on the memory bus, every process (and an injector) on its own audited view of it."""
+RECOVERING = {"agents__reception": "fixed_lag", "agents__recovery": {"enabled": True}}  # docs/recovery.md
+
+
+@pytest.fixture(scope="module", params=["plain", "recovery"])
+def audited_run(tmp_path_factory, request: pytest.FixtureRequest) -> tuple[dict[str, set[tuple[str, str]]], object]:
+    """A whole run on the memory bus, every process (and an injector) on its own audited view of it;
+    with recovery, every robot also asks its in-neighbours and serves its out-neighbours."""
     log: dict[str, set[tuple[str, str]]] = defaultdict(set)
     bus = MemoryBus(clock=time.time)
-    scenario = scenario_variant(**AUDITED)
+    variant = request.param
+    scenario = scenario_variant(**AUDITED, **(RECOVERING if variant == "recovery" else {}))
     launcher = ThreadLauncher(bus, bus_for=lambda role: AuditedBus(bus, user_of(role), log))
     orchestrator = Orchestrator(
         scenario,
@@ -121,12 +130,12 @@ def audited_run(tmp_path_factory) -> tuple[dict[str, set[tuple[str, str]]], obje
     def inject() -> None:  # once the run has started: a fault and a link change, as zenfdi inject sends them
         while orchestrator.run_time() is None or orchestrator.run_time() < 0.5:
             time.sleep(0.01)
-        for request in (
+        for change in (
             msg.InjectRequest(action="fault", entry={"robot": 2, "kind": "stop"}),
             msg.InjectRequest(action="link", entry={"from": 1, "to": 2, "loss": 0.1}),
         ):
             answer = msg.decode(
-                msg.InjectAnswer, injector.fetch(KEYS.inject, 1.0, msg.encode(request)), msg.Expect.process(0)
+                msg.InjectAnswer, injector.fetch(KEYS.inject, 1.0, msg.encode(change)), msg.Expect.process(0)
             )
             assert answer.ok, answer.message
 

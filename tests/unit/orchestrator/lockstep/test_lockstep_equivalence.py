@@ -50,6 +50,18 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
             "faults": EARLY,
         },
     ),
+    "recovery": (  # requests and answers on the memory bus, both legs through the emulated link
+        "paper-simulation",
+        {
+            "duration": 10.0,
+            "network": IMPAIRED,
+            "agents__reception": "fixed_lag",
+            "agents__recovery": {"enabled": True, "max_requests": 1},
+            "thresholds__max_age": 0.2,
+            "thresholds__lag_window": 0.0,
+            "faults": EARLY,
+        },
+    ),
     "unbounded-jitter": (
         "paper-simulation",
         {"duration": 10.0, "network__default": {"jitter": {"kind": "exponential", "scale": 0.02}}, "faults": EARLY},
@@ -114,5 +126,8 @@ def test_the_batched_runner_gives_what_the_nodes_give(tmp_path, case):
         else:
             assert mine[path] == theirs[path], path
     assert fast.alarms > 0 or case == "paper-threshold"  # there were alarms to compare (paper's (35): none)
+    if case == "recovery":  # Y were asked for, lost on either leg, and recovered in time
+        assert fast.recovery is not None, fast.recovery
+        assert fast.recovery.in_time > 0 and fast.recovery.lost_request > 0 and fast.recovery.lost_reply > 0
     if case == "command-timeouts":
         assert fast.plant is not None and fast.plant.events  # the plant stopped robots between commands

@@ -32,6 +32,7 @@ KINDS = [
     msg.ScenarioAnswer,
     msg.InjectRequest,
     msg.InjectAnswer,
+    msg.RecoveryRequest,
 ]
 COUNT = 3
 EXPECT = {kind: msg.Expect(COUNT, range(COUNT + 1)) for kind in KINDS}
@@ -67,6 +68,7 @@ FIELDS = [
     "index",
     "ok",
     "message",
+    "seqs",
 ]
 
 scalars = st.one_of(

@@ -1,0 +1,365 @@
+"""Recovery of a lost Y (docs/recovery.md): robot i keeps its last published Y and sends them again to
+an out-neighbour that asks; as a receiver it asks an in-neighbour j again for a Y_j that its playout
+buffer will still need and does not hold. One class, used by the agent node (Zenoh or memory bus) and
+the lockstep runner (the in-memory bus) alike.
+
+- **Serving.** Robot j handles the requests of each out-neighbour i on ``robot/<j>/ask/<i>`` as they
+  arrive (:meth:`zenfdi.bus.Bus.handle`): a :class:`~zenfdi.messages.RecoveryRequest` whose sender
+  must be i (the key's asker, which the access control lets no other robot publish on), answered by
+  sending again, on ``robot/<j>/resend/<i>``, each asked Y it still holds (:class:`YHistory`, the last
+  ``history`` Y as it published them: a Y its message faults silenced was never sent, so it is never
+  sent again). A request that does not decode is dropped and counted (``refused``).
+- **Asking.** After each tick, :meth:`Reception.wanted` lists the Y_j the buffer will play out within
+  the remaining slack and does not hold. Of those, a Y_j is asked for once it is overdue (``wait`` s
+  after its publication) and only while a reply can still be used by its last usable tick (it comes
+  at the least a round trip of the link's configured delay later); at most ``max_requests`` requests
+  a tick, one per sender, each naming up to ``max_ticks`` sequence numbers, soonest needed first; the
+  same Y_j is asked again only after twice ``wait``.
+- **The emulated link.** A Y sent again went through the real transport both ways; at its receipt
+  (run time r) the emulated link j -> i is applied to both legs, each with its own random stream: the
+  request leg may lose it or delay it by d1, the reply leg may lose it or delay it by d2, so it counts
+  as received at r + d1 + d2 (lockstep: r is the tick of the request). The legs take the settings and
+  cut windows of j -> i, and follow its runtime changes.
+- **Accepting.** A recovered Y_j goes to :meth:`Reception.receive_recovered`, which holds it only if
+  it is newer than the Y_j in use and not held already; it is counted ``in_time`` if it arrived by its
+  last usable tick, ``too_late`` otherwise, ``redundant`` when the original was held by then.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from zenfdi.agents.reception import Reception, Wanted
+from zenfdi.agents.thresholds.age import TICK, TRANSPORT_ALLOWANCE, Runner, jitter_bound
+from zenfdi.bus import Bus, Subscription
+from zenfdi.errors import WireError
+from zenfdi.network import LinkModel, cut_windows
+from zenfdi.scenario import LinkSettings, Scenario
+from zenfdi.scenario.recovery import Recovery as RecoverySettings
+from zenfdi.seeding import Stream, generator
+from zenfdi.stats import DropCounter, RecoveryStats
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
+from zenfdi.wire.messages import MAX_RECOVERY_TICKS
+
+REQUEST, REPLY = 0, 1  # the legs of a retransmission, each with its own random stream
+UNBOUNDED_JITTER = 3.0  # scales of an unbounded jitter counted as its bound when waiting for a Y
+
+
+class YHistory:
+    """The last ``capacity`` Y a robot published, by sequence number. Written by the agent's loop, read
+    by the bus thread that handles requests: each dictionary operation is atomic under the GIL, and a
+    Y being forgotten meanwhile is simply not found."""
+
+    def __init__(self, capacity: int) -> None:
+        self._order: deque[int] = deque()
+        self._by_seq: dict[int, msg.Estimate] = {}
+        self._capacity = capacity
+
+    def add(self, estimate: msg.Estimate) -> None:
+        seq = estimate.header.seq
+        self._by_seq[seq] = estimate
+        self._order.append(seq)
+        if len(self._order) > self._capacity:
+            self._by_seq.pop(self._order.popleft(), None)
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def lookup(self, seqs: tuple[int, ...]) -> tuple[msg.Estimate, ...]:
+        """Those of ``seqs`` still held, in the order asked (each at most once)."""
+        get = self._by_seq.get
+        found = (get(s) for s in dict.fromkeys(seqs))
+        return tuple(e for e in found if e is not None)
+
+
+def wait_for(settings: LinkSettings, dt: float, allowance: float) -> float:
+    """s after its publication by which a Y of the link should have arrived: the configured delay, the
+    jitter bound (an unbounded one: three scales), the reordering delay when it reorders, one agent
+    period, and the transport allowance of the runner."""
+    jitter = jitter_bound(settings)
+    if jitter is None:
+        jitter = UNBOUNDED_JITTER * settings.jitter.scale
+    reorder = settings.reorder_delay if settings.reorder else 0.0
+    return settings.delay + jitter + reorder + dt + allowance
+
+
+def plan_requests(
+    wanted: list[Wanted],
+    t: float,
+    waits: dict[int, float],
+    round_trips: dict[int, float],
+    asked: dict[tuple[int, int], float],
+    max_requests: int,
+    max_ticks: int,
+    dt: float,
+    window: int = 0,
+    cover: dict[int, tuple[int, frozenset[int]]] | None = None,
+) -> list[tuple[int, tuple[int, ...]]]:
+    """The requests to send after the tick at run time t: (sender, sequence numbers), at most
+    ``max_requests``, one per sender, each of at most ``max_ticks``, soonest last usable tick first.
+    A wanted Y_j (sequence number s, published at ``(s - 1) dt``) is asked for when it is ``waits[j]``
+    s overdue, it is needed (below), a reply can still be used by its last usable tick (it arrives
+    ``round_trips[j]`` s later at the least, and is used from the first tick at or after its arrival,
+    the next tick at the earliest), and it was not asked for within the last ``2 waits[j]`` s
+    (``asked``: (sender, seq) -> run time of the last request).
+
+    Needed: with a lag window of K periods, the tick that plays Y_j^s out (s + D) keeps the guarantee
+    without it if the buffer holds, or is using, one of Y_j^(s-K) .. Y_j^(s-1) (``cover``: sender ->
+    (sequence number in use, sequence numbers held)); then Y_j^s is not asked for. With K = 0 every
+    missing Y is needed."""
+    chosen: dict[int, list[int]] = {}
+    for want in sorted(wanted, key=lambda w: (w.last, w.sender, w.seq)):
+        j = want.sender
+        wait = waits[j]
+        if (want.seq - 1) * dt + wait > t + TICK:
+            continue
+        if window and cover is not None:
+            used, held = cover[j]
+            lowest = want.seq - window
+            if used >= lowest or any(h in held for h in range(lowest, want.seq)):
+                continue
+        first_use = math.ceil((t + max(round_trips[j], dt)) / dt - TICK) * dt
+        if first_use > want.last + TICK:
+            continue
+        last_asked = asked.get((j, want.seq))
+        if last_asked is not None and t - last_asked < 2.0 * wait - TICK:
+            continue
+        seqs = chosen.get(j)
+        if seqs is None:
+            if len(chosen) >= max_requests:
+                continue
+            seqs = chosen[j] = []
+        if len(seqs) < max_ticks:
+            seqs.append(want.seq)
+    return [(j, tuple(seqs)) for j, seqs in chosen.items()]
+
+
+@dataclass
+class RecoveryLink:
+    """Robot i's recovery on one in-neighbour j: its keys, what comes back, the emulated legs, and the
+    last usable tick of each Y_j asked for."""
+
+    ask_key: str
+    answers: Subscription
+    request_leg: LinkModel
+    reply_leg: LinkModel
+    last_usable: dict[int, float] = field(default_factory=dict)  # seq -> run time of its last usable tick
+
+
+class Recovery:
+    """Robot ``robot``'s recovery, serving and asking on ``bus`` (docs/recovery.md)."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        scenario: Scenario,
+        keys: Keys,
+        robot: int,
+        reception: Reception,
+        drops: DropCounter,
+        runner: Runner,
+    ) -> None:
+        settings: RecoverySettings = scenario.agents.recovery
+        self.bus, self.settings, self.robot, self.reception, self.drops = bus, settings, robot, reception, drops
+        self.count, self.dt = scenario.robots.count, scenario.agent_dt
+        self.allowance = TRANSPORT_ALLOWANCE if runner == "emulator" else 0.0
+        self.history = YHistory(settings.history)
+        self.counters: dict[str, int] = dict.fromkeys(RecoveryStats.model_fields, 0)  # RecoveryStats' fields
+        self._serve_lock = threading.Lock()  # requests may be handled on several bus threads
+        self.asked: dict[tuple[int, int], float] = {}
+        self._expect_y = {j: msg.Expect.robot(self.count, j) for j in reception.neighbours}
+        self._seq = 0
+        network = scenario.network
+        self.links: dict[int, RecoveryLink] = {}
+        for j in reception.neighbours:
+            link_settings, cuts = network.settings(j, robot), cut_windows(network, j, robot)
+            ask_key = keys.recovery_request(j, robot)
+            bus.advertise(ask_key)
+            self.links[j] = RecoveryLink(
+                ask_key=ask_key,
+                answers=bus.subscribe(keys.recovered(j, robot), depth=4 * MAX_RECOVERY_TICKS, stamped=True),
+                request_leg=LinkModel(
+                    j, robot, link_settings, cuts, generator(scenario.seed, Stream.RECOVERY, j, robot, REQUEST)
+                ),
+                reply_leg=LinkModel(
+                    j, robot, link_settings, cuts, generator(scenario.seed, Stream.RECOVERY, j, robot, REPLY)
+                ),
+            )
+        self.waits: dict[int, float] = {}  # s after publication before a Y_j not held is asked for
+        self.trips: dict[int, float] = {}  # s: the shortest round trip the emulated link j -> i allows
+        for j in self.links:
+            self._timing(j)
+        for i in sorted({i for j, i in scenario.listened_arcs() if j == robot}):  # the out-neighbours
+            resend = keys.recovered(robot, i)
+            bus.advertise(resend)  # before the run: the handler publishes from a bus thread
+            bus.handle(keys.recovery_request(robot, i), self._server(i, resend))
+
+    # --- as a sender ----------------------------------------------------------------------------
+
+    def published(self, estimate: msg.Estimate) -> None:
+        """Y_i as it went out on ``robot/<i>/y``: kept to be sent again."""
+        self.history.add(estimate)
+
+    def _server(self, asker: int, resend: str) -> Callable[[str, bytes], None]:
+        expect = msg.Expect.robot(self.count, asker)  # only the asker may publish on its request key
+
+        def serve(_key: str, payload: bytes) -> None:
+            self.serve(payload, expect, resend)
+
+        return serve
+
+    def serve(self, payload: bytes, expect: msg.Expect, resend: str) -> None:
+        """Send again what one request asks for and the history holds (called on a bus thread)."""
+        try:
+            request = msg.decode(msg.RecoveryRequest, payload, expect)
+        except WireError as exc:
+            with self._serve_lock:
+                self.counters["refused"] += 1
+                self.drops.drop("recover", f"request: {exc}")
+            return
+        for estimate in self.history.lookup(request.seqs):
+            again = msg.encode(estimate)
+            self.bus.publish(resend, again)
+            with self._serve_lock:
+                self.counters["served"] += 1
+                self.counters["served_bytes"] += len(again)
+
+    # --- as a receiver ----------------------------------------------------------------------------
+
+    def ask(self, t: float, wall: float) -> None:
+        """After the tick of run time t (its inputs taken, so the Y in use are that tick's): ask again
+        for what the playout buffer still needs."""
+        if not self.missing(t):
+            return
+        wanted = self.reception.wanted(t)
+        if not wanted:
+            return
+        window = self.reception.window
+        cover = None
+        if window:
+            links = self.reception.links
+            cover = {j: (links[j].used_seq(), frozenset(e.header.seq for e in links[j].held)) for j in self.links}
+        settings = self.settings
+        plan = plan_requests(
+            wanted,
+            t,
+            self.waits,
+            self.trips,
+            self.asked,
+            settings.max_requests,
+            settings.max_ticks,
+            self.dt,
+            window,
+            cover,
+        )
+        if not plan:
+            return
+        lasts = {(w.sender, w.seq): w.last for w in wanted}
+        counters = self.counters
+        for j, seqs in plan:
+            self._seq += 1
+            payload = msg.encode(msg.RecoveryRequest(Header(self.robot, self._seq, t, wall), seqs))
+            link = self.links[j]
+            for seq in seqs:
+                self.asked[(j, seq)] = t
+                link.last_usable[seq] = lasts[(j, seq)]
+            counters["requests"] += 1
+            counters["request_bytes"] += len(payload)
+            counters["asked"] += len(seqs)
+            self.bus.publish(link.ask_key, payload)
+        self._forget(wanted)
+
+    def missing(self, t: float) -> bool:
+        """Whether some in-neighbour's buffer lacks a Y that is overdue at run time t: the buffer holds
+        sequence numbers newer than the one in use, increasing and each once, so it holds every one up
+        to the newest overdue m exactly when its entry ``m - used - 1`` is m (the common case, checked
+        in constant time before the hook lists what is wanted)."""
+        dt, links = self.dt, self.reception.links
+        for j, wait in self.waits.items():
+            newest = math.floor((t - wait) / dt + TICK) + 1  # Y_j^newest, published at (newest - 1) dt
+            link = links[j]
+            used = link.used_seq()
+            if newest <= used:
+                continue
+            held, at = link.held, newest - used - 1
+            if at >= len(held) or held[at].header.seq != newest:
+                return True
+        return False
+
+    def _forget(self, wanted: list[Wanted]) -> None:
+        """Drop what was asked and is no longer wanted (played out, held, or past its last tick)."""
+        if len(self.asked) <= 4 * len(wanted) + 64:
+            return
+        still = {(w.sender, w.seq) for w in wanted}
+        self.asked = {key: when for key, when in self.asked.items() if key in still}
+
+    def collect(self, j: int, now: float, start_wall: float) -> None:
+        """Before the tick at run time ``now``: the Y_j sent again and received since, through the
+        emulated legs, and whatever they release by ``now`` into the playout buffer."""
+        link, counters = self.links[j], self.counters
+        for _key, payload, received in link.answers.drain():
+            counters["replies"] += 1
+            counters["reply_bytes"] += len(payload)
+            try:
+                estimate = msg.decode(msg.Estimate, payload, self._expect_y[j])
+            except WireError as exc:
+                self.drops.drop("recover", f"y: {exc}")
+                continue
+            link.request_leg.offer(estimate, received - start_wall)
+            for when, passed in link.request_leg.release(math.inf):  # the request leg's verdict, at once
+                link.reply_leg.offer(passed, when)
+        for when, estimate in link.reply_leg.release(now):
+            self._accept(j, link, estimate, when)
+
+    def _accept(self, j: int, link: RecoveryLink, estimate: msg.Estimate, when: float) -> None:
+        seq = estimate.header.seq
+        held = self.reception.links[j]
+        if any(e.header.seq == seq for e in held.held):
+            self.counters["redundant"] += 1
+            return
+        kept = self.reception.receive_recovered(j, estimate, when)
+        last = link.last_usable.pop(seq, None)
+        if kept and last is not None and when <= last + TICK:
+            self.counters["in_time"] += 1
+        else:
+            self.counters["too_late"] += 1
+
+    def change(self, source: int, settings: LinkSettings) -> None:
+        """A runtime change of the link ``source`` -> i: the retransmissions' legs follow it."""
+        link = self.links.get(source)
+        if link is not None:
+            link.request_leg.change(settings)
+            link.reply_leg.change(settings)
+            self._timing(source)
+
+    def _timing(self, j: int) -> None:
+        settings = self.links[j].reply_leg.settings
+        wait = self.settings.wait
+        self.waits[j] = wait if wait is not None else wait_for(settings, self.dt, self.allowance)
+        self.trips[j] = 2.0 * settings.delay
+
+    def stats(self) -> RecoveryStats:
+        counters = self.counters
+        counters["lost_request"] = sum(lost(link.request_leg) for link in self.links.values())
+        counters["lost_reply"] = sum(lost(link.reply_leg) for link in self.links.values())
+        return RecoveryStats(**counters)
+
+
+def lost(leg: LinkModel) -> int:
+    """What a leg of the emulated link dropped: cut windows and loss."""
+    return leg.counters.dropped_cut + leg.counters.dropped_loss
+
+
+def recovery_for(
+    bus: Bus, scenario: Scenario, keys: Keys, robot: int, reception: Reception, drops: DropCounter, runner: Runner
+) -> Recovery | None:
+    """Robot ``robot``'s recovery when the scenario enables it, else None."""
+    if not scenario.agents.recovery.enabled:
+        return None
+    return Recovery(bus, scenario, keys, robot, reception, drops, runner)
