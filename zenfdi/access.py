@@ -92,13 +92,21 @@ def process_grants(scenario: Scenario, keys: Keys) -> dict[str, Grants]:
     robots = range(1, count + 1)
     out: dict[str, Grants] = {}
     votes = scenario.accommodation.mode != "none"  # the vote books flow on the arcs the Y flow on
+    arcs = scenario.listened_arcs()
     for i in robots:
         neighbours = scenario.in_neighbours(i)
         out[robot_user(i)] = Grants(
-            publishes=(keys.y(i), keys.cmd(i), keys.alarm(i), keys.link_alarm(i), keys.telemetry(i), keys.stats(i))
-            + ((keys.votes(i),) if votes else ()),
-            subscribes=(*(keys.y(j) for j in neighbours), keys.pose(i), keys.controls)
-            + (tuple(keys.votes(j) for j in neighbours) if votes else ()),
+            publishes=(
+                *(keys.y(i), keys.cmd(i), keys.alarm(i), keys.link_alarm(i), keys.telemetry(i), keys.stats(i)),
+                *((keys.votes(i),) if votes else ()),
+                *recovery_publishes(scenario, keys, i, arcs),
+            ),
+            subscribes=(
+                *(keys.y(j) for j in neighbours),
+                *(keys.pose(i), keys.controls),
+                *(tuple(keys.votes(j) for j in neighbours) if votes else ()),
+                *recovery_subscribes(scenario, keys, i, arcs),
+            ),
             queries=(keys.scenario,),
             tokens=(keys.alive_agent(i),),
             watches=(keys.alive_orchestrator,),
@@ -156,6 +164,23 @@ def adapter_grants(scenario: Scenario, keys: Keys, plant: Grants) -> Grants:
         watches=(keys.alive_orchestrator,),
         heard_outside=ros.publishes,
     )
+
+
+def recovery_publishes(scenario: Scenario, keys: Keys, robot: int, arcs: list[tuple[int, int]]) -> tuple[str, ...]:
+    """With recovery (docs/recovery.md): the requests ``robot`` sends its in-neighbours, on keys that
+    name it (so no robot can ask in another's name), and the Y it sends again to its out-neighbours."""
+    if not scenario.agents.recovery.enabled:
+        return ()
+    asks = tuple(keys.recovery_request(j, robot) for j, i in arcs if i == robot)
+    return asks + tuple(keys.recovered(robot, i) for j, i in arcs if j == robot)
+
+
+def recovery_subscribes(scenario: Scenario, keys: Keys, robot: int, arcs: list[tuple[int, int]]) -> tuple[str, ...]:
+    """With recovery: the requests of ``robot``'s out-neighbours, and the Y its in-neighbours send it again."""
+    if not scenario.agents.recovery.enabled:
+        return ()
+    asked = tuple(keys.recovery_request(robot, i) for j, i in arcs if j == robot)
+    return asked + tuple(keys.recovered(j, robot) for j, i in arcs if i == robot)
 
 
 @dataclass(frozen=True)

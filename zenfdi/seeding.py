@@ -18,6 +18,7 @@ class Stream(IntEnum):
     PLANT = 1  # measurement noise and model uncertainty
     LINK = 2  # one per directed link j -> i: loss, jitter, duplication, reordering
     VOTES = 3  # one per directed link j -> i: the same draws for the accommodation's vote messages
+    RECOVERY = 4  # one per link j -> i and leg (0 request, 1 reply): the retransmissions' own draws
 
 
 def generator(seed: int, stream: Stream, *key: int) -> np.random.Generator:

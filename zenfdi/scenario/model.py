@@ -30,6 +30,7 @@ from zenfdi.scenario.base import (
 )
 from zenfdi.scenario.faults import BiasedYFault, Fault
 from zenfdi.scenario.impairments import LinkDown, LinkOverride, Network
+from zenfdi.scenario.recovery import Recovery
 from zenfdi.scenario.ros2 import Ros2, Ros2Team, check_ros2, robot_topics
 
 Length = Annotated[float, Field(gt=0.0, le=MAX_LENGTH)]  # m (or m/s): positive and of a robot team's size
@@ -122,6 +123,17 @@ class Agents(Strict):
     # (docs/math.md, "fixed-lag reception"); auto (the default): fixed_lag where links are delayed and the
     # exact thresholds are age-aware, else newest (:func:`auto_reception`). A loaded scenario holds the choice.
     reception: Literal["auto", "newest", "fixed_lag"] = "auto"
+    recovery: Recovery = Recovery()  # ask a sender again for a missed Y (docs/recovery.md)
+
+    @model_validator(mode="after")
+    def _recovery_needs_fixed_lag(self) -> Agents:
+        if self.recovery.enabled and self.reception == "newest":
+            raise ValueError(
+                "recovery.enabled: expected reception fixed_lag (or auto on delayed links; newest-message "
+                "reception never uses an older Y, so nothing recovered would be used) but found reception "
+                f"{self.reception}"
+            )
+        return self
 
 
 AUTO_RECEPTION_WHY = (
