@@ -25,6 +25,7 @@ from zenfdi.agents.reception import LinkAlarmEvent, NeighbourLink, Reception
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
 from zenfdi.network import LinkModel
+from zenfdi.plausibility import drained
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
 from zenfdi.shell import handshake_every
 from zenfdi.stats import AgentStats, DropCounter, LoopTiming
@@ -158,13 +159,15 @@ class AgentNode:
     # --- receive ---------------------------------------------------------------------------------
 
     def _receive_pose(self) -> None:
-        for _key, pose, _received in decoded(msg.Pose, self._pose_sub.drain(), self._expect_pose, self.drops, "pose"):
+        for _key, pose, _received in decoded(
+            msg.Pose, drained(self._pose_sub, "pose", self.drops), self._expect_pose, self.drops, "pose"
+        ):
             self.reception.receive_pose(pose)
 
     def _receive_estimates(self) -> None:
         for j, subscription in self._y_subs.items():
             for _key, estimate, received in decoded(
-                msg.Estimate, subscription.drain(), self._expect_y[j], self.drops, "y"
+                msg.Estimate, drained(subscription, "y", self.drops), self._expect_y[j], self.drops, "y"
             ):
                 self.reception.receive_estimate(j, estimate, received)
             self.reception.release(j, self._now)

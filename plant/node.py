@@ -18,6 +18,7 @@ from zenfdi.placement import initial_positions
 from zenfdi.plant.dynamics import PlantModel, PlantState, acting, plant_steps
 from zenfdi.plant.measurement import measure
 from zenfdi.plant.noise import NoiseSource
+from zenfdi.plausibility import Plausibility, drained
 from zenfdi.scenario import (
     ACTUATOR_FAULT_TYPES,
     MEASUREMENT_FAULT_TYPES,
@@ -94,6 +95,8 @@ class PlantNode:
         self._expect_cmd = {i: msg.Expect.robot(count, i) for i in range(1, count + 1)}
         self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16, stamped=False) for i in range(1, count + 1)}
         self.drops = DropCounter()
+        self._run_time = 0.0  # s, of the step that receives
+        self._plausible = Plausibility(scenario, clock=lambda: self._run_time)
         self.events: list[PlantEventRecord] = []
         self.seq = 0
         self.steps = 0
@@ -145,8 +148,14 @@ class PlantNode:
 
     def _receive(self, t: float, wall: float) -> None:
         for i, subscription in self._cmd_subs.items():
+
+            def plausible(key: str, command: msg.Command, owner: int = i) -> None:
+                self._run_time = t
+                self._plausible.tick_message("cmd", key, command.header, owner=owner)
+
+            samples = drained(subscription, "cmd", self.drops)
             for _key, command, _received in decoded(
-                msg.Command, subscription.drain(), self._expect_cmd[i], self.drops, "cmd"
+                msg.Command, samples, self._expect_cmd[i], self.drops, "cmd", plausible
             ):
                 self.accept_command(i, command.header.seq, command.u, t, wall)
 

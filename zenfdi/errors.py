@@ -19,3 +19,13 @@ class CalibrationError(ZenfdiError):
 
 class RunError(ZenfdiError):
     """A run that cannot start or go on (a process did not appear, a port is taken, ...)."""
+
+
+class ImplausibleError(WireError):
+    """A message that decodes but that its sender cannot have sent now (wrong key, impossible time or
+    sequence number, a second final report, values out of range); ``cause`` names which, for the
+    drop counters (:mod:`zenfdi.plausibility`)."""
+
+    def __init__(self, cause: str, detail: str) -> None:
+        super().__init__(f"{cause}: {detail}")
+        self.cause = cause

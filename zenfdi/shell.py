@@ -21,6 +21,7 @@ from types import FrameType
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError, WireError
 from zenfdi.injection import Injectable, apply_change
+from zenfdi.plausibility import drained
 from zenfdi.scenario import Scenario, scenario_from_yaml
 from zenfdi.stats import DropCounter, LoopTiming, Quantiles
 from zenfdi.wire.keys import Keys
@@ -221,7 +222,7 @@ class Controls:
         while not self.flag:
             if between is not None:
                 between()
-            for key, payload, _ in self._subscription.drain():
+            for key, payload, _ in drained(self._subscription, "control", self.drops):
                 if key != self.keys.start:
                     self._early.append((key, payload))
                     continue
@@ -239,7 +240,7 @@ class Controls:
     def drain(self) -> None:
         """Between steps: stop on a stop message or when the orchestrator is gone; apply faults and
         link changes to the node; count malformed control messages."""
-        samples = self._early + [(k, p) for k, p, _ in self._subscription.drain()]
+        samples = self._early + [(k, p) for k, p, _ in drained(self._subscription, "control", self.drops)]
         self._early = []
         for key, payload in samples:
             kind = key.rsplit("/", 1)[-1]

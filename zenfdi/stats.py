@@ -137,25 +137,40 @@ class Drops(Record):
     total: int = Field(ge=0)
     by_kind: dict[str, int] = {}
     last_reason: dict[str, str] = {}
+    by_cause: dict[str, int] = {}  # "<kind>: <cause>" -> count (undecodable, wrong sender, queue full, ...)
+
+
+UNDECODABLE = "undecodable"
+QUEUE_FULL = "queue full"  # dropped by the receiving subscription's bounded queue before any decoding
 
 
 @dataclass
 class DropCounter:
-    """Messages dropped because they did not decode, by key kind, with the last reason seen."""
+    """Messages dropped (did not decode, implausible, lost in a full receive queue), by key kind and by
+    cause, with the last reason seen."""
 
     counts: Counter[str] = field(default_factory=Counter)
     last_reason: dict[str, str] = field(default_factory=dict)
+    causes: Counter[str] = field(default_factory=Counter)
+    seen_overflow: dict[int, int] = field(default_factory=dict)  # id(subscription) -> its overflow counted so far
 
-    def drop(self, kind: str, reason: str) -> None:
-        self.counts[kind] += 1
+    def drop(self, kind: str, reason: str, cause: str = UNDECODABLE, times: int = 1) -> None:
+        self.counts[kind] += times
+        self.causes[f"{kind}: {cause}"] += times
         self.last_reason[kind] = reason[:300]
+
+    def reject(self, kind: str, error: Exception) -> None:
+        """Count a message whose decoding or plausibility check raised ``error``."""
+        self.drop(kind, str(error), getattr(error, "cause", UNDECODABLE))
 
     @property
     def total(self) -> int:
         return sum(self.counts.values())
 
     def summary(self) -> Drops:
-        return Drops(total=self.total, by_kind=dict(self.counts), last_reason=dict(self.last_reason))
+        return Drops(
+            total=self.total, by_kind=dict(self.counts), last_reason=dict(self.last_reason), by_cause=dict(self.causes)
+        )
 
 
 class LinkStats(Record):

@@ -90,7 +90,7 @@ class Orchestrator:
         bus.answer(keys.scenario, lambda _request: served)
         bus.answer(keys.inject, self.desk.handle)
         token = bus.declare_alive(keys.alive_orchestrator)
-        recorder = Recorder(bus, scenario, keys, self.out)
+        recorder = Recorder(bus, scenario, keys, self.out, clock=self.run_time)
         watch = bus.watch_alive(keys.alive_any)
         log.info(
             "run %s: %s, %d agents at %g Hz, plant at %g Hz",
@@ -108,6 +108,7 @@ class Orchestrator:
         start_wall = self._release_start()
         self._record(recorder, watch, start_wall)
         interrupted = self.stop.reason or None
+        recorder.plausible.end()  # final statistics are due from now on, not before
         bus.publish(keys.stop, msg.encode(msg.Stop()))
         self._collect_statistics(recorder)
         how = self.launcher.stop_all(grace=2.0)

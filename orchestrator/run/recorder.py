@@ -11,17 +11,17 @@ runners write the same files.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
-from zenfdi.errors import WireError
 from zenfdi.orchestrator.analysis.links import link_statistics
 from zenfdi.orchestrator.analysis.scoring import LinkAlarmSpans, LinkChangeAt, impairment, score
 from zenfdi.orchestrator.results.summary import AgeBoundRecord, AlarmRecord, DropsByProcess, LinkAlarmRecord, Summary
 from zenfdi.orchestrator.results.traces import TraceWriter
+from zenfdi.plausibility import Plausibility, agent_stats_problem, drained, plant_stats_problem
 from zenfdi.scenario import Fault, Scenario, scenario_to_yaml
 from zenfdi.stats import AgentStats, DropCounter, PlantEventRecord, PlantStats
 from zenfdi.wire import messages as msg
@@ -32,17 +32,15 @@ LISTED_LINK_ALARMS = 1000  # communication alarm spans listed in summary.json (t
 TRACE_MEMORY_BYTES = 64 * 2**20  # B of telemetry the recorder holds in memory at most, all traces together
 
 
-def sent_by_key(key: str, batch: msg.AgentTelemetry) -> None:
-    """A telemetry batch comes from the robot its key names."""
-    if batch.header.sender != robot_of(key):
-        raise WireError(f"expected sender {robot_of(key)} on {key} but found {batch.header.sender}")
-
-
 class Recorder:
     """Drains the run's alarms, telemetry, plant events and final statistics from the bus, writes
-    alarms.jsonl and the traces as they come, and holds what the summary needs."""
+    alarms.jsonl and the traces as they come, and holds what the summary needs. ``clock``: the run
+    time now (None before the start), for the plausibility checks of what arrives
+    (:mod:`zenfdi.plausibility`); None in the lockstep runner, which hands over its own messages."""
 
-    def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, out: Path) -> None:
+    def __init__(
+        self, bus: Bus, scenario: Scenario, keys: Keys, out: Path, clock: Callable[[], float | None] | None = None
+    ) -> None:
         self.scenario, self.keys, self.out = scenario, keys, Path(out)
         self.count = count = scenario.robots.count
         (self.out / "traces").mkdir(parents=True, exist_ok=True)
@@ -66,6 +64,7 @@ class Recorder:
         self.agent_stats: dict[int, AgentStats] = {}
         self.plant_stats: PlantStats | None = None
         self.drops = DropCounter()
+        self.plausible = Plausibility(scenario, clock)
         traces = self.out / "traces"
         budget = TRACE_MEMORY_BYTES // (count + 1)
         self._observer_traces = {i: TraceWriter(traces / f"observer-{i}.npz", budget) for i in range(1, count + 1)}
@@ -82,7 +81,8 @@ class Recorder:
         self._receive_statistics()
 
     def _receive_alarms(self) -> None:
-        for _key, change, _ in decoded(msg.AlarmChange, self._alarms.drain(), self._robots, self.drops, "alarm"):
+        samples = drained(self._alarms, "alarm", self.drops)
+        for _key, change, _ in decoded(msg.AlarmChange, samples, self._robots, self.drops, "alarm", self._on_grid):
             record = AlarmRecord(
                 t=change.header.t,
                 observer=change.header.sender,
@@ -97,8 +97,8 @@ class Recorder:
             self._alarm_file.flush()
 
     def _receive_link_alarms(self) -> None:
-        samples = self._link_alarms.drain()
-        for _key, change, _ in decoded(msg.LinkAlarmChange, samples, self._robots, self.drops, "link_alarm"):
+        samples, check = drained(self._link_alarms, "link_alarm", self.drops), self._on_grid
+        for _key, change, _ in decoded(msg.LinkAlarmChange, samples, self._robots, self.drops, "link_alarm", check):
             record = LinkAlarmRecord(
                 t=change.header.t,
                 observer=change.header.sender,
@@ -112,14 +112,31 @@ class Recorder:
             self._alarm_file.flush()
 
     def _receive_telemetry(self) -> None:
-        samples = self._telemetry.drain()
-        for _key, batch, _ in decoded(msg.AgentTelemetry, samples, self._robots, self.drops, "telemetry", sent_by_key):
+        samples = drained(self._telemetry, "telemetry", self.drops)
+        for _key, batch, _ in decoded(
+            msg.AgentTelemetry, samples, self._robots, self.drops, "telemetry", self._tick_rows
+        ):
             self.record_agent_telemetry(batch)
 
     def _receive_plant_telemetry(self) -> None:
-        samples = self._plant_telemetry.drain()
-        for _key, batch, _ in decoded(msg.PlantTelemetry, samples, self._process, self.drops, "plant_telemetry"):
+        samples = drained(self._plant_telemetry, "plant_telemetry", self.drops)
+        check = self._plant_rows
+        for _key, batch, _ in decoded(msg.PlantTelemetry, samples, self._process, self.drops, "plant_telemetry", check):
             self.record_plant_telemetry(batch)
+
+    def _on_grid(self, key: str, change: msg.AlarmChange | msg.LinkAlarmChange) -> None:
+        self.plausible.tick_message(change.KIND, key, change.header)
+
+    def _in_order(self, _key: str, event: msg.PlantEvent) -> None:
+        self.plausible.process_message("plant_event", event.header)
+
+    def _tick_rows(self, key: str, batch: msg.AgentTelemetry) -> None:
+        self.plausible.tick_message("telemetry", key, batch.header)
+        self.plausible.telemetry_rows(batch.time, batch.header)
+
+    def _plant_rows(self, _key: str, batch: msg.PlantTelemetry) -> None:
+        self.plausible.process_message("plant_telemetry", batch.header)
+        self.plausible.telemetry_rows(batch.time, batch.header, "plant_telemetry")
 
     def record_agent_telemetry(self, batch: msg.AgentTelemetry) -> None:
         """A valid telemetry batch of an observer (decoded here, or handed over by the lockstep runner)."""
@@ -140,18 +157,26 @@ class Recorder:
         )
 
     def _receive_plant_events(self) -> None:
-        samples = self._plant_events.drain()
-        for _key, event, _ in decoded(msg.PlantEvent, samples, self._process, self.drops, "plant_event"):
+        samples, check = drained(self._plant_events, "plant_event", self.drops), self._in_order
+        for _key, event, _ in decoded(msg.PlantEvent, samples, self._process, self.drops, "plant_event", check):
             self.plant_events.append(PlantEventRecord(t=event.header.t, what=event.what, robot=event.robot))
 
     def _receive_statistics(self) -> None:
         def sender_of(key: str) -> msg.Expect:
             return msg.Expect.robot(self.count, robot_of(key) or 0)
 
-        for _key, final, _ in decoded(msg.AgentFinal, self._stats.drain(), sender_of, self.drops, "stats"):
+        def one_possible(_key: str, final: msg.AgentFinal) -> None:
+            self.plausible.final(final.header.sender, agent_stats_problem(self.scenario, final.stats))
+
+        def plant_possible(_key: str, final: msg.PlantFinal) -> None:
+            self.plausible.final(msg.PROCESS, plant_stats_problem(self.scenario, final.stats))
+
+        samples = drained(self._stats, "stats", self.drops)
+        for _key, final, _ in decoded(msg.AgentFinal, samples, sender_of, self.drops, "stats", one_possible):
             self.agent_stats[final.header.sender] = final.stats
+        samples = drained(self._plant_stats, "plant_stats", self.drops)
         for _key, plant_final, _ in decoded(
-            msg.PlantFinal, self._plant_stats.drain(), self._process, self.drops, "stats"
+            msg.PlantFinal, samples, self._process, self.drops, "stats", plant_possible
         ):
             self.plant_stats = plant_final.stats
 

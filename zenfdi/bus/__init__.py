@@ -6,7 +6,8 @@
 
 Every process shell and the orchestrator take a :class:`Bus`; only the CLI decides which one.
 Receiving is pull-based so that a fixed-rate loop decides when to look: a subscription keeps up to
-``depth`` samples (oldest dropped first) and :meth:`Subscription.drain` returns and forgets them.
+``depth`` samples (oldest dropped first, counted in ``overflowed``) and :meth:`Subscription.drain`
+returns and forgets them.
 A subscription is ``stamped`` when each sample's receipt time matters (link latency, emulated delays):
 on Zenoh a callback then stamps every sample as it arrives, which costs a Python thread wake-up and
 the GIL per sample; an unstamped one leaves the samples queued inside Zenoh until the drain, whose
@@ -34,6 +35,8 @@ def drain_queue(samples: deque[T]) -> list[T]:
 
 class Subscription(Protocol):
     """Samples of one key expression, kept until drained."""
+
+    overflowed: int  # samples this subscription received and let go unread, its queue being full
 
     def drain(self) -> list[tuple[str, bytes, float]]:
         """Samples received since the last drain, oldest first: (key, payload, receipt wall time s)."""

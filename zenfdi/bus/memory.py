@@ -20,8 +20,12 @@ class MemorySubscription:
     def __init__(self, key_expr: str, depth: int) -> None:
         self.key_expr = key_expr
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
+        self._depth = depth
+        self.overflowed = 0
 
     def deliver(self, key: str, payload: bytes, received: float) -> None:
+        if len(self._samples) == self._depth:
+            self.overflowed += 1
         self._samples.append((key, payload, received))
 
     def drain(self) -> list[tuple[str, bytes, float]]:

@@ -179,10 +179,14 @@ class ZenohSubscription:
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
+        self._depth = depth
+        self.overflowed = 0  # oldest samples pushed out unread (a flood): counted, as the deque drops silently
         callback = zenoh.handlers.Callback(self._on_sample, indirect=False)
         self._subscriber = session.declare_subscriber(key_expr, callback)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        if len(self._samples) == self._depth:
+            self.overflowed += 1
         self._samples.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
@@ -199,14 +203,18 @@ class QueuedSubscription:
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._depth = depth
+        self.overflowed = 0  # drained but beyond the newest ``depth``: let go unread
         self._subscriber = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(max(depth, QUEUE_CAPACITY)))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
         now = time.time()
         receive = self._subscriber.try_recv
         samples: deque[zenoh.Sample] = deque(maxlen=self._depth)
+        taken = 0
         while (sample := receive()) is not None:
             samples.append(sample)
+            taken += 1
+        self.overflowed += taken - len(samples)
         return [(str(sample.key_expr), sample.payload.to_bytes(), now) for sample in samples]
 
 

@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Protocol, Self, TypeVar
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
-from zenfdi.errors import WireError
+from zenfdi.errors import ImplausibleError, WireError
 from zenfdi.scenario import Fault, LinkSettings
 from zenfdi.stats import AgentStats, PlantStats
 from zenfdi.validation import describe_validation_error
@@ -21,6 +21,7 @@ from zenfdi.wire.codec import Body, Header, pack, unpack
 
 PROCESS = 0  # sender number of the plant and the orchestrator
 MAX_BATCH_ROWS = 100_000
+WRONG_SENDER = "wrong sender"  # the drop cause of a sender the key does not allow
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ def decode(kind: type[M], payload: bytes, expect: Expect) -> M:
     if header.sender not in expect.senders:
         first, last = expect.senders.start, expect.senders.stop - 1
         allowed = f"sender {first}" if first == last else f"a sender in {first}..{last}"
-        raise WireError(f"expected {allowed} but found {header.sender}")
+        raise ImplausibleError(WRONG_SENDER, f"expected {allowed} but found {header.sender}")
     return kind.read(header, body, expect)
 
 

@@ -23,7 +23,7 @@ def decode_or_drop(kind: type[M], payload: bytes, expect: Expect, drops: DropCou
     try:
         return decode(kind, payload, expect)
     except WireError as exc:
-        drops.drop(label, str(exc))
+        drops.reject(label, exc)
         return None
 
 
@@ -44,6 +44,6 @@ def decoded(
             if check is not None:
                 check(key, message)
         except WireError as exc:
-            drops.drop(label, str(exc))
+            drops.reject(label, exc)
             continue
         yield key, message, received
