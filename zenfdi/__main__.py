@@ -2,4 +2,4 @@ import sys
 
 from zenfdi.cli import main
 
-sys.exit(main())
+sys.exit(main(program=True))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -71,14 +72,42 @@ class StopFlag:
         return self._event.wait(max(0.0, seconds))
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+USER_STOPS = tuple(sig.name for sig in STOP_SIGNALS)  # a StopFlag's reason when the user stopped the process
+
+
+def _noted(_signum: int, _frame: FrameType | None) -> None:
+    """The Python-level handler of a stop signal: nothing (the wakeup pipe carries it)."""
+
+
 def install_stop_signals(flag: StopFlag) -> None:
-    """SIGINT and SIGTERM set ``flag`` (main thread only)."""
+    """SIGINT and SIGTERM set ``flag`` (call from the main thread), every time, however busy the process.
 
-    def handler(signum: int, _frame: FrameType | None) -> None:
-        flag.set(signal.Signals(signum).name)
+    The flag is not set by a Python signal handler: that handler runs in the main thread between two
+    bytecodes, possibly inside ``flag.wait`` while it holds the event's (non-reentrant) lock, and setting
+    the event there would wait for that lock for ever. Instead the C-level handler writes the signal's
+    number into a pipe (:func:`signal.set_wakeup_fd`, async-signal-safe) and a thread of its own reads it
+    and sets the flag."""
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    wanted = {int(s) for s in STOP_SIGNALS}
 
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    def watch() -> None:
+        while True:
+            try:
+                numbers = os.read(read_end, 64)
+            except OSError:
+                return
+            if not numbers:
+                return
+            for number in numbers:
+                if number in wanted:
+                    flag.set(signal.Signals(number).name)
+
+    threading.Thread(target=watch, name="stop-signals", daemon=True).start()
+    signal.set_wakeup_fd(write_end, warn_on_full_buffer=False)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _noted)
 
 
 @dataclass

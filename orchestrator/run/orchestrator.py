@@ -11,6 +11,7 @@ import datetime as dt
 import logging
 import resource
 import secrets
+import threading
 import time
 from pathlib import Path
 from typing import Any, TextIO
@@ -25,7 +26,7 @@ from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.orchestrator.run.status import StatusLine, status_text
 from zenfdi.processes.children import Launcher, NoLauncher
 from zenfdi.scenario import Scenario, scenario_to_yaml
-from zenfdi.shell import StopFlag
+from zenfdi.shell import USER_STOPS, StopFlag
 from zenfdi.stats import AgentStats
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys, check_run_id, robot_of, run_id_from
@@ -35,6 +36,12 @@ log = logging.getLogger(__name__)
 CHECKPOINT_EVERY = 10.0  # s between trace checkpoints on disk
 POLL_PERIOD = 0.02  # s
 START_REPEATS = 3  # the start is published this many times, 50 ms apart: one lost start must not stall a run
+# A user's stop (SIGINT, SIGTERM) is over within 1 s at N = 5 and 3 s at N = 100 (bench/stop.py): the final
+# statistics are waited for this long at most, and children that have not ended by then are signalled
+# STOP_STEP_S apart; the figures are left to `zenfdi plot`
+STOP_WAIT_S = 0.3
+STOP_WAIT_PER_ROBOT_S = 0.005
+STOP_STEP_S = 0.3
 
 
 def default_run_id(scenario: Scenario) -> str:
@@ -81,7 +88,12 @@ class Orchestrator:
         try:
             return self._run(started)
         finally:
-            self.launcher.stop_all(grace=0.0)
+            self.launcher.stop_all(grace=0.0, step=STOP_STEP_S if self.user_stopped else 1.2)
+
+    @property
+    def user_stopped(self) -> bool:
+        """Stopped by SIGINT or SIGTERM: the user wants out, now."""
+        return self.stop.reason in USER_STOPS
 
     def _run(self, started: float) -> Summary:
         scenario, keys, bus = self.scenario, self.keys, self.bus
@@ -110,10 +122,15 @@ class Orchestrator:
         interrupted = self.stop.reason or None
         recorder.plausible.end()  # final statistics are due from now on, not before
         bus.publish(keys.stop, msg.encode(msg.Stop()))
+        ending = time.monotonic()
         self._collect_statistics(recorder)
-        how = self.launcher.stop_all(grace=2.0)
+        log.debug("end: final statistics after %.3f s", time.monotonic() - ending)
+        hurry = self.user_stopped
+        how = self.launcher.stop_all(grace=STOP_STEP_S if hurry else 2.0, step=STOP_STEP_S if hurry else 1.2)
+        log.debug("end: children gone after %.3f s", time.monotonic() - ending)
         token.undeclare()
         recorder.close()
+        log.debug("end: traces written after %.3f s", time.monotonic() - ending)
         summary = summarize(
             scenario,
             recorder,
@@ -131,12 +148,37 @@ class Orchestrator:
             timing=timing_statistics(recorder.agent_stats, time.time() - started),
         )
         write_summary(self.out, summary)
-        if self.figures:
-            from zenfdi.orchestrator.analysis.figures import render_figures
-
-            render_figures(self.out, workers=1)  # not forked: this process still runs a Zenoh session
+        if self.figures and self.user_stopped:
+            log.info(
+                "figures skipped (stopped by %s): `zenfdi plot` on the results folder draws them", self.stop.reason
+            )
+        elif self.figures:
+            self._render_figures()
         log.info("results recorded%s", f" (interrupted: {interrupted})" if interrupted else "")
         return summary
+
+    def _render_figures(self) -> None:
+        """The figures, drawn in a thread so that a user's stop meanwhile is felt at once (the results
+        are complete by then; the figures left undrawn are `zenfdi plot`'s)."""
+        from zenfdi.orchestrator.analysis.figures import render_figures
+
+        done, failed = threading.Event(), []
+
+        def draw() -> None:
+            try:
+                render_figures(self.out, workers=1)  # not forked: this process still runs a Zenoh session
+            except Exception as exc:  # noqa: BLE001 - handed over to the main thread, raised there
+                failed.append(exc)
+            finally:
+                done.set()
+
+        threading.Thread(target=draw, name="figures", daemon=True).start()
+        while not done.wait(POLL_PERIOD):
+            if self.user_stopped:
+                log.info("figures stopped (%s): `zenfdi plot` on the results folder draws them", self.stop.reason)
+                return
+        if failed:
+            raise failed[0]
 
     def _await_processes(self, watch: AliveWatch) -> None:
         keys = self.keys
@@ -148,6 +190,8 @@ class Orchestrator:
                 (present.add if alive else present.discard)(key)
             for child in self.launcher.exited():
                 raise RunError(f"{child.name} exited with code {child.code} before the start: {child.last_line}")
+            if self.user_stopped:
+                raise KeyboardInterrupt  # `zenfdi run: interrupted`, exit code 130, as at any other moment
             if self.stop:
                 raise RunError(f"interrupted ({self.stop.reason}) while waiting for the processes")
             if time.monotonic() > deadline:
@@ -228,7 +272,9 @@ class Orchestrator:
         """Wait (bounded) for the final statistics of every process still alive."""
         lost = {entry.robot for entry in self.lost} - {entry.robot for entry in self.rejoined}
         expected = set(range(1, self.scenario.robots.count + 1)) - lost
-        deadline = time.monotonic() + 3.0 + 0.05 * self.scenario.robots.count
+        count = self.scenario.robots.count
+        wait = STOP_WAIT_S + STOP_WAIT_PER_ROBOT_S * count if self.user_stopped else 3.0 + 0.05 * count
+        deadline = time.monotonic() + wait
         while time.monotonic() < deadline:
             recorder.poll()
             if expected <= set(recorder.agent_stats) and recorder.plant_stats is not None:

@@ -30,9 +30,12 @@ from zenfdi.orchestrator.run.footprint import describe as describe_footprint
 from zenfdi.orchestrator.run.footprint import estimate
 from zenfdi.orchestrator.run.preflight import preflight
 from zenfdi.scenario import Scenario
+from zenfdi.shell import USER_STOPS, StopFlag
 from zenfdi.wire.keys import check_run_id
 
 log = logging.getLogger(__name__)
+
+STOP_CLOSE_S = 0.5  # s the orchestrator's session may take to close after a user's stop (then it exits anyway)
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,12 @@ class RunPlan:
     tls: Tls | None
     acl: AclFolder | None
     folder: ResultsFolder
+    stop: StopFlag = field(default_factory=StopFlag, compare=False)  # set by SIGINT/SIGTERM once the run runs
+
+    @property
+    def stopped_by_user(self) -> bool:
+        """Stopped by SIGINT or SIGTERM: the user wants out, now."""
+        return self.stop.reason in USER_STOPS
 
     @property
     def router(self) -> bool:
@@ -125,11 +134,11 @@ class RunPlan:
 
     def run(self) -> Summary:
         """Open the bus (as router or client), launch the plant and the agents, run to the end."""
-        from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+        from zenfdi.bus.zenoh_bus import CLOSE_WITHIN_S, ZenohBus, zenoh_config
         from zenfdi.endpoints import reachable_from_here
         from zenfdi.orchestrator.run.orchestrator import Orchestrator
         from zenfdi.processes.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
-        from zenfdi.shell import StopFlag, install_stop_signals
+        from zenfdi.shell import install_stop_signals
 
         options, scenario, router, acl = self.options, self.scenario, self.router, self.acl
         with contextlib.ExitStack() as stack:
@@ -152,7 +161,7 @@ class RunPlan:
                 if self.agents_here
                 else NoLauncher()
             )
-            stop = StopFlag()
+            stop = self.stop
             install_stop_signals(stop)
             where = f"{self.mode} on {', '.join(self.listen or self.connect)}"
             if router:
@@ -171,7 +180,9 @@ class RunPlan:
                     where=where,
                     age=self.age,
                 )
-                return orchestrator.run()
+                summary = orchestrator.run()
+                bus.close(timeout=STOP_CLOSE_S if self.stopped_by_user else CLOSE_WITHIN_S)
+                return summary
 
 
 def private_acl(stack: contextlib.ExitStack, scenario: Scenario, run_id: str) -> AclFolder:

@@ -250,6 +250,7 @@ class ZenohBus:
         self.session = session
         self._queryables: list[zenoh.Queryable] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._closing = False
 
     @classmethod
     def open(
@@ -295,15 +296,22 @@ class ZenohBus:
 
     def close(self, timeout: float = CLOSE_WITHIN_S) -> None:
         """Close the session, waiting at most ``timeout`` s: closing says goodbye to every peer, and a
-        peer behind a cut link never answers (the process then exits without waiting for it)."""
+        peer behind a cut link never answers (the process then exits without waiting for it). A second
+        call does nothing."""
+        if self._closing:
+            return
+        self._closing = True
         closed = threading.Event()
 
         def close_session() -> None:
             self.session.close()
             closed.set()
 
+        begin = time.monotonic()
         threading.Thread(target=close_session, name="zenoh-close", daemon=True).start()
-        if not closed.wait(timeout):
+        if closed.wait(timeout):
+            log.debug("zenoh: session closed in %.3f s", time.monotonic() - begin)
+        else:
             log.warning("zenoh: the session did not close within %.0f s (a peer out of reach?); leaving it", timeout)
 
     def __enter__(self) -> ZenohBus:

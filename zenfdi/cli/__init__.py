@@ -5,6 +5,9 @@ Every error a user can cause ends in one line on stderr and a non-zero exit (2).
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import os
 import sys
 
 from zenfdi.cli import processes, runs, studies
@@ -25,13 +28,17 @@ def build_parser() -> OneLineParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, program: bool = False) -> int:
+    """``program``: this is the process's own command (``python -m zenfdi``), which may end it at once."""
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # as typed, for what a command records of itself
     configure_logging(args.log_level, args.prefix)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        if program and getattr(args, "exit_at_once", False):
+            exit_at_once(code)
+        return code
     except ZenfdiError as exc:
         print(f"zenfdi {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -43,5 +50,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def exit_at_once(code: int) -> None:
+    """End the process now, its output flushed: after a user's stop, the interpreter's own teardown
+    (modules, Zenoh's runtime) took 0.2-0.6 s more on a loaded machine, with everything already written."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(program=True))

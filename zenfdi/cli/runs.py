@@ -107,6 +107,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(plan.describe()))
         return 0
     summary = plan.run()
+    args.exit_at_once = plan.stopped_by_user  # the user wants out: no interpreter teardown
     print_table(summary)
     print(f"results in {args.out}")
     return run_exit_code(summary)
