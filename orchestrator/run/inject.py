@@ -58,20 +58,33 @@ class InjectionDesk:
         return self._change_link(dict(request.entry or {}), now)
 
     def _add_fault(self, data: dict[str, Any], now: float) -> str:
+        """A fault from its start, or from now when its start is past (the plant and the agents cannot
+        act in the past: it is scored from when it acted); one that would be over by now is refused."""
         if data.get("start", "now") == "now":
             data["start"] = now
         fault = runtime_fault(data, self.scenario.robots.count)
+        note = ""
+        if fault.end is not None and fault.end <= now:
+            raise WireError(f"fault.end: expected a time after now (t = {now} s) but found {fault.end}")
+        if fault.start < now:
+            note = f" (its start {fault.start} s was past: applied from now)"
+            fault = fault.model_copy(update={"start": now})
         self.faults.append(fault)
         index = len(self.faults) - 1
         self.injected.add(index)
         self._outbox.append((self.keys.fault_control, msg.encode(msg.FaultChange(action="add", fault=fault))))
         self.timeline.append({"t": now, "what": "fault_injected", "index": index, **fault.model_dump(mode="json")})
-        return f"fault {index} ({fault.kind} on robot {fault.robot}) from t = {fault.start} s"
+        return f"fault {index} ({fault.kind} on robot {fault.robot}) from t = {fault.start} s{note}"
 
     def _end_fault(self, index: int, now: float) -> str:
+        """End a fault that acts now; one that has ended already, or not begun, is refused."""
         if not 0 <= index < len(self.faults):
             raise WireError(f"index: expected a fault index in 0..{len(self.faults) - 1} but found {index}")
         old = self.faults[index]
+        if old.end is not None and old.end <= now:
+            raise WireError(f"index: fault {index} ended already at t = {old.end} s")
+        if old.start > now:
+            raise WireError(f"index: fault {index} has not begun (it starts at t = {old.start} s); nothing to end")
         end = max(now, old.start + 1e-3)
         self.faults[index] = old.model_copy(update={"end": end})
         self._outbox.append((self.keys.fault_control, msg.encode(msg.FaultChange(action="end", fault=old, end=end))))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import tempfile
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -22,6 +22,7 @@ from typing import Any, Literal
 from zenfdi.access import DEFAULT_ROUTER, INJECT, ORCHESTRATOR, Mesh, process_users, router_user
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus.connection import Login, Tls
+from zenfdi.claims import private_folder, remove_abandoned
 from zenfdi.deployment import AclFolder, login_for, read_acl, tls_files, write_acl
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.results.summary import Summary
@@ -185,9 +186,16 @@ class RunPlan:
                 return summary
 
 
+PRIVATE_ACL_PREFIX = "zenfdi-acl-"
+
+
 def private_acl(stack: contextlib.ExitStack, scenario: Scenario, run_id: str) -> AclFolder:
-    """The embedded default's access control: fresh passwords, in a private folder gone with the run."""
-    folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="zenfdi-acl-")))
+    """The embedded default's access control: fresh passwords, in a private folder gone with the run
+    (claimed while it runs: the next run removes the folder of one that crashed, saying so)."""
+    remove_abandoned(PRIVATE_ACL_PREFIX, "the private credentials folder")
+    folder, claim = private_folder(PRIVATE_ACL_PREFIX)
+    stack.callback(shutil.rmtree, folder, ignore_errors=True)
+    stack.callback(claim.release)
     acl = write_acl(folder, scenario, run_id, Mesh())
     log.info(
         "access control on (--no-acl turns it off); zenfdi inject needs --credentials %s "

@@ -7,6 +7,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -145,8 +146,8 @@ def cmd_inject(args: argparse.Namespace) -> int:
     check_endpoint_args(args)
     keys = Keys(check_run_id(args.run))
     if args.what == "end-fault":
-        if not args.value.isdigit():
-            raise RunError(f"end-fault: expected a fault index (0, 1, ...) but found {args.value!r}")
+        if not re.fullmatch(r"[0-9]{1,9}", args.value):
+            raise RunError(f"end-fault: expected a fault index (0, 1, ...) but found {args.value[:40]!r}")
         request = msg.InjectRequest(action="end_fault", index=int(args.value))
     else:
         example = "'{robot: 2, kind: stop}'" if args.what == "fault" else "'{from: 1, to: 2, loss: 0.3}'"
