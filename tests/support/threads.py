@@ -78,7 +78,7 @@ class ThreadLauncher:
     def exited(self) -> list[Exited]:
         return [Exited(r.name, 1 if r.error else 0, str(r.error)) for r in self.roles.values() if r.done.is_set()]
 
-    def stop_all(self, grace: float) -> dict[str, str]:
+    def stop_all(self, grace: float, step: float = 1.2) -> dict[str, str]:
         deadline = time.monotonic() + grace
         for role in self.roles.values():
             role.done.wait(max(0.0, deadline - time.monotonic()))

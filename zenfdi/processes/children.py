@@ -58,8 +58,9 @@ class Launcher(Protocol):
 
     def exited(self) -> list[Exited]: ...
 
-    def stop_all(self, grace: float) -> dict[str, str]:
-        """End every launched process (after ``grace`` s to end by itself); how each ended."""
+    def stop_all(self, grace: float, step: float = 1.2) -> dict[str, str]:
+        """End every launched process (after ``grace`` s to end by itself, then signals ``step`` s
+        apart); how each ended."""
         ...
 
 
@@ -72,7 +73,7 @@ class NoLauncher:
     def exited(self) -> list[Exited]:
         return []
 
-    def stop_all(self, grace: float) -> dict[str, str]:
+    def stop_all(self, grace: float, step: float = 1.2) -> dict[str, str]:
         return {}
 
 
