@@ -33,12 +33,13 @@ def named_arcs(kind: str, count: int) -> list[tuple[int, int]]:
 
 
 def both_ways(arcs: Iterable[tuple[int, int]]) -> list[tuple[int, int]]:
-    out: list[tuple[int, int]] = []
+    """Every arc and its reverse, each once, in order of first appearance (a dict as an ordered set:
+    a list's ``in`` made an undirected complete graph on 200 robots take a minute)."""
+    out: dict[tuple[int, int], None] = {}
     for j, i in arcs:
-        for arc in ((j, i), (i, j)):
-            if arc not in out:
-                out.append(arc)
-    return out
+        out[(j, i)] = None
+        out[(i, j)] = None
+    return list(out)
 
 
 def adjacency(arcs: Sequence[tuple[int, int]], count: int) -> np.ndarray:

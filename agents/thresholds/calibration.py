@@ -16,6 +16,7 @@ import numpy as np
 
 from zenfdi.errors import CalibrationError
 from zenfdi.scenario import Scenario
+from zenfdi.scenario.io import read_limited
 
 FORMAT = "zenfdi-calibration"
 
@@ -39,14 +40,16 @@ def fingerprint(scenario: Scenario) -> dict[str, Any]:
 def load_calibration(path: Path, scenario: Scenario) -> np.ndarray:
     """The (N, N) m steady part ``margin x max residual`` of a calibration file that fits ``scenario``."""
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(read_limited(path))
+    except ValueError as exc:  # too large, or not UTF-8; json.JSONDecodeError is a ValueError too
+        if isinstance(exc, json.JSONDecodeError):
+            raise CalibrationError(
+                f"thresholds.calibration: expected JSON in {path} but found invalid text ({exc.msg})"
+            ) from None
+        raise CalibrationError(f"thresholds.calibration: {path}: {str(exc)[:120]}") from None
     except OSError as exc:
         raise CalibrationError(
             f"thresholds.calibration: cannot read {path} ({exc.strerror}); make it with `zenfdi calibrate SCENARIO`"
-        ) from None
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(
-            f"thresholds.calibration: expected JSON in {path} but found invalid text ({exc.msg})"
         ) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CalibrationError(f"thresholds.calibration: expected a {FORMAT} file but {path} is not one")

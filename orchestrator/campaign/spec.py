@@ -5,20 +5,28 @@ The runner, the cluster and the report all read it; it imports none of them."""
 from __future__ import annotations
 
 import itertools
+import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError
+from pydantic import Field, PositiveFloat, StrictInt, ValidationError, model_validator
 
 from zenfdi.errors import ScenarioError, ZenfdiError
 from zenfdi.orchestrator.run.preflight import preflight
 from zenfdi.scenario import Scenario, Strict, read_yaml, scenario_from_dict, set_dotted
 from zenfdi.validation import describe_validation_error
 
+log = logging.getLogger(__name__)
+
 
 class CampaignInterrupted(ZenfdiError):  # noqa: N818 - an interruption the user asked for, not an error
     """Ctrl-C during a campaign: finished runs are kept."""
+
+
+MAX_CAMPAIGN_RUNS = 10_000  # runs in a grid (points x seeds): each is validated before the first starts
+ANNOUNCED_RUNS = 100  # from this many runs in a grid, the validation is announced (it takes seconds)
 
 
 class CampaignSpec(Strict):
@@ -28,11 +36,27 @@ class CampaignSpec(Strict):
     name: str
     base: str  # scenario file, relative to the campaign file
     runner: Literal["emulator", "lockstep"] = "lockstep"
-    seeds: list[int] = Field(default=[0], min_length=1)
+    seeds: list[StrictInt] = Field(default=[0], min_length=1)
     sweep: dict[str, list[Any]] = {}  # dotted scenario field -> values; the grid is their product
     variants: dict[str, dict[str, Any]] = {}  # name -> dotted overrides: one more axis of the grid, "variant"
     set: dict[str, Any] = {}  # fixed overrides of the base scenario
-    margins: list[float] = [0.5, 0.75, 1.0, 1.25, 1.5, 2.0]  # threshold multipliers for the margin sweep
+    margins: list[PositiveFloat] = [0.5, 0.75, 1.0, 1.25, 1.5, 2.0]  # threshold multipliers for the margin sweep
+
+    @model_validator(mode="after")
+    def _possible(self) -> CampaignSpec:
+        repeated = sorted({seed for seed in self.seeds if self.seeds.count(seed) > 1})
+        if repeated:
+            raise ValueError(f"seeds: expected distinct seeds but found {', '.join(map(str, repeated))} twice or more")
+        for where, keys in (("sweep", self.sweep), ("set", self.set)):
+            if "seed" in keys:
+                raise ValueError(f"{where}.seed: the seeds of a campaign are its `seeds:` list, expected there")
+        for name, overrides in self.variants.items():
+            if "seed" in overrides:
+                raise ValueError(f"variants.{name}.seed: the seeds of a campaign are its `seeds:` list, expected there")
+        size = math.prod(len(values) for values in self.sweep.values()) * max(1, len(self.variants)) * len(self.seeds)
+        if size > MAX_CAMPAIGN_RUNS:
+            raise ValueError(f"sweep: expected at most {MAX_CAMPAIGN_RUNS} runs in the grid but found {size}")
+        return self
 
 
 @dataclass(frozen=True)
@@ -70,6 +94,10 @@ def load_campaign(path: Path, runner: str | None = None) -> tuple[CampaignSpec, 
             raise ScenarioError(f"sweep.{dotted}: expected a non-empty list of values but found []")
     axes = {**({"variant": list(spec.variants)} if spec.variants else {}), **spec.sweep}
     fields = list(axes)
+    points = math.prod(len(values) for values in axes.values())
+    if points * len(spec.seeds) >= ANNOUNCED_RUNS:
+        seeds = len(spec.seeds)
+        log.info("campaign %s: %d points x %d seeds; checking every run before the first", spec.name, points, seeds)
     runs: list[Run] = []
     for point, combination in enumerate(itertools.product(*(axes[f] for f in fields))):
         params = dict(zip(fields, combination, strict=True))

@@ -4,6 +4,7 @@ the detection table."""
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any, NoReturn, TypeAlias
 
 import yaml
@@ -59,6 +60,9 @@ def scenario_of(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario, overrides(args))
 
 
+MAX_WAIT_S = 86_400.0  # s: a day
+
+
 def add_endpoint_args(p: argparse.ArgumentParser, wait: float = 30.0) -> None:
     p.add_argument(
         "--connect",
@@ -88,8 +92,8 @@ def check_endpoint_args(args: argparse.Namespace) -> None:
     in use); a listen port 0 becomes the free port picked, which the command then prints and uses."""
     args.connect = [check_connect(endpoint) for endpoint in args.connect]
     args.listen = [resolve_listen(endpoint) for endpoint in args.listen]
-    if args.wait <= 0:
-        raise RunError(f"--wait: expected a positive number of seconds but found {args.wait}")
+    if not (math.isfinite(args.wait) and 0 < args.wait <= MAX_WAIT_S):  # nan: a wait that never ends
+        raise RunError(f"--wait: expected a number of seconds in (0, {MAX_WAIT_S:g}] but found {args.wait}")
 
 
 def format_number(value: float | None) -> str:

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Annotated, Literal, overload
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, StrictInt, model_validator
 
 from zenfdi.scenario.base import MAX_DURATION, Strict, Vector
 
@@ -21,7 +21,7 @@ from zenfdi.scenario.base import MAX_DURATION, Strict, Vector
 class FaultWindow(Strict):
     """When a fault acts on a robot: from ``start`` to ``end`` (None: to the end of the run)."""
 
-    robot: int  # 1-based
+    robot: StrictInt  # 1-based (a bool or a numeric string is not a robot)
     start: float = Field(ge=0.0, le=MAX_DURATION)  # s
     end: float | None = Field(default=None, gt=0.0, le=MAX_DURATION)  # s; None: lasts to the end of the run
 
@@ -112,7 +112,7 @@ class BiasedYFault(FaultWindow):
 
     kind: Literal["biased_y"]
     vector: Vector
-    block: int
+    block: StrictInt
 
 
 class SilentFault(FaultWindow):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, StrictInt, model_validator
 
 from zenfdi.scenario.base import MAX_DELAY, MAX_DURATION, Strict
 
@@ -47,34 +47,61 @@ class LinkSettings(Strict):
 class LinkOverride(LinkSettings):
     """The settings of one link ``from -> to``, overriding the default."""
 
-    source: int = Field(alias="from")
-    target: int = Field(alias="to")
+    source: StrictInt = Field(alias="from")
+    target: StrictInt = Field(alias="to")
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
+
+
+def _window(start: float, end: float | None, what: str = "end") -> None:
+    if end is not None and end <= start:
+        raise ValueError(f"{what}: expected a time after start={start} but found {end}")
 
 
 class LinkDown(Strict):
     """A link ``from -> to`` cut from ``start`` to ``end``."""
 
-    source: int = Field(alias="from")
-    target: int = Field(alias="to")
+    source: StrictInt = Field(alias="from")
+    target: StrictInt = Field(alias="to")
     start: Time
     end: Time | None = None
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> LinkDown:
+        _window(self.start, self.end)
+        return self
 
 
 class Partition(Strict):
     """Robots in different groups cannot hear each other between start and end (both ways)."""
 
-    groups: list[list[int]]
+    groups: list[list[StrictInt]]
     start: Time
     end: Time | None = None
+
+    @model_validator(mode="after")
+    def _possible(self) -> Partition:
+        _window(self.start, self.end)
+        if len(self.groups) < 2 or not all(self.groups):
+            sizes = [len(group) for group in self.groups]
+            raise ValueError(f"groups: expected at least 2 groups of robots, none empty, but found sizes {sizes}")
+        robots = [robot for group in self.groups for robot in group]
+        if len(set(robots)) != len(robots):
+            raise ValueError(f"groups: expected each robot in one group at most but found {robots}")
+        return self
 
 
 class SwitchingArc(Strict):
     """An arc [j, i] present only during the listed [start, end] windows (absent otherwise)."""
 
-    arc: tuple[int, int]
-    present: list[tuple[float, float]]
+    arc: tuple[StrictInt, StrictInt]
+    present: list[tuple[Time, Time]]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> SwitchingArc:
+        for start, end in self.present:
+            _window(start, end, "present")
+        return self
 
 
 class Network(Strict):

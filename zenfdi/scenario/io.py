@@ -31,6 +31,39 @@ _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
 )
 
+MAX_FILE_BYTES = 16 * 2**20  # a scenario, campaign or calibration file larger than this is not one
+MAX_DOTTED_PARTS = 32  # a dotted --set key deeper than any scenario
+
+
+def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    """A mapping, refused when it names a key twice (YAML would keep the last without a word)."""
+    seen: set[Any] = set()
+    for key_node, _value in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue
+        key = loader.construct_object(key_node, deep=True)
+        if not isinstance(key, str | int | float | bool):
+            continue
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                "while reading a mapping", node.start_mark, f"found the key {key!r} twice", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node, deep=True)
+
+
+_Loader.add_constructor("tag:yaml.org,2002:map", _mapping_without_duplicates)
+
+
+def read_limited(path: Path, limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of ``path``, refused beyond ``limit`` (``/dev/zero`` would fill the memory); raises
+    OSError as reading does, and ValueError when the file is too large."""
+    with path.open("rb") as handle:
+        data = handle.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f"expected at most {limit // 2**20} MB but found more")
+    return data
+
 
 def parse_yaml(text: str) -> Any:
     """One YAML document; raises :class:`yaml.YAMLError` as PyYAML does."""
@@ -46,12 +79,14 @@ def yaml_error(exc: yaml.YAMLError) -> str:
 
 def read_yaml(path: Path) -> dict[str, Any]:
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = read_limited(path).decode("utf-8")
         data = parse_yaml(text)
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read the file ({exc.strerror})") from exc
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{path}: expected a UTF-8 YAML file but found binary data (byte {exc.start})") from None
+    except ValueError as exc:  # too large (after UnicodeDecodeError, a ValueError too)
+        raise ScenarioError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: expected YAML but the parser said: {yaml_error(exc)}") from None
     if not isinstance(data, dict):
@@ -61,9 +96,13 @@ def read_yaml(path: Path) -> dict[str, Any]:
 
 def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
     """Copy of ``data`` with ``a.b.0.c`` set to ``value`` (list indices allowed)."""
+    parts = dotted.split(".")
+    if len(parts) > MAX_DOTTED_PARTS:
+        raise ScenarioError(
+            f"{dotted[:40]}...: expected a key of at most {MAX_DOTTED_PARTS} parts but found {len(parts)}"
+        )
     out = copy.deepcopy(data)
     node: Any = out
-    parts = dotted.split(".")
     for depth, part in enumerate(parts):
         last = depth == len(parts) - 1
         if isinstance(node, list):

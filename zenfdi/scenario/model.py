@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Annotated, Literal, get_args
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, StrictBool, StrictInt, model_validator
 
 from zenfdi import graph as graphs
 from zenfdi.scenario.base import (
@@ -24,6 +24,7 @@ from zenfdi.scenario.base import (
     MAX_PLANT_RATE,
     MAX_ROBOTS,
     MAX_TICKS,
+    VECTOR_LIMIT,
     Strict,
     Vector,
 )
@@ -63,7 +64,7 @@ Placement = Annotated[UniformBox | ExplicitPositions, Field(discriminator="kind"
 class Robots(Strict):
     """The team: how many robots, where they start, their initial heading."""
 
-    count: int = Field(ge=2, le=MAX_ROBOTS)
+    count: StrictInt = Field(ge=2, le=MAX_ROBOTS)
     placement: Placement
     heading: float = 0.0  # rad, initial heading of every unicycle
 
@@ -75,8 +76,8 @@ class Graph(Strict):
     """``kind: arcs`` takes ``arcs: [[j, i], ...]``: robot i receives from robot j."""
 
     kind: Literal["arcs", "directed_ring", "ring", "complete", "line", "star"]
-    arcs: list[tuple[int, int]] | None = None
-    undirected: bool = False  # with kind arcs: every arc also the other way
+    arcs: list[tuple[StrictInt, StrictInt]] | None = None
+    undirected: StrictBool = False  # with kind arcs: every arc also the other way
 
     @model_validator(mode="after")
     def _arcs_only_with_kind_arcs(self) -> Graph:
@@ -164,6 +165,12 @@ class WaypointCentroid(Strict):
 
     @model_validator(mode="after")
     def _increasing(self) -> WaypointCentroid:
+        for t, x, y in self.points:
+            if not (0.0 <= t <= MAX_DURATION and abs(x) <= VECTOR_LIMIT and abs(y) <= VECTOR_LIMIT):
+                raise ValueError(
+                    f"points: expected [t, x, y] with 0 <= t <= {MAX_DURATION:g} s and |x|, |y| <= {VECTOR_LIMIT:g} m "
+                    f"but found {[t, x, y]}"
+                )
         times = [p[0] for p in self.points]
         if len(times) < 2 or any(b <= a for a, b in itertools.pairwise(times)):
             raise ValueError(f"points: expected at least 2 points with increasing times but found times {times}")
@@ -243,7 +250,7 @@ class Emulator(Strict):
     on_agent_loss: Literal["continue", "stop"] = "continue"
     # agent ticks per telemetry batch (each robot's batches are offset by its number, so that the team's
     # do not all leave on the same tick)
-    telemetry_every: int = Field(default=5, ge=1, le=10_000)
+    telemetry_every: StrictInt = Field(default=5, ge=1, le=10_000)
     start_delay: float = Field(default=0.5, gt=0.0, le=MAX_DELAY)  # s between the start message and t = 0
     # staggered: the robots tick one after the other in the graph's Cuthill-McKee order, a step of at
     # most 1 ms apart and over at most 3/4 of the period (agents/process.py, tick_phases), so that N
@@ -260,7 +267,7 @@ class Scenario(Strict):
     """A whole scenario: team, graph, plant, agents, task, thresholds, faults, network, emulator."""
 
     name: str = Field(min_length=1, max_length=64, pattern=r"^[^\x00-\x1f/\\]+$")  # printable, no path separator
-    seed: int = Field(default=0, ge=0, le=2**63 - 1)
+    seed: StrictInt = Field(default=0, ge=0, le=2**63 - 1)
     duration: float = Field(gt=0.0, le=MAX_DURATION)  # s
     robots: Robots
     graph: Graph
