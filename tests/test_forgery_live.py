@@ -15,12 +15,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from tests.processes import Zenfdi, free_port
-from tests.test_acl_live import SCENARIO, SHORT, assert_detects_like_lockstep, client
+from tests.test_acl_live import assert_detects_like_lockstep, client, policed_run
 from tests.test_plausibility import stats
 from zenfdi import messages as msg
 from zenfdi.access import robot_user
-from zenfdi.deployment import read_acl
 from zenfdi.keys import Keys
 from zenfdi.wire import Header
 
@@ -31,16 +29,7 @@ FLOOD = 19_980  # junk estimates in about 2 s, as in the issue
 
 
 def test_a_compromised_robot_rewrites_nobodys_history_and_its_flood_is_counted(tmp_path, processes):
-    acl_dir = tmp_path / "acl"
-    made = Zenfdi("acl", SCENARIO, "--run-id", "forge", "--out", str(acl_dir), registry=processes)
-    assert made.wait(timeout=30) == 0, made.lines
-    acl = read_acl(acl_dir)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    out = tmp_path / "run"
-    run = Zenfdi(
-        "run", SCENARIO, "--acl", str(acl_dir), "--listen", endpoint, "--out", str(out), "--no-figures", *SHORT,
-        registry=processes,
-    )  # fmt: skip
+    acl, endpoint, out, run = policed_run(tmp_path, processes, "forge")
     run.child_pids()
     start_wall = float(run.expect(r"t = 0 at ([0-9.]+)", 60).group(1))
     keys, scenario = Keys("forge"), scenario_variant(duration=24.0)

@@ -77,17 +77,21 @@ def test_a_claim_ends_with_its_process_even_killed(tmp_path):
 # --- where results cannot go ---------------------------------------------------------------------
 
 
+def on_a_tmpfs(mount, options: str, out: str, then: str = "") -> subprocess.CompletedProcess[str]:
+    """``zenfdi simulate --out OUT`` in a mount namespace of its own where ``mount`` is a fresh tmpfs
+    (gone with the namespace, whatever happens), then the shell command ``then`` there."""
+    mount.mkdir()
+    script = (
+        f"mount -t tmpfs -o {options} tmpfs {mount} && "
+        f"{sys.executable} -m zenfdi simulate {SCENARIO} --out {out} {' '.join(QUICK)}{then}"
+    )
+    return subprocess.run(["unshare", "-m", "sh", "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
 @ROOT_ONLY
 def test_a_read_only_file_system_is_refused_in_one_line_before_the_run(tmp_path):
     mount = tmp_path / "ro"
-    mount.mkdir()
-    script = (
-        f"mount -t tmpfs -o ro,size=1m tmpfs {mount} && "
-        f"{sys.executable} -m zenfdi simulate {SCENARIO} --out {mount}/results {' '.join(QUICK)}"
-    )
-    result = subprocess.run(
-        ["unshare", "-m", "sh", "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120
-    )
+    result = on_a_tmpfs(mount, "ro,size=1m", f"{mount}/results")
     error = one_line_error(result)
     assert "read-only file system" in error and str(mount) in error, error
 
@@ -95,14 +99,7 @@ def test_a_read_only_file_system_is_refused_in_one_line_before_the_run(tmp_path)
 @ROOT_ONLY
 def test_an_empty_mount_point_as_out_gets_the_results_inside_it(tmp_path):
     mount = tmp_path / "mounted"
-    mount.mkdir()
-    script = (
-        f"mount -t tmpfs -o size=64m tmpfs {mount} && "
-        f"{sys.executable} -m zenfdi simulate {SCENARIO} --out {mount} {' '.join(QUICK)} && ls -A {mount}"
-    )
-    result = subprocess.run(
-        ["unshare", "-m", "sh", "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120
-    )
+    result = on_a_tmpfs(mount, "size=64m", str(mount), then=f" && ls -A {mount}")
     assert result.returncode == 0, result.stderr
     listed = result.stdout.strip().splitlines()[-4:]
     assert "summary.json" in listed and not any(".partial-" in name for name in listed), result.stdout

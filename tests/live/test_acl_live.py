@@ -18,7 +18,7 @@ from tests.support.processes import Zenfdi
 from zenfdi.access import INJECT, robot_user
 from zenfdi.bus.connection import Login
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
-from zenfdi.deployment import CREDENTIALS_ENV, read_acl, tls_files
+from zenfdi.deployment import CREDENTIALS_ENV, AclFolder, read_acl, tls_files
 from zenfdi.endpoints import free_port
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.lockstep.runner import simulate
@@ -57,18 +57,24 @@ def client(endpoint: str, login: Login | None, wait: float = 10.0, tls=None) -> 
     return ZenohBus.open(zenoh_config("client", connect=[endpoint], login=login, tls=tls), wait=wait)
 
 
-def test_attacks_on_a_live_run_fail_and_it_detects_the_paper_faults(tmp_path, processes):
+def policed_run(tmp_path: Path, processes: list[int], run_id: str) -> tuple[AclFolder, str, Path, Zenfdi]:
+    """A short paper run of id ``run_id`` with the access control of `zenfdi acl`: (its acl folder, the
+    router's endpoint, the results folder, the run)."""
     acl_dir = tmp_path / "acl"
-    made = Zenfdi("acl", SCENARIO, "--run-id", "attack", "--out", str(acl_dir), registry=processes)
+    made = Zenfdi("acl", SCENARIO, "--run-id", run_id, "--out", str(acl_dir), registry=processes)
     assert made.wait(timeout=30) == 0, made.lines
-    acl = read_acl(acl_dir)
-    passwords = {line.split(":", 1)[1] for line in acl.users_file.read_text().splitlines()}
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "run"
     run = Zenfdi(
         "run", SCENARIO, "--acl", str(acl_dir), "--listen", endpoint, "--out", str(out), "--no-figures", *SHORT,
         registry=processes,
     )  # fmt: skip
+    return read_acl(acl_dir), endpoint, out, run
+
+
+def test_attacks_on_a_live_run_fail_and_it_detects_the_paper_faults(tmp_path, processes):
+    acl, endpoint, out, run = policed_run(tmp_path, processes, "attack")
+    passwords = {line.split(":", 1)[1] for line in acl.users_file.read_text().splitlines()}
     children = run.child_pids()
     for name, pid in children.items():  # what `ps` shows holds no password; each child has its own only
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode()
