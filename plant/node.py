@@ -95,7 +95,8 @@ class PlantNode:
         self._expect_cmd = {i: msg.Expect.robot(count, i) for i in range(1, count + 1)}
         self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16, stamped=False) for i in range(1, count + 1)}
         self.drops = DropCounter()
-        self._run_time = 0.0  # s, of the step that receives
+        self.start_wall: float | None = None  # wall time of t = 0, once the start came (the plausibility clock)
+        self._run_time = 0.0  # s, run time of the receiving step's wall time (or of the step itself)
         self._plausible = Plausibility(scenario, clock=lambda: self._run_time)
         self.events: list[PlantEventRecord] = []
         self.seq = 0
@@ -150,7 +151,7 @@ class PlantNode:
         for i, subscription in self._cmd_subs.items():
 
             def plausible(key: str, command: msg.Command, owner: int = i) -> None:
-                self._run_time = t
+                self._run_time = t if self.start_wall is None else max(t, wall - self.start_wall)  # late steps
                 self._plausible.tick_message("cmd", key, command.header, owner=owner)
 
             samples = drained(subscription, "cmd", self.drops)

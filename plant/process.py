@@ -29,6 +29,7 @@ def run_plant(bus: Bus, keys: Keys, stop: StopFlag, wait: float = 30.0) -> Plant
     try:
         # the poses of t = 0, repeated until the start: the agents take their initial estimate from them
         start = controls.wait_for_start(wait, between=lambda: node.publish_initial_poses(time.time()))
+        node.start_wall = start
         # step m integrates [t_m, t_m+1]; it runs at the deadline t_m+1, so its pose is current when sent
         rate = FixedRate(start=start + scenario.plant_dt, period=scenario.plant_dt, stop=stop)
         done = -1  # last step integrated: a late step integrates the whole gap
