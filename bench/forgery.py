@@ -31,12 +31,12 @@ import numpy as np
 import yaml
 from machine import describe
 
-from zenfdi import messages as msg
 from zenfdi.access import robot_user
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.deployment import read_acl
-from zenfdi.keys import Keys
-from zenfdi.wire import Header
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 RUN = "forgery"
 

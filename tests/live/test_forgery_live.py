@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from tests.test_acl_live import assert_detects_like_lockstep, client, policed_run
-from tests.test_plausibility import stats
-from zenfdi import messages as msg
+from tests.live.test_acl_live import assert_detects_like_lockstep, client, policed_run
+from tests.unit.zenfdi.test_plausibility import stats
 from zenfdi.access import robot_user
-from zenfdi.keys import Keys
-from zenfdi.wire import Header
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 pytestmark = pytest.mark.integration
 

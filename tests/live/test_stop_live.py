@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from tests.processes import Zenfdi, pid_alive, wait_until
-from tests.test_acl_live import SCENARIO
+from tests.live.test_acl_live import SCENARIO
+from tests.support.processes import Zenfdi, pid_alive, wait_until
 
 pytestmark = pytest.mark.integration
 

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from zenfdi import messages as msg
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import ImplausibleError
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.recorder import Recorder
+from zenfdi.orchestrator.run.recorder import Recorder
 from zenfdi.plausibility import Plausibility, agent_stats_problem, drained
 from zenfdi.stats import AgentStats, DropCounter, Drops, LinkStats, Percentiles
-from zenfdi.wire import Header
+from zenfdi.wire import messages as msg
+from zenfdi.wire.codec import Header
+from zenfdi.wire.keys import Keys
 
 DT = 0.02  # the paper scenario's agent period
 

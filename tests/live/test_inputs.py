@@ -9,14 +9,14 @@ import pytest
 import yaml
 
 from tests.conftest import CONFIGS, scenario_variant
-from tests.test_robustness import SCENARIO, one_line_error, zenfdi
-from zenfdi import messages as msg
+from tests.live.test_robustness import SCENARIO, one_line_error, zenfdi
 from zenfdi.errors import ScenarioError
 from zenfdi.graph import both_ways
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.campaign import load_campaign
-from zenfdi.orchestrator.inject import InjectionDesk
+from zenfdi.orchestrator.campaign.spec import load_campaign
+from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.scenario import read_yaml
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys
 
 # --- item 10: duplicate keys, bools and numeric strings ---------------------------------------------
 

@@ -16,14 +16,14 @@ import time
 import pytest
 
 from tests.conftest import scenario_variant
-from tests.processes import ROOT, Zenfdi, pid_alive, wait_until
-from tests.test_robustness import QUICK, SCENARIO, one_line_error, zenfdi
-from zenfdi import messages as msg
+from tests.live.test_robustness import QUICK, SCENARIO, one_line_error, zenfdi
+from tests.support.processes import ROOT, Zenfdi, pid_alive, wait_until
 from zenfdi.claims import Claim, claim_of, remove_abandoned
 from zenfdi.errors import RunError
-from zenfdi.keys import Keys
-from zenfdi.orchestrator.folders import ResultsFolder
-from zenfdi.orchestrator.inject import InjectionDesk
+from zenfdi.orchestrator.run.folders import ResultsFolder
+from zenfdi.orchestrator.run.inject import InjectionDesk
+from zenfdi.wire import messages as msg
+from zenfdi.wire.keys import Keys
 
 ROOT_ONLY = pytest.mark.skipif(
     os.geteuid() != 0 or shutil.which("unshare") is None, reason="mount namespaces need root and unshare"
