@@ -4,7 +4,7 @@ nothing that another process is recorded to have said or seen. Every forgery is 
 its cause; the paper faults are detected as in the lockstep runner, with no false alarm; a flood on
 robot 1's estimate key is counted to the last message that reached robot 2.
 
-The checks themselves, one by one on the in-memory bus: tests/test_plausibility.py."""
+The checks themselves, one by one on the in-memory bus: tests/unit/zenfdi/test_plausibility.py."""
 
 from __future__ import annotations
 

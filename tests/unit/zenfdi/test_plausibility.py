@@ -1,6 +1,6 @@
 """What a sender can have said by now (zenfdi.plausibility), at the recorder and the plant, on the
 in-memory bus: each forgery of issue 20 is dropped and counted by its cause, and the genuine messages
-beside it are recorded as sent. The same attacks on a live run: tests/test_forgery_live.py."""
+beside it are recorded as sent. The same attacks on a live run: tests/live/test_forgery_live.py."""
 
 from __future__ import annotations
 
