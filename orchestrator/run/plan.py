@@ -14,7 +14,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import tempfile
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -22,6 +22,7 @@ from typing import Any, Literal
 from zenfdi.access import DEFAULT_ROUTER, INJECT, ORCHESTRATOR, Mesh, process_users, router_user
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus.connection import Login, Tls
+from zenfdi.claims import private_folder, remove_abandoned
 from zenfdi.deployment import AclFolder, login_for, read_acl, tls_files, write_acl
 from zenfdi.errors import RunError
 from zenfdi.orchestrator.results.summary import Summary
@@ -30,9 +31,12 @@ from zenfdi.orchestrator.run.footprint import describe as describe_footprint
 from zenfdi.orchestrator.run.footprint import estimate
 from zenfdi.orchestrator.run.preflight import preflight
 from zenfdi.scenario import Scenario
+from zenfdi.shell import USER_STOPS, StopFlag
 from zenfdi.wire.keys import check_run_id
 
 log = logging.getLogger(__name__)
+
+STOP_CLOSE_S = 0.5  # s the orchestrator's session may take to close after a user's stop (then it exits anyway)
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,12 @@ class RunPlan:
     tls: Tls | None
     acl: AclFolder | None
     folder: ResultsFolder
+    stop: StopFlag = field(default_factory=StopFlag, compare=False)  # set by SIGINT/SIGTERM once the run runs
+
+    @property
+    def stopped_by_user(self) -> bool:
+        """Stopped by SIGINT or SIGTERM: the user wants out, now."""
+        return self.stop.reason in USER_STOPS
 
     @property
     def router(self) -> bool:
@@ -125,11 +135,11 @@ class RunPlan:
 
     def run(self) -> Summary:
         """Open the bus (as router or client), launch the plant and the agents, run to the end."""
-        from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
+        from zenfdi.bus.zenoh_bus import CLOSE_WITHIN_S, ZenohBus, zenoh_config
         from zenfdi.endpoints import reachable_from_here
         from zenfdi.orchestrator.run.orchestrator import Orchestrator
         from zenfdi.processes.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
-        from zenfdi.shell import StopFlag, install_stop_signals
+        from zenfdi.shell import install_stop_signals
 
         options, scenario, router, acl = self.options, self.scenario, self.router, self.acl
         with contextlib.ExitStack() as stack:
@@ -154,7 +164,7 @@ class RunPlan:
             )
             if scenario.ros2_adapter and isinstance(launcher, ProcessLauncher):  # the ROS 2 adapter (docs/ros2.md)
                 launcher.adapter = "plant" if scenario.plant.kind == "ros2" else "out"
-            stop = StopFlag()
+            stop = self.stop
             install_stop_signals(stop)
             where = f"{self.mode} on {', '.join(self.listen or self.connect)}"
             if router:
@@ -173,12 +183,21 @@ class RunPlan:
                     where=where,
                     age=self.age,
                 )
-                return orchestrator.run()
+                summary = orchestrator.run()
+                bus.close(timeout=STOP_CLOSE_S if self.stopped_by_user else CLOSE_WITHIN_S)
+                return summary
+
+
+PRIVATE_ACL_PREFIX = "zenfdi-acl-"
 
 
 def private_acl(stack: contextlib.ExitStack, scenario: Scenario, run_id: str) -> AclFolder:
-    """The embedded default's access control: fresh passwords, in a private folder gone with the run."""
-    folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="zenfdi-acl-")))
+    """The embedded default's access control: fresh passwords, in a private folder gone with the run
+    (claimed while it runs: the next run removes the folder of one that crashed, saying so)."""
+    remove_abandoned(PRIVATE_ACL_PREFIX, "the private credentials folder")
+    folder, claim = private_folder(PRIVATE_ACL_PREFIX)
+    stack.callback(shutil.rmtree, folder, ignore_errors=True)
+    stack.callback(claim.release)
     acl = write_acl(folder, scenario, run_id, Mesh())
     log.info(
         "access control on (--no-acl turns it off); zenfdi inject needs --credentials %s "

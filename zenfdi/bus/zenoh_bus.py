@@ -179,10 +179,14 @@ class ZenohSubscription:
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._samples: deque[tuple[str, bytes, float]] = deque(maxlen=depth)
+        self._depth = depth
+        self.overflowed = 0  # oldest samples pushed out unread (a flood): counted, as the deque drops silently
         callback = zenoh.handlers.Callback(self._on_sample, indirect=False)
         self._subscriber = session.declare_subscriber(key_expr, callback)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        if len(self._samples) == self._depth:
+            self.overflowed += 1
         self._samples.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
@@ -199,14 +203,18 @@ class QueuedSubscription:
 
     def __init__(self, session: zenoh.Session, key_expr: str, depth: int) -> None:
         self._depth = depth
+        self.overflowed = 0  # drained but beyond the newest ``depth``: let go unread
         self._subscriber = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(max(depth, QUEUE_CAPACITY)))
 
     def drain(self) -> list[tuple[str, bytes, float]]:
         now = time.time()
         receive = self._subscriber.try_recv
         samples: deque[zenoh.Sample] = deque(maxlen=self._depth)
+        taken = 0
         while (sample := receive()) is not None:
             samples.append(sample)
+            taken += 1
+        self.overflowed += taken - len(samples)
         return [(str(sample.key_expr), sample.payload.to_bytes(), now) for sample in samples]
 
 
@@ -266,6 +274,7 @@ class ZenohBus:
         self._queryables: list[zenoh.Queryable] = []
         self._handlers: list[zenoh.Subscriber] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._closing = False
 
     @classmethod
     def open(
@@ -335,15 +344,22 @@ class ZenohBus:
 
     def close(self, timeout: float = CLOSE_WITHIN_S) -> None:
         """Close the session, waiting at most ``timeout`` s: closing says goodbye to every peer, and a
-        peer behind a cut link never answers (the process then exits without waiting for it)."""
+        peer behind a cut link never answers (the process then exits without waiting for it). A second
+        call does nothing."""
+        if self._closing:
+            return
+        self._closing = True
         closed = threading.Event()
 
         def close_session() -> None:
             self.session.close()
             closed.set()
 
+        begin = time.monotonic()
         threading.Thread(target=close_session, name="zenoh-close", daemon=True).start()
-        if not closed.wait(timeout):
+        if closed.wait(timeout):
+            log.debug("zenoh: session closed in %.3f s", time.monotonic() - begin)
+        else:
             log.warning("zenoh: the session did not close within %.0f s (a peer out of reach?); leaving it", timeout)
 
     def __enter__(self) -> ZenohBus:
