@@ -43,12 +43,24 @@ class TelemetryRows:
     residual: list[np.ndarray] = field(default_factory=list)
     threshold: list[np.ndarray] = field(default_factory=list)
     x_hat: list[np.ndarray] = field(default_factory=list)
+    link_age: list[list[float]] = field(default_factory=list)  # per in-neighbour (Reception.used_ages)
+    link_latency: list[list[float]] = field(default_factory=list)
 
-    def add(self, t: float, residuals: np.ndarray, thresholds: np.ndarray, x_hat: np.ndarray) -> None:
+    def add(
+        self,
+        t: float,
+        residuals: np.ndarray,
+        thresholds: np.ndarray,
+        x_hat: np.ndarray,
+        ages: list[float],
+        delays: list[float],
+    ) -> None:
         self.time.append(t)
         self.residual.append(residuals)
         self.threshold.append(thresholds)
         self.x_hat.append(x_hat)
+        self.link_age.append(list(ages))
+        self.link_latency.append(list(delays))
 
     def __len__(self) -> int:
         return len(self.time)
@@ -226,7 +238,10 @@ class AgentNode:
             self.bus.publish(self.keys.cmd(self.robot), msg.encode(msg.Command(header, out.command[0])))
         for change in alarms:
             self.bus.publish(self.keys.alarm(self.robot), msg.encode(change))
-        self._telemetry.add(t, out.residuals[0], out.thresholds[0], out.x_hat[0])
+        reception = self.reception
+        self._telemetry.add(
+            t, out.residuals[0], out.thresholds[0], out.x_hat[0], reception.used_ages, reception.used_delays
+        )
         if len(self._telemetry) >= self._telemetry_due:
             self.flush_telemetry(wall)
             self._telemetry_due = self.scenario.emulator.telemetry_every
@@ -248,6 +263,8 @@ class AgentNode:
             threshold=np.array(rows.threshold),
             x_hat=np.array(rows.x_hat),
             late_ticks=self.catch_up_ticks,
+            link_age=np.array(rows.link_age, dtype=np.float64).reshape(len(rows), len(self.neighbours)),
+            link_latency=np.array(rows.link_latency, dtype=np.float64).reshape(len(rows), len(self.neighbours)),
         )
         self.bus.publish(self.keys.telemetry(self.robot), msg.encode(batch))
 

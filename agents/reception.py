@@ -45,6 +45,8 @@ class NeighbourLink:
     age: Quantiles = field(default_factory=Quantiles)  # s, age at use on the tick grid
     timed_out: int = 0  # ticks at which Y_j was older than network.neighbour_timeout
     alarm: bool = False  # communication alarm active
+    delays: dict[int, float] = field(default_factory=dict)  # seq -> s publish -> release, of the Y_j held
+    used_delay: float = 0.0  # s publish -> release of the Y_j of the last tick (0: the initial estimate)
 
     @classmethod
     def holding(cls, capacity: int) -> NeighbourLink:
@@ -109,6 +111,9 @@ class Reception:
         self.pose: msg.Pose | None = None  # the pose of the last tick
         self.pose_alarm = False
         self.pose_age = Quantiles()
+        # per in-neighbour, in order, at the last tick: age at use (s; -1: none held) and its delay (s)
+        self.used_ages: list[float] = []
+        self.used_delays: list[float] = []
 
     # --- arrivals ---------------------------------------------------------------------------------
 
@@ -142,8 +147,11 @@ class Reception:
         link, start = self.links[j], self.start_wall
         for when, estimate in released:
             link.received += 1
-            link.delay.add(when - (estimate.header.wall - start))
+            delay = when - (estimate.header.wall - start)
+            link.delay.add(delay)
             link.hold(estimate, counted=True)
+            if link.held and link.held[-1] is estimate:
+                link.delays[estimate.header.seq] = delay
 
     def ready(self) -> bool:
         """Every in-neighbour's initial estimate (or a later Y_j) is held."""
@@ -157,12 +165,21 @@ class Reception:
         heard: list[np.ndarray] = []
         events: list[LinkAlarmEvent] = []
         latest, timeout = t - self.usable_lag, self.timeout
+        ages, delays = self.used_ages, self.used_delays
+        ages.clear()
+        delays.clear()
         for j, link in self.links.items():
             newest = link.newest_usable(latest)
-            if newest is not None:
+            if newest is not None and newest is not link.used:
                 link.used = newest
+                seq = newest.header.seq
+                link.used_delay = link.delays.pop(seq, 0.0)
+                if link.delays:
+                    link.delays = {s: d for s, d in link.delays.items() if s > seq}
             used = link.used
             age = None if used is None else self.age_of(t, used)
+            ages.append(-1.0 if age is None else age)
+            delays.append(link.used_delay)
             late = self.late(age)
             if late != link.alarm:
                 events.append(LinkAlarmEvent(j, late, age, t))

@@ -18,6 +18,7 @@ every agent ticks on the poses stamped t_n and the Y_j its neighbours published 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,8 @@ from zenfdi.agents.reception import Reception
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
+from zenfdi.orchestrator.foxglove.outlets import LiveServer
+from zenfdi.orchestrator.foxglove.view import MCAP_NAME, RunView
 from zenfdi.orchestrator.results.summary import Summary
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
@@ -103,6 +106,7 @@ class Team:
         self.state: AgentState | None = None
         self.ticks = 0
         self.rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []  # telemetry not handed over yet
+        self.link_rows: list[tuple[list[list[float]], list[list[float]]]] = []  # per tick: each member's ages, delays
         for robot in range(1, count + 1):
             for key in (keys.alarm(robot), keys.link_alarm(robot), keys.stats(robot)):
                 bus.advertise(key, must_arrive=True)
@@ -143,7 +147,7 @@ class Team:
             raise RuntimeError("the team ticks only once started")  # internal
         t = tick * self.dt
         count = self.count
-        poses, sums, heard = [], [], []
+        poses, sums, heard, ages, delays = [], [], [], [], []
         for member in self.members:
             member.take(t)
             reception = member.reception
@@ -153,6 +157,8 @@ class Team:
                 for link_change in link_alarm_changes(member.robot, member.sender.seq, events, t):
                     self.bus.publish(self.keys.link_alarm(member.robot), msg.encode(link_change))
             poses.append(pose)
+            ages.append(list(reception.used_ages))
+            delays.append(list(reception.used_delays))
             total, used = neighbour_sum(inputs, count)
             sums.append(total)
             heard.append(used)
@@ -169,6 +175,7 @@ class Team:
             for change in alarms:
                 self.bus.publish(self.keys.alarm(member.robot), msg.encode(change))
         self.rows.append((t, out.residuals, out.thresholds, out.x_hat))
+        self.link_rows.append((ages, delays))
         return out
 
     def hand_over_telemetry(self, recorder: Recorder) -> None:
@@ -177,10 +184,15 @@ class Team:
             return
         time = np.array([row[0] for row in self.rows])
         residual, threshold, x_hat = (np.stack([row[k] for row in self.rows], axis=1) for k in (1, 2, 3))
-        self.rows = []
+        links, rows = self.link_rows, len(self.rows)
+        self.rows, self.link_rows = [], []
         for b, member in enumerate(self.members):
             header = Header(member.robot, member.sender.seq, float(time[-1]), float(time[-1]))
-            recorder.record_agent_telemetry(msg.AgentTelemetry(header, time, residual[b], threshold[b], x_hat[b]))
+            degree = len(member.inboxes)
+            age = np.array([tick[0][b] for tick in links], dtype=np.float64).reshape(rows, degree)
+            delay = np.array([tick[1][b] for tick in links], dtype=np.float64).reshape(rows, degree)
+            batch = msg.AgentTelemetry(header, time, residual[b], threshold[b], x_hat[b], 0, age, delay)
+            recorder.record_agent_telemetry(batch)
 
     def finish(self, end: float) -> None:
         """What each agent's last tick would still have taken (Y_j sent at that tick by a robot that
@@ -205,12 +217,17 @@ def simulate(
     progress: Callable[[float], None] | None = None,
     on_tick: Callable[[int, AgentOutputs], None] | None = None,
     age: AgeBound | None = None,
+    mcap: bool | None = None,
+    live: LiveServer | None = None,
+    pace: float = 1.0,
 ) -> Summary:
     """Run the scenario to its end and write the results layout in ``out``; returns the summary.
 
     ``progress`` gets the fraction done now and then; ``on_tick`` every observer's outputs (one batch,
     the observer of robot b + 1 at row b) at every tick; ``age``: the bound :func:`preflight` gave, if
-    the caller has checked already.
+    the caller has checked already. ``mcap``: write ``run.mcap`` (default: the scenario's
+    ``outputs.mcap``); ``live``: also show the run on this live server, played at ``pace`` times real
+    time (0: as fast as it goes).
     """
     now = RunTime()
     bus = MemoryBus(clock=now)
@@ -219,7 +236,12 @@ def simulate(
         age = preflight(scenario, "lockstep", out)
     warn_at_start(scenario, age)
     table = thresholds_for(scenario, range(scenario.robots.count), age)
-    recorder = Recorder(bus, scenario, keys, out)
+    mcap = scenario.outputs.mcap if mcap is None else mcap
+    view = RunView(scenario, "lockstep", Path(out) / MCAP_NAME if mcap else None, live, age)
+    recorder = Recorder(bus, scenario, keys, out, view if view.enabled else None)
+    wall0 = time.time()
+    view.start(wall0)
+    poll_every = 1 if live is not None else POLL_EVERY  # a live viewer sees every tick as it happens
     team = Team(scenario, table.values, age, bus, keys)
     plant = PlantNode(bus, scenario, keys, plant_rng(scenario))
     plant.telemetry_sink = recorder.record_plant_telemetry
@@ -239,11 +261,13 @@ def simulate(
         now.t = last * plant_dt
         team.receive_poses(plant.measure_poses(last * plant_dt + plant_dt, now.t))
         plant.flush_telemetry_if_due(now.t)
-        if n % POLL_EVERY == 0:
+        if n % poll_every == 0:
             team.hand_over_telemetry(recorder)
             recorder.poll()
             if progress is not None:
                 progress(n / scenario.ticks)
+        if live is not None and pace > 0:
+            time.sleep(max(0.0, wall0 + (n + 1) * agent_dt / pace - time.time()))
     end = scenario.ticks * agent_dt
     team.hand_over_telemetry(recorder)
     team.finish(end)
@@ -256,6 +280,8 @@ def write_results(scenario: Scenario, recorder: Recorder, out: Path, age: AgeBou
     recorder.close()
     summary = summarize(scenario, recorder, "lockstep", age=age)
     summary = write_summary(Path(out), summary)
+    if recorder.view is not None:
+        recorder.view.finish(summary)
     if figures:
         from zenfdi.orchestrator.analysis.figures import render_figures
 

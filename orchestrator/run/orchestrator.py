@@ -18,6 +18,8 @@ from typing import Any, TextIO
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import AliveWatch, Bus
 from zenfdi.errors import RunError
+from zenfdi.orchestrator.foxglove.outlets import LiveServer
+from zenfdi.orchestrator.foxglove.view import MCAP_NAME, RunView
 from zenfdi.orchestrator.results.summary import CpuSeconds, LostAgent, Summary, Timing
 from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
@@ -59,11 +61,18 @@ class Orchestrator:
         where: str = "",
         status_stream: TextIO | None = None,
         age: AgeBound | None = None,
+        mcap: bool | None = None,
+        live: LiveServer | None = None,
     ) -> None:
+        """``mcap``: write ``run.mcap`` (default: the scenario's ``outputs.mcap``); ``live``: also show
+        the run on this Foxglove server."""
         self.scenario, self.out, self.bus, self.launcher = scenario, Path(out), bus, launcher
         self.run_id, self.keys = check_run_id(run_id), Keys(run_id)
         self.stop, self.wait, self.figures, self.where = stop, wait, figures, where
         self.status_stream = status_stream  # the live status line's terminal (default stderr)
+        self.mcap = scenario.outputs.mcap if mcap is None else mcap
+        self.live = live
+        self.view: RunView | None = None
         agents_here = not isinstance(launcher, NoLauncher)
         # what the agents would refuse at their start, unless the caller has checked already
         self.age = age if age is not None else preflight(scenario, "emulator", out, agents_here)
@@ -82,6 +91,8 @@ class Orchestrator:
             return self._run(started)
         finally:
             self.launcher.stop_all(grace=0.0)
+            if self.view is not None:
+                self.view.abandon()  # a run that failed: what was recorded stays readable
 
     def _run(self, started: float) -> Summary:
         scenario, keys, bus = self.scenario, self.keys, self.bus
@@ -90,7 +101,10 @@ class Orchestrator:
         bus.answer(keys.scenario, lambda _request: served)
         bus.answer(keys.inject, self.desk.handle)
         token = bus.declare_alive(keys.alive_orchestrator)
-        recorder = Recorder(bus, scenario, keys, self.out)
+        self.view = view = RunView(
+            scenario, "emulator", self.out / MCAP_NAME if self.mcap else None, self.live, self.age
+        )
+        recorder = Recorder(bus, scenario, keys, self.out, view if view.enabled else None)
         watch = bus.watch_alive(keys.alive_any)
         log.info(
             "run %s: %s, %d agents at %g Hz, plant at %g Hz",
@@ -106,6 +120,7 @@ class Orchestrator:
         self._await_processes(watch)
         log.info("every process declared its liveliness %.1f s after launch", time.time() - started)
         start_wall = self._release_start()
+        view.start(start_wall)
         self._record(recorder, watch, start_wall)
         interrupted = self.stop.reason or None
         bus.publish(keys.stop, msg.encode(msg.Stop()))
@@ -130,6 +145,7 @@ class Orchestrator:
             timing=timing_statistics(recorder.agent_stats, time.time() - started),
         )
         summary = write_summary(self.out, summary)
+        view.finish(summary, faults=self.desk.faults, link_changes=self.desk.link_changes)
         if self.figures:
             from zenfdi.orchestrator.analysis.figures import render_figures
 

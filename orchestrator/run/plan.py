@@ -53,6 +53,8 @@ class RunOptions:
     force: bool = False
     figures: bool = True
     log_level: str = "info"
+    mcap: bool = True  # run.mcap (False: --no-mcap); the scenario's outputs.mcap: false also turns it off
+    live: str | None = None  # [HOST:]PORT of the live Foxglove server (--live)
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,7 @@ class RunPlan:
         """Open the bus (as router or client), launch the plant and the agents, run to the end."""
         from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
         from zenfdi.endpoints import reachable_from_here
+        from zenfdi.orchestrator.foxglove.outlets import start_live
         from zenfdi.orchestrator.run.orchestrator import Orchestrator
         from zenfdi.processes.children import ForkLauncher, NoLauncher, ProcessLauncher, forking_supported
         from zenfdi.shell import StopFlag, install_stop_signals
@@ -172,6 +175,8 @@ class RunPlan:
                     figures=options.figures,
                     where=where,
                     age=self.age,
+                    mcap=None if options.mcap else False,
+                    live=start_live(stack, options.live, scenario.robots.count),
                 )
                 return orchestrator.run()
 

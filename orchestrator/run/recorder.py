@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.bus import Bus
@@ -35,6 +35,9 @@ from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys, robot_of
 from zenfdi.wire.receive import decoded
 
+if TYPE_CHECKING:
+    from zenfdi.orchestrator.foxglove.view import RunView
+
 LISTED_LINK_ALARMS = 1000  # communication alarm spans listed in summary.json (the first; all in alarms.jsonl)
 TRACE_MEMORY_BYTES = 64 * 2**20  # B of telemetry the recorder holds in memory at most, all traces together
 
@@ -49,8 +52,10 @@ class Recorder:
     """Drains the run's alarms, telemetry, plant events and final statistics from the bus, writes
     alarms.jsonl and the traces as they come, and holds what the summary needs."""
 
-    def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, out: Path) -> None:
+    def __init__(self, bus: Bus, scenario: Scenario, keys: Keys, out: Path, view: RunView | None = None) -> None:
+        """``view``: where what is recorded also goes as Foxglove channels (``run.mcap``, live), if anywhere."""
         self.scenario, self.keys, self.out = scenario, keys, Path(out)
+        self.view = view
         self.count = count = scenario.robots.count
         (self.out / "traces").mkdir(parents=True, exist_ok=True)
         (self.out / "scenario.yaml").write_text(scenario_to_yaml(scenario))
@@ -64,6 +69,7 @@ class Recorder:
         self._plant_stats = bus.subscribe(keys.plant_stats, depth=10, stamped=False)
         self._robots = msg.Expect.any_robot(count)
         self._process = msg.Expect.process(count)
+        self._in_neighbours = {i: scenario.in_neighbours(i) for i in range(1, count + 1)}
         self.alarm_events: list[AlarmRecord] = []
         self.link_alarm_spans = LinkAlarmSpans()  # communication alarms, compact (events: alarms.jsonl)
         self.flagged: dict[tuple[int, int], bool] = {}  # (observer, target) -> alarm up now
@@ -99,6 +105,8 @@ class Recorder:
                 threshold=change.threshold,
             )
             self.alarm_events.append(record)
+            if self.view is not None:
+                self.view.alarm(record)
             self.flagged[(record.observer, record.target)] = record.raised
             self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
@@ -114,14 +122,23 @@ class Recorder:
                 age=change.age,
             )
             self.link_alarm_spans.add(record)
+            if self.view is not None:
+                self.view.link_alarm(record)
             self.link_alarms_up[(record.observer, record.source)] = record.raised
             self._alarm_file.write(record.model_dump_json() + "\n")
             self._alarm_file.flush()
 
     def _receive_telemetry(self) -> None:
         samples = self._telemetry.drain()
-        for _key, batch, _ in decoded(msg.AgentTelemetry, samples, self._robots, self.drops, "telemetry", sent_by_key):
+        check = self._check_telemetry
+        for _key, batch, _ in decoded(msg.AgentTelemetry, samples, self._robots, self.drops, "telemetry", check):
             self.record_agent_telemetry(batch)
+
+    def _check_telemetry(self, key: str, batch: msg.AgentTelemetry) -> None:
+        sent_by_key(key, batch)
+        degree = len(self._in_neighbours[batch.header.sender])
+        if batch.link_age is not None and batch.link_age.shape[1] != degree:
+            raise WireError(f"expected link_age for {degree} in-neighbours but found {batch.link_age.shape[1]}")
 
     def _receive_plant_telemetry(self) -> None:
         samples = self._plant_telemetry.drain()
@@ -131,9 +148,20 @@ class Recorder:
     def record_agent_telemetry(self, batch: msg.AgentTelemetry) -> None:
         """A valid telemetry batch of an observer (decoded here, or handed over by the lockstep runner)."""
         self.late_ticks[batch.header.sender] = batch.late_ticks
-        self._observer_traces[batch.header.sender].append(
-            {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
-        )
+        rows = {"t": batch.time, "residual": batch.residual, "threshold": batch.threshold, "x_hat": batch.x_hat}
+        if batch.link_age is not None and batch.link_latency is not None:
+            rows.update(link_age=batch.link_age, link_latency=batch.link_latency)
+        self._observer_traces[batch.header.sender].append(rows)
+        if self.view is not None:
+            self.view.agent_telemetry(
+                batch.header.sender,
+                batch.time,
+                batch.residual,
+                batch.threshold,
+                batch.x_hat,
+                batch.link_age,
+                batch.link_latency,
+            )
 
     def record_plant_telemetry(self, batch: msg.PlantTelemetry) -> None:
         self._plant_trace.append(
@@ -145,11 +173,15 @@ class Recorder:
                 "faulty": batch.faulty,
             }
         )
+        if self.view is not None:
+            self.view.plant_telemetry(batch.time, batch.points, batch.heading, batch.faulty)
 
     def _receive_plant_events(self) -> None:
         samples = self._plant_events.drain()
         for _key, event, _ in decoded(msg.PlantEvent, samples, self._process, self.drops, "plant_event"):
             self.plant_events.append(PlantEventRecord(t=event.header.t, what=event.what, robot=event.robot))
+            if self.view is not None:
+                self.view.plant_event(self.plant_events[-1])
 
     def _receive_statistics(self) -> None:
         def sender_of(key: str) -> msg.Expect:

@@ -4,6 +4,7 @@ live run), ``compose`` (a docker-compose file for it) and ``acl`` (its access co
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
@@ -62,6 +63,7 @@ def print_table(summary: Summary) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.foxglove.outlets import start_live
     from zenfdi.orchestrator.lockstep.runner import simulate
     from zenfdi.orchestrator.run.folders import ResultsFolder
     from zenfdi.orchestrator.run.footprint import describe as describe_footprint
@@ -76,8 +78,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         need = describe_footprint(estimate(scenario, "lockstep", age))
         print(json.dumps({"scenario": scenario.name, "ticks": scenario.ticks, **bound, **need}))
         return 0
-    with folder as work:
-        summary = simulate(scenario, work, figures=not args.no_figures, age=age)
+    with contextlib.ExitStack() as stack:
+        live = start_live(stack, args.live, scenario.robots.count)
+        work = stack.enter_context(folder)
+        mcap = False if args.no_mcap else None
+        summary = simulate(scenario, work, figures=not args.no_figures, age=age, mcap=mcap, live=live, pace=args.pace)
     print_table(summary)
     print(f"results in {args.out}")
     return 0
@@ -101,9 +106,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         "tls",
         "force",
         "log_level",
+        "live",
     )
     given = {name: getattr(args, name) for name in same}
-    options = RunOptions(Path(args.scenario), Path(args.out), figures=not args.no_figures, **given)
+    figures, mcap = not args.no_figures, not args.no_mcap
+    options = RunOptions(Path(args.scenario), Path(args.out), figures=figures, mcap=mcap, **given)
     plan = RunPlan.build(scenario, options)
     if args.check:
         print(json.dumps(plan.describe()))
@@ -201,6 +208,25 @@ def cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pace(text: str) -> float:
+    try:
+        pace = float(text)
+    except ValueError:
+        pace = -1.0
+    if not pace >= 0.0 or pace == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0 but found {text!r}")
+    return pace
+
+
+def add_view_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-mcap", action="store_true", help="no run.mcap (the run's Foxglove recording)")
+    p.add_argument(
+        "--live",
+        metavar="[HOST:]PORT",
+        help="serve the run live to Foxglove/Lichtblick over WebSocket (loopback unless HOST; port 0: a free one)",
+    )
+
+
 def add_results_args(p: argparse.ArgumentParser) -> None:
     """The scenario and the results folder of a run."""
     add_scenario_args(p)
@@ -214,6 +240,13 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     add_results_args(p)
     p.add_argument(
         "--check", action="store_true", help="validate the scenario and --out, print what would run, and exit"
+    )
+    add_view_args(p)
+    p.add_argument(
+        "--pace",
+        type=_pace,
+        default=1.0,
+        help="with --live: play the run at this many times real time (default 1; 0: as fast as it goes)",
     )
     p.set_defaults(func=cmd_simulate, prefix="")
 
@@ -232,6 +265,7 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.add_argument("--no-acl", action="store_true", help="no access control: any client of the router may do anything")
     add_endpoint_args(p)
     add_security_args(p)
+    add_view_args(p)
     p.set_defaults(func=cmd_run, prefix="orchestrator")
 
     p = sub.add_parser("inject", help="add or end a fault, or change a link, in a live run", parents=[parent])

@@ -1,4 +1,4 @@
-"""Commands that study scenarios and results: ``calibrate``, ``thresholds``, ``plot``, ``campaign``."""
+"""Commands that study scenarios and results: ``calibrate``, ``thresholds``, ``plot``, ``export``, ``campaign``."""
 
 from __future__ import annotations
 
@@ -22,6 +22,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     data = calibrate(scenario, runs=args.runs, margin=args.margin, transient=args.transient, command=command)
     write_calibration(data, path)
     print(f"calibration of {scenario.name} over seeds {data['seeds'][0]}..{data['seeds'][-1]} written to {path}")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from zenfdi.orchestrator.foxglove.export import export
+
+    written = export(Path(args.results), Path(args.output) if args.output else None, args.start)
+    print(f"wrote {written}")
     return 0
 
 
@@ -119,6 +127,14 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p = sub.add_parser("plot", help="(re)render the figures of a results folder", parents=[parent])
     p.add_argument("results", help="results folder of zenfdi simulate or run")
     p.set_defaults(func=cmd_plot, prefix="")
+
+    p = sub.add_parser("export", help="write the run.mcap of a results folder (Foxglove, Lichtblick)", parents=[parent])
+    p.add_argument("results")
+    p.add_argument("--output", help="file to write (default: RESULTS/run.mcap)")
+    p.add_argument(
+        "--start", type=float, help="wall-clock time of t = 0, epoch s (default: when scenario.yaml was written)"
+    )
+    p.set_defaults(func=cmd_export, prefix="")
 
     p = sub.add_parser(
         "thresholds", help="print the largest admissible max_age and the steady thresholds", parents=[parent]

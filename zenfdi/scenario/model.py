@@ -276,6 +276,12 @@ class Emulator(Strict):
     tick_phase: Literal["aligned", "staggered"] = "staggered"
 
 
+class Outputs(Strict):
+    """What a run writes besides its results layout (a campaign sets ``outputs.mcap: false`` to skip it)."""
+
+    mcap: bool = True  # run.mcap, the run's Foxglove recording (docs/foxglove.md)
+
+
 # --- the scenario ---------------------------------------------------------------------------------
 
 
@@ -295,6 +301,7 @@ class Scenario(Strict):
     network: Network = Network()
     emulator: Emulator = Emulator()
     ros2: Ros2 = Ros2()
+    outputs: Outputs = Outputs()
 
     @model_validator(mode="before")
     @classmethod

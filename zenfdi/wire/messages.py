@@ -197,9 +197,13 @@ class AgentTelemetry:
     threshold: np.ndarray
     x_hat: np.ndarray
     late_ticks: int = 0  # ticks the agent has stepped late so far (after missing their deadline)
+    # (R, D) s, per in-neighbour in order: age at use of the Y used (-1: none held) and its delay
+    # publish -> release; None from an agent that does not send them
+    link_age: np.ndarray | None = None
+    link_latency: np.ndarray | None = None
 
     def fields(self) -> dict[str, Any]:
-        return {
+        fields = {
             "late": self.late_ticks,
             "rows": len(self.time),
             "time": self.time,
@@ -207,10 +211,17 @@ class AgentTelemetry:
             "threshold": self.threshold,
             "x_hat": self.x_hat,
         }
+        if self.link_age is not None and self.link_latency is not None:
+            fields.update(links=self.link_age.shape[1], link_age=self.link_age, link_latency=self.link_latency)
+        return fields
 
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> AgentTelemetry:
         rows, count = body.integer("rows", 1, MAX_BATCH_ROWS), expect.count
+        link_age = link_latency = None
+        if body.has("links"):
+            links = body.integer("links", 0, count - 1)
+            link_age, link_latency = body.array("link_age", (rows, links)), body.array("link_latency", (rows, links))
         return cls(
             header,
             time=body.array("time", (rows,)),
@@ -218,6 +229,8 @@ class AgentTelemetry:
             threshold=body.array("threshold", (rows, count)),
             x_hat=body.array("x_hat", (rows, count, 2)),
             late_ticks=body.integer("late", low=0),
+            link_age=link_age,
+            link_latency=link_latency,
         )
 
 

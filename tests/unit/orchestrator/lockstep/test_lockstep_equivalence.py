@@ -100,7 +100,7 @@ def files(folder: Path) -> dict[str, bytes]:
 def test_the_batched_runner_gives_what_the_nodes_give(tmp_path, case):
     name, overrides = CASES[case]
     scenario = scenario_variant(name, **overrides)
-    fast, nodes = simulate(scenario, tmp_path / "fast", figures=False), None
+    fast, nodes = simulate(scenario, tmp_path / "fast", figures=False, mcap=False), None
     nodes = simulate_with_nodes(scenario, tmp_path / "nodes", figures=False)
     assert fast == nodes
     mine, theirs = files(tmp_path / "fast"), files(tmp_path / "nodes")

@@ -1,5 +1,5 @@
-"""Reading a results folder's ``alarms.jsonl`` back into its records (what the tests check a partial
-run's alarms with)."""
+"""Reading a results folder's ``alarms.jsonl`` back into its records (what ``zenfdi export`` records
+from, and the tests check a partial run's alarms with)."""
 
 from __future__ import annotations
 

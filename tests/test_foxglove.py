@@ -1,0 +1,203 @@
+"""run.mcap read back with mcap's reader (no viewer): channels and schemas, message counts against the
+trace rows, absolute rising times, residuals and thresholds equal to the .npz traces (to float32), alarm
+raise and clear times equal to alarms.jsonl; for a lockstep run and ``zenfdi export``. The emulator's
+recording and the live server are tested on a real run in tests/test_foxglove_live.py."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import scenario_variant
+from tests.foxglove_read import Recording, ns_of
+from zenfdi.errors import ZenfdiError
+from zenfdi.orchestrator.foxglove.export import export
+from zenfdi.orchestrator.foxglove.proto import file_descriptor_set, residuals
+from zenfdi.orchestrator.lockstep import simulate
+from zenfdi.orchestrator.results import AlarmRecord, LinkAlarmRecord, Summary, read_alarm_log
+from zenfdi.orchestrator.traces import load_trace
+from zenfdi.scenario import scenario_from_yaml
+
+# an additive fault that ends (its alarms clear) and a stop fault that lasts (its alarms stay up)
+FAULTS = [
+    {"robot": 3, "kind": "additive", "vector": [0.3, 0.3], "start": 4.0, "end": 9.0},
+    {"robot": 2, "kind": "stop", "start": 10.0},
+]
+SECOND = 1_000_000_000
+
+
+def well_known(topic: str) -> str:
+    if topic.endswith("/residual"):
+        return "zenfdi.Residuals"
+    if topic.endswith("/links"):
+        return "zenfdi.LinkTimes"
+    if topic.endswith("/estimate"):
+        return "foxglove.PointCloud"
+    return {
+        "/team/poses": "foxglove.PosesInFrame",
+        "/team/robots": "foxglove.SceneUpdate",
+        "/team/paths": "foxglove.SceneUpdate",
+        "/alarms": "foxglove.Log",
+        "/alarms/spans": "foxglove.Event",
+        "/link_alarms": "foxglove.Log",
+        "/link_alarms/spans": "foxglove.Event",
+        "/injected": "foxglove.Event",
+        "/plant/events": "foxglove.Log",
+    }[topic]
+
+
+def check_recording(folder: Path, runner: str) -> Recording:
+    """Everything the issue asks of a results folder's run.mcap, against the folder's other files."""
+    recording = Recording.read(folder / "run.mcap")
+    summary = Summary.model_validate_json((folder / "summary.json").read_text())
+    count = summary.robots
+    # channels and schemas
+    named = {"/team/poses", "/team/robots", "/team/paths", "/alarms", "/alarms/spans", "/injected"}
+    for i in range(1, count + 1):
+        named |= {f"/observer/{i}/estimate", f"/observer/{i}/residual", f"/observer/{i}/links"}
+    assert named <= set(recording.schemas)
+    for topic, schema in recording.schemas.items():
+        assert schema == well_known(topic), topic
+        assert recording.encodings[topic] == ("protobuf", "protobuf"), topic
+    # metadata, attachment
+    run = recording.metadata["run"]
+    assert run["runner"] == runner and run["seed"] == str(summary.seed)
+    assert run["threshold_mode"] == summary.threshold
+    assert summary.age_bound is not None and run["age_bound_max_age_s"] == f"{summary.age_bound.max_age:g}"
+    assert Summary.model_validate_json(recording.metadata["summary"]["json"]) == summary
+    assert recording.attachments["scenario.yaml"] == (folder / "scenario.yaml").read_bytes()
+    start = int(run["start_wall_ns"])
+    # times: absolute (now-ish epoch ns), rising per channel, start + run time
+    assert abs(start / SECOND - time.time()) < 24 * 3600
+    for topic, messages in recording.messages.items():
+        times = np.array([ns for ns, _ in messages], dtype=np.int64)
+        assert (times >= start - SECOND).all() and (times <= start + int((summary.duration + 5) * SECOND)).all()
+        if not topic.endswith("spans") and topic != "/injected":
+            assert (np.diff(times) >= 0).all(), topic
+    # counts against the traces, values against the traces
+    plant = load_trace(folder / "traces" / "plant.npz")
+    assert recording.counts["/team/poses"] == len(plant["t"])
+    poses = recording.messages["/team/poses"]
+    assert [ns for ns, _ in poses] == [start + round(t * SECOND) for t in plant["t"]]
+    last = poses[-1][1]["poses"]
+    assert np.allclose([[p["position"].get("x", 0.0), p["position"].get("y", 0.0)] for p in last], plant["points"][-1])
+    for i in range(1, count + 1):
+        trace = load_trace(folder / "traces" / f"observer-{i}.npz")
+        rows = len(trace["t"])
+        for kind in ("estimate", "residual", "links"):
+            assert recording.counts[f"/observer/{i}/{kind}"] == rows, (i, kind)
+        topic = f"/observer/{i}/residual"
+        assert [ns for ns, _ in recording.messages[topic]] == [start + round(t * SECOND) for t in trace["t"]]
+        assert np.array_equal(recording.array(topic, "t"), trace["t"].astype(np.float32))
+        assert np.array_equal(recording.array(topic, "residual"), trace["residual"].astype(np.float32))
+        assert np.array_equal(recording.array(topic, "threshold"), trace["threshold"].astype(np.float32))
+        links = recording.messages[f"/observer/{i}/links"]
+        ages = np.array([m["age"] for _, m in links], dtype=np.float32).reshape(rows, -1)
+        expected = np.where(trace["link_age"] < 0, np.nan, trace["link_age"]).astype(np.float32)
+        assert np.array_equal(ages, expected, equal_nan=True)
+        estimate = recording.messages[f"/observer/{i}/estimate"][-1][1]
+        cloud = np.frombuffer(estimate["data"], dtype="<f4").reshape(count, 3)
+        assert np.array_equal(cloud[:, :2], trace["x_hat"][-1].astype(np.float32))
+    # alarms: raise and clear times equal alarms.jsonl, as log entries and as spans
+    alarms = [r for r in read_alarm_log(folder / "alarms.jsonl") if isinstance(r, AlarmRecord)]
+    assert alarms, "the run raised no alarm to compare"
+    logged = recording.messages["/alarms"]
+    assert [ns for ns, _ in logged] == [start + round(r.t * SECOND) for r in alarms]
+    assert [ns_of(m["timestamp"]) for _, m in logged] == [ns for ns, _ in logged]
+    assert [m["level"] for _, m in logged] == [3 if r.raised else 2 for r in alarms]  # warning, info
+    expected_spans, up = set(), {}
+    for r in alarms:
+        key = (r.observer, r.target)
+        if r.raised:
+            up.setdefault(key, start + round(r.t * SECOND))
+        elif key in up:
+            expected_spans.add((*key, up.pop(key), start + round(r.t * SECOND)))
+    expected_spans |= {(*key, begin, None) for key, begin in up.items()}
+    spans = set()
+    for _, m in recording.messages["/alarms/spans"]:
+        meta = {kv["key"]: kv["value"] for kv in m["metadata"]}
+        end = ns_of(m["end_time"]) if "end_time" in m else None
+        spans.add((int(meta["observer"]), int(meta["target"]), ns_of(m["start_time"]), end))
+    assert spans == expected_spans
+    link_alarms = [r for r in read_alarm_log(folder / "alarms.jsonl") if isinstance(r, LinkAlarmRecord)]
+    assert recording.counts.get("/link_alarms", 0) == len(link_alarms)
+    # the scenario's faults as spans
+    faults = [
+        {kv["key"]: kv["value"] for kv in m["metadata"]}
+        | {"start": ns_of(m["start_time"])}
+        | ({"end": ns_of(m["end_time"])} if "end_time" in m else {})
+        for _, m in recording.messages["/injected"]
+    ]
+    scenario = scenario_from_yaml((folder / "scenario.yaml").read_text())
+    assert [(f["robot"], f["kind"], f["start"], f.get("end")) for f in faults if f["what"] == "fault"] == [
+        (str(f.robot), f.kind, start + round(f.start * SECOND), f.end and start + round(f.end * SECOND))
+        for f in scenario.faults
+    ]
+    return recording
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("foxglove") / "run"
+    simulate(scenario_variant(duration=20.0, faults=FAULTS), folder, figures=False)
+    return folder
+
+
+def test_the_lockstep_recording_is_the_run(lockstep_run):
+    recording = check_recording(lockstep_run, "lockstep")
+    cleared = [m for _, m in recording.messages["/alarms/spans"] if "end_time" in m]
+    assert cleared and len(cleared) < len(recording.messages["/alarms/spans"])  # both kinds were checked
+    # the faulty robots are marked while their fault acts, and only then
+    start = int(recording.metadata["run"]["start_wall_ns"])
+    for ns, update in recording.messages["/team/robots"]:
+        t = (ns - start) / SECOND
+        faulty = {e["id"] for e in update["entities"] if {"key": "faulty", "value": "1"} in e["metadata"]}
+        expected = ({"robot/3"} if 4.0 <= t < 9.0 else set()) | ({"robot/2"} if t >= 10.0 else set())
+        assert faulty == expected, t
+
+
+def test_export_writes_what_the_run_recorded(lockstep_run, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(lockstep_run, old)
+    (old / "run.mcap").unlink()  # a folder recorded before run.mcap existed
+    started = time.time()
+    assert export(old) == old / "run.mcap"
+    assert time.time() - started < 60  # bounded; its speed is measured in bench/foxglove.py
+    exported, recorded = check_recording(old, "lockstep"), Recording.read(lockstep_run / "run.mcap")
+    assert exported.counts == recorded.counts
+    shift = int(exported.metadata["run"]["start_wall_ns"]) - int(recorded.metadata["run"]["start_wall_ns"])
+    for topic, field in (("/observer/2/residual", "residual"), ("/team/poses", "poses"), ("/alarms", "message")):
+        assert [(ns - shift, m[field]) for ns, m in exported.messages[topic]] == [
+            (ns, m[field]) for ns, m in recorded.messages[topic]
+        ]
+
+
+def test_export_of_a_folder_that_is_not_one_says_so(tmp_path):
+    with pytest.raises(ZenfdiError, match="expected a results folder"):
+        export(tmp_path)
+
+
+def test_no_mcap_when_the_scenario_says_so(tmp_path):
+    simulate(scenario_variant(duration=1.0, outputs={"mcap": False}), tmp_path / "run", figures=False)
+    assert not (tmp_path / "run" / "run.mcap").exists() and (tmp_path / "run" / "summary.json").exists()
+
+
+def test_our_schemas_are_valid_descriptor_sets():
+    protobuf = pytest.importorskip("google.protobuf.descriptor_pb2")
+    from google.protobuf import descriptor_pool, message_factory
+
+    for name in ("Residuals", "LinkTimes"):
+        descriptors = protobuf.FileDescriptorSet.FromString(file_descriptor_set(name))
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptors.file:
+            pool.Add(file)
+        message = message_factory.GetMessageClass(pool.FindMessageTypeByName(f"zenfdi.{name}"))()
+        assert message.DESCRIPTOR.fields_by_name["t"].number == 1
+        if name == "Residuals":  # and the bytes we write are what protobuf reads
+            message.ParseFromString(residuals(1.5, 2, np.array([0.25, 3.0]), np.array([1.0, 2.0])))
+            read = (message.t, message.observer, list(message.residual), list(message.threshold))
+            assert read == (1.5, 2, [0.25, 3.0], [1.0, 2.0])
