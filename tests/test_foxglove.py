@@ -76,7 +76,7 @@ def check_recording(folder: Path, runner: str) -> Recording:
     for topic, messages in recording.messages.items():
         times = np.array([ns for ns, _ in messages], dtype=np.int64)
         assert (times >= start - SECOND).all() and (times <= start + int((summary.duration + 5) * SECOND)).all()
-        if not topic.endswith("spans") and topic != "/injected":
+        if topic.startswith(("/team/", "/observer/")):  # one source each (logs: several, in arrival order)
             assert (np.diff(times) >= 0).all(), topic
     # counts against the traces, values against the traces
     plant = load_trace(folder / "traces" / "plant.npz")
