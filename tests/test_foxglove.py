@@ -166,7 +166,7 @@ def test_export_writes_what_the_run_recorded(lockstep_run, tmp_path):
     (old / "run.mcap").unlink()  # a folder recorded before run.mcap existed
     started = time.time()
     assert export(old) == old / "run.mcap"
-    assert time.time() - started < 60  # bounded; its speed is measured in bench/foxglove.py
+    assert time.time() - started < 60  # bounded; its speed is measured in bench/run_view.py
     exported, recorded = check_recording(old, "lockstep"), Recording.read(lockstep_run / "run.mcap")
     assert exported.counts == recorded.counts
     shift = int(exported.metadata["run"]["start_wall_ns"]) - int(recorded.metadata["run"]["start_wall_ns"])
@@ -201,3 +201,44 @@ def test_our_schemas_are_valid_descriptor_sets():
             message.ParseFromString(residuals(1.5, 2, np.array([0.25, 3.0]), np.array([1.0, 2.0])))
             read = (message.t, message.observer, list(message.residual), list(message.threshold))
             assert read == (1.5, 2, [0.25, 3.0], [1.0, 2.0])
+
+
+def test_the_layout_shows_channels_the_paper_run_has():
+    """configs/paper-run.foxglove-layout.json: every panel it places is configured, every topic it names
+    is a channel of the paper run, and its plots are residual against threshold of the paper's faulty
+    robots at every observer."""
+    import json
+
+    from tests.conftest import CONFIGS
+    from zenfdi.orchestrator.foxglove.channels import channel_specs
+    from zenfdi.scenario import load_scenario
+
+    layout = json.loads((CONFIGS / "paper-run.foxglove-layout.json").read_text())
+    paper = load_scenario(CONFIGS / "paper-simulation.yaml")
+    topics = {spec.topic for spec in channel_specs(paper.robots.count)}
+
+    def placed(node):
+        return [node] if isinstance(node, str) else placed(node["first"]) + placed(node["second"])
+
+    panels = placed(layout["layout"])
+    assert sorted(panels) == sorted(layout["configById"])
+    named = set()
+    plotted = set()
+    for panel in panels:
+        config = layout["configById"][panel]
+        named |= set(config.get("topics", {}))
+        named |= {config["topicToRender"]} if "topicToRender" in config else set()
+        for path in config.get("paths", []):
+            topic, _, field = path["value"].partition(".")
+            named.add(topic)
+            name, index = field.rstrip("]").split("[")
+            plotted.add((topic, name, int(index) + 1))
+    assert named <= topics and {"/team/paths", "/team/robots", "/alarms"} <= named
+    faulty = {f.robot for f in paper.faults}
+    expected = {
+        (f"/observer/{i}/residual", kind, k)
+        for i in range(1, paper.robots.count + 1)
+        for k in faulty
+        for kind in ("residual", "threshold")
+    }
+    assert plotted == expected

@@ -117,20 +117,27 @@ def _pose(x: float, y: float, heading: float) -> fm.Pose:
     )
 
 
-def poses(ns: int, points: np.ndarray, heading: np.ndarray) -> bytes:
-    """The team's true poses at one plant step: ``points`` (N, 2) m, ``heading`` (N,) rad."""
+_POSES_FRAME = fm.PosesInFrame(frame_id=FRAME).encode()  # the constant fields, as the SDK encodes them
+
+
+def poses(times: Sequence[int], points: np.ndarray, heading: np.ndarray) -> list[bytes]:
+    """The team's true poses at each of R plant steps (``foxglove.PosesInFrame``): ``times`` (R,) ns,
+    ``points`` (R, N, 2) m, ``heading`` (R, N) rad (unicycles; single integrators' stay 0)."""
+    team = proto.pose_array(points, heading)
+    return [proto.timestamp_field(1, ns) + _POSES_FRAME + team[r].tobytes() for r, ns in enumerate(times)]
+
+
+def poses_sdk(ns: int, points: np.ndarray, heading: np.ndarray) -> bytes:
+    """What :func:`poses` writes, built with the SDK's classes (slower; the tests compare the two)."""
     half = 0.5 * heading
-    sin, cos = np.sin(half).tolist(), np.cos(half).tolist()
-    xy = points.tolist()
-    message = fm.PosesInFrame(
+    return fm.PosesInFrame(
         timestamp=timestamp(ns),
         frame_id=FRAME,
         poses=[
             fm.Pose(position=fm.Vector3(x=p[0], y=p[1], z=0.0), orientation=fm.Quaternion(x=0.0, y=0.0, z=s, w=c))
-            for p, s, c in zip(xy, sin, cos, strict=True)
+            for p, s, c in zip(points.tolist(), np.sin(half).tolist(), np.cos(half).tolist(), strict=True)
         ],
-    )
-    return message.encode()
+    ).encode()
 
 
 def robots(ns: int, points: np.ndarray, heading: np.ndarray, faulty: np.ndarray) -> bytes:
@@ -189,14 +196,27 @@ _CLOUD_FIELDS = [
 ]
 
 
-def estimate(ns: int, x_hat: np.ndarray) -> bytes:
-    """Observer i's estimate of the team at one tick, ``x_hat`` (N, 2) m, as a point cloud."""
+_CLOUD = fm.PointCloud(frame_id=FRAME, point_stride=12, fields=_CLOUD_FIELDS).encode()  # constant fields
+
+
+def estimates(times: Sequence[int], x_hat: np.ndarray) -> list[bytes]:
+    """Observer i's estimate of the team at each of R ticks, ``x_hat`` (R, N, 2) m, as point clouds
+    (``foxglove.PointCloud``, float32 x, y, z = 0; point k - 1 is robot k)."""
+    packed = np.zeros((*x_hat.shape[:-1], 3), dtype="<f4")
+    packed[..., :2] = x_hat
+    return [
+        proto.timestamp_field(1, ns) + _CLOUD + proto.length_delimited(6, packed[r].tobytes())
+        for r, ns in enumerate(times)
+    ]
+
+
+def estimate_sdk(ns: int, x_hat: np.ndarray) -> bytes:
+    """What :func:`estimates` writes, built with the SDK's classes (the tests compare the two)."""
     packed = np.zeros((len(x_hat), 3), dtype="<f4")
     packed[:, :2] = x_hat
-    cloud = fm.PointCloud(
+    return fm.PointCloud(
         timestamp=timestamp(ns), frame_id=FRAME, point_stride=12, fields=_CLOUD_FIELDS, data=packed.tobytes()
-    )
-    return cloud.encode()
+    ).encode()
 
 
 def log(ns: int, level: fm.LogLevel, name: str, text: str) -> bytes:

@@ -18,7 +18,7 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import foxglove
@@ -35,10 +35,14 @@ LIVE_BACKLOG = 2_048  # messages the SDK holds per viewer before it drops that v
 LIVE_PERIOD = 0.02  # s between the live thread's passes
 
 
+Log = Callable[[bytes, int], None]  # (message, log time ns)
+
+
 class Outlet:
     """Something messages are logged to."""
 
-    def log(self, topic: str, data: bytes, ns: int) -> None:
+    def logger(self, topic: str) -> Log:
+        """The function that logs a message on ``topic``."""
         raise NotImplementedError
 
 
@@ -66,11 +70,9 @@ class McapOutlet(Outlet):
         except OSError as exc:
             raise RunError(f"{self.path}: cannot write the recording ({exc.strerror or exc})") from None
         self.channels = _channels(self.context, specs)
-        self.messages = 0
 
-    def log(self, topic: str, data: bytes, ns: int) -> None:
-        self.channels[topic].log(data, log_time=ns)
-        self.messages += 1
+    def logger(self, topic: str) -> Log:
+        return self.channels[topic].base.log  # the SDK's own (no checks of the message's type)
 
     def metadata(self, name: str, values: dict[str, str]) -> None:
         self.writer.write_metadata(name, values)
@@ -130,6 +132,9 @@ class LiveServer(Outlet):
             return
         self._queue.append((topic, data, ns))
         self.queued += 1
+
+    def logger(self, topic: str) -> Log:
+        return lambda data, ns: self.log(topic, data, ns)
 
     def _serve(self) -> None:
         queue, channels = self._queue, self.channels

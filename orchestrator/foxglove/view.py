@@ -53,6 +53,7 @@ class RunView:
         self.mcap = McapOutlet(mcap, specs) if mcap is not None else None
         self.live = live
         self.outlets: list[Outlet] = [o for o in (self.mcap, live) if o is not None]
+        self._loggers = {spec.topic: [o.logger(spec.topic) for o in self.outlets] for spec in specs}
         self.start_ns: int | None = None
         self._sources = {i: scenario.in_neighbours(i) for i in range(1, self.count + 1)}
         self._packed_sources = {i: proto.packed_sources(s) for i, s in self._sources.items()}
@@ -60,7 +61,6 @@ class RunView:
         self._path_bin = -1
         self._path: list[tuple[int, np.ndarray, np.ndarray]] = []  # (ns, points (N, 2), faulty (N,)) of the segment
         self._segment = 0
-        self._last_ns = 0
         self._open_alarms: dict[tuple[int, int], int] = {}  # (observer, target) -> start ns
         self._open_link_alarms: dict[tuple[int, int], int] = {}  # (observer, source) -> start ns
         self._logged_faults: list[Fault] = []
@@ -122,9 +122,13 @@ class RunView:
         return (np.round(np.asarray(t, dtype=np.float64) * SECOND).astype(np.int64) + origin).tolist()
 
     def _emit(self, topic: str, data: bytes, ns: int) -> None:
-        for outlet in self.outlets:
-            outlet.log(topic, data, ns)
-        self._last_ns = max(self._last_ns, ns)
+        for log in self._loggers[topic]:
+            log(data, ns)
+
+    def _emit_all(self, topic: str, messages: list[bytes], times: list[int]) -> None:
+        for log in self._loggers[topic]:
+            for data, ns in zip(messages, times, strict=True):
+                log(data, ns)
 
     # --- what the recorder records ---------------------------------------------------------------
 
@@ -144,28 +148,28 @@ class RunView:
             return
         times = self._times(t)
         run_times = np.asarray(t, dtype=np.float64).tolist()
-        residual32 = np.asarray(residual, dtype="<f4")
-        threshold32 = np.asarray(threshold, dtype="<f4")
-        estimate_topic, residual_topic = ch.estimate_topic(observer), ch.residual_topic(observer)
-        for row, ns in enumerate(times):
-            self._emit(estimate_topic, ch.estimate(ns, x_hat[row]), ns)
-            self._emit(residual_topic, proto.residuals(run_times[row], observer, residual32[row], threshold32[row]), ns)
+        residual32 = np.ascontiguousarray(residual, dtype="<f4")
+        threshold32 = np.ascontiguousarray(threshold, dtype="<f4")
+        self._emit_all(ch.estimate_topic(observer), ch.estimates(times, np.asarray(x_hat)), times)
+        rows = [proto.residuals(run_times[r], observer, residual32[r], threshold32[r]) for r in range(len(times))]
+        self._emit_all(ch.residual_topic(observer), rows, times)
         if link_age is not None and link_latency is not None:
             unheard = np.asarray(link_age) < 0  # -1: no Y held from that in-neighbour yet
             link_age = np.where(unheard, np.nan, link_age)
             link_latency = np.where(unheard, np.nan, link_latency)
-            sources, links_topic = self._packed_sources[observer], ch.links_topic(observer)
-            for row, ns in enumerate(times):
-                data = proto.link_times(run_times[row], observer, sources, link_age[row], link_latency[row])
-                self._emit(links_topic, data, ns)
+            sources = self._packed_sources[observer]
+            age32, latency32 = link_age.astype("<f4"), link_latency.astype("<f4")
+            rows = [
+                proto.link_times(run_times[r], observer, sources, age32[r], latency32[r]) for r in range(len(times))
+            ]
+            self._emit_all(ch.links_topic(observer), rows, times)
 
     def plant_telemetry(self, t: np.ndarray, points: np.ndarray, heading: np.ndarray, faulty: np.ndarray) -> None:
         """Plant steps: t (R,) s, points (R, N, 2) m, heading (R, N) rad, faulty (R, N)."""
         if not self.outlets:
             return
         times = self._times(t)
-        for row, ns in enumerate(times):
-            self._emit(ch.POSES, ch.poses(ns, points[row], heading[row]), ns)
+        self._emit_all(ch.POSES, ch.poses(times, np.asarray(points), np.asarray(heading)), times)
         rows, self._robots_bin = ch.sample_rows(t, ch.ROBOTS_RATE, self._robots_bin)
         for row in rows.tolist():
             self._emit(ch.ROBOTS, ch.robots(times[row], points[row], heading[row], faulty[row]), times[row])
