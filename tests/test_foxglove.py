@@ -242,3 +242,35 @@ def test_the_layout_shows_channels_the_paper_run_has():
         for kind in ("residual", "threshold")
     }
     assert plotted == expected
+
+
+def test_poses_and_clouds_written_by_hand_read_as_the_sdk_writes_them():
+    import foxglove.messages as fm
+
+    from tests.foxglove_read import Schemas
+    from zenfdi.orchestrator.foxglove import channels as ch
+
+    rng = np.random.default_rng(1)
+    points, heading, x_hat = rng.normal(size=(3, 4, 2)), rng.normal(size=(3, 4)), rng.normal(size=(3, 4, 2))
+    times = [1_797_000_000_123_456_789, 1_797_000_001_000_000_000, 1_797_000_001_000_000_001]
+
+    def vector(d: dict, names: str) -> list[float]:
+        return [d.get(n, 0.0) for n in names]
+
+    def pose_values(message: dict) -> list[list[float]]:
+        return [
+            vector(p.get("position", {}), "xyz") + vector(p.get("orientation", {}), "xyzw") for p in message["poses"]
+        ]
+
+    poses = Schemas.parse(fm.PosesInFrame.get_schema().data)
+    for r, data in enumerate(ch.poses(times, points, heading)):
+        mine = poses.decode("foxglove.PosesInFrame", data)
+        sdk = poses.decode("foxglove.PosesInFrame", ch.poses_sdk(times[r], points[r], heading[r]))
+        assert ns_of(mine["timestamp"]) == ns_of(sdk["timestamp"]) == times[r]
+        assert mine["frame_id"] == sdk["frame_id"] == "world"
+        assert np.allclose(pose_values(mine), pose_values(sdk), rtol=0, atol=1e-15)
+    clouds = Schemas.parse(fm.PointCloud.get_schema().data)
+    for r, data in enumerate(ch.estimates(times, x_hat)):
+        mine = clouds.decode("foxglove.PointCloud", data)
+        sdk = clouds.decode("foxglove.PointCloud", ch.estimate_sdk(times[r], x_hat[r]))
+        assert mine == sdk
