@@ -39,7 +39,8 @@ def well_known(topic: str) -> str:
         return "foxglove.PointCloud"
     return {
         "/team/poses": "foxglove.PosesInFrame",
-        "/team/robots": "foxglove.SceneUpdate",
+        "/team/robots": "foxglove.PointCloud",
+        "/team/labels": "foxglove.SceneUpdate",
         "/team/paths": "foxglove.SceneUpdate",
         "/alarms": "foxglove.Log",
         "/alarms/spans": "foxglove.Event",
@@ -56,7 +57,7 @@ def check_recording(folder: Path, runner: str) -> Recording:
     summary = Summary.model_validate_json((folder / "summary.json").read_text())
     count = summary.robots
     # channels and schemas
-    named = {"/team/poses", "/team/robots", "/team/paths", "/alarms", "/alarms/spans", "/injected"}
+    named = {"/team/poses", "/team/robots", "/team/labels", "/team/paths", "/alarms", "/alarms/spans", "/injected"}
     for i in range(1, count + 1):
         named |= {f"/observer/{i}/estimate", f"/observer/{i}/residual", f"/observer/{i}/links"}
     assert named <= set(recording.schemas)
@@ -135,8 +136,9 @@ def check_recording(folder: Path, runner: str) -> Recording:
     scenario = scenario_from_yaml((folder / "scenario.yaml").read_text())
     assert [(f["robot"], f["kind"], f["start"], f.get("end")) for f in faults if f["what"] == "fault"] == [
         (str(f.robot), f.kind, start + round(f.start * SECOND), f.end and start + round(f.end * SECOND))
-        for f in scenario.faults
+        for f in sorted(scenario.faults, key=lambda f: f.start)
     ]
+    assert [ns for ns, _ in recording.messages["/injected"]] == [f["start"] for f in faults]  # logged as they start
     return recording
 
 
@@ -153,11 +155,17 @@ def test_the_lockstep_recording_is_the_run(lockstep_run):
     assert cleared and len(cleared) < len(recording.messages["/alarms/spans"])  # both kinds were checked
     # the faulty robots are marked while their fault acts, and only then
     start = int(recording.metadata["run"]["start_wall_ns"])
-    for ns, update in recording.messages["/team/robots"]:
+    robots = recording.messages["/team/robots"]
+    assert len(robots) == 10 * 20  # 10 Hz
+    for ns, cloud in robots:
         t = (ns - start) / SECOND
-        faulty = {e["id"] for e in update["entities"] if {"key": "faulty", "value": "1"} in e["metadata"]}
-        expected = ({"robot/3"} if 4.0 <= t < 9.0 else set()) | ({"robot/2"} if t >= 10.0 else set())
+        offsets = {f["name"]: f.get("offset", 0) for f in cloud["fields"]}
+        rows = np.frombuffer(cloud["data"], dtype="u1").reshape(-1, cloud["point_stride"])
+        numbers = rows[:, offsets["robot"] : offsets["robot"] + 2].copy().view("<u2").ravel()
+        faulty = {int(k) for k, bad in zip(numbers, rows[:, offsets["faulty"]], strict=True) if bad}
+        expected = ({3} if 4.0 <= t < 9.0 else set()) | ({2} if t >= 10.0 else set())
         assert faulty == expected, t
+        assert all(rows[numbers == k, offsets["red"]][0] == 255 for k in faulty)  # drawn red
 
 
 def test_export_writes_what_the_run_recorded(lockstep_run, tmp_path):

@@ -66,7 +66,7 @@ def test_live_view_and_emulator_recording(tmp_path, processes):
         assert advertise["op"] == "advertise"
         channels = {c["id"]: c for c in advertise["channels"]}
         topics = {c["topic"]: c for c in channels.values()}
-        named = {"/team/poses", "/team/robots", "/team/paths", "/alarms", "/alarms/spans", "/injected"}
+        named = {"/team/poses", "/team/robots", "/team/labels", "/team/paths", "/alarms", "/alarms/spans", "/injected"}
         named |= {f"/observer/{i}/{kind}" for i in range(1, 6) for kind in ("estimate", "residual", "links")}
         assert named <= set(topics)
         for topic, channel in topics.items():

@@ -3,7 +3,8 @@
 Topics (frame ``world``; times absolute: the run's wall-clock start plus run time):
 
     /team/poses                foxglove.PosesInFrame  every plant step: true positions, heading about z
-    /team/robots               foxglove.SceneUpdate   10 Hz: a sphere and a label per robot, red while a fault acts
+    /team/robots               foxglove.PointCloud    10 Hz: a point per robot, red while its fault acts
+    /team/labels               foxglove.SceneUpdate   1 Hz: each robot's number beside it
     /team/paths                foxglove.SceneUpdate   each second: a line strip per robot (20 points/s), red if faulty
     /observer/<i>/estimate     foxglove.PointCloud    every tick: observer i's estimate of the team (point k-1: robot k)
     /observer/<i>/residual     zenfdi.Residuals       every tick: residual norm and threshold mu_ik (index k-1: robot k)
@@ -33,6 +34,7 @@ from zenfdi.orchestrator.foxglove import proto
 FRAME = "world"
 POSES = "/team/poses"
 ROBOTS = "/team/robots"
+LABELS = "/team/labels"
 PATHS = "/team/paths"
 ALARMS = "/alarms"
 ALARM_SPANS = "/alarms/spans"
@@ -42,12 +44,12 @@ INJECTED = "/injected"
 PLANT_EVENTS = "/plant/events"
 
 ROBOTS_RATE = 10.0  # Hz of /team/robots
+LABELS_RATE = 1.0  # Hz of /team/labels
 PATH_RATE = 20.0  # Hz: points per second of a path
 PATH_SEGMENT = 1.0  # s of path per /team/paths message
 HEALTHY = fm.Color(r=0.25, g=0.55, b=1.0, a=1.0)
 FAULTY = fm.Color(r=1.0, g=0.15, b=0.1, a=1.0)
 LABEL = fm.Color(r=1.0, g=1.0, b=1.0, a=1.0)
-SPHERE = fm.Vector3(x=0.12, y=0.12, z=0.12)
 LEVEL = {True: fm.LogLevel.Warning, False: fm.LogLevel.Info}
 
 
@@ -85,7 +87,12 @@ def channel_specs(count: int) -> list[ChannelSpec]:
     poses, scene, cloud = _well_known(fm.PosesInFrame), _well_known(fm.SceneUpdate), _well_known(fm.PointCloud)
     log, event = _well_known(fm.Log), _well_known(fm.Event)
     residuals, links = _own("Residuals"), _own("LinkTimes")
-    specs = [ChannelSpec(POSES, poses), ChannelSpec(ROBOTS, scene), ChannelSpec(PATHS, scene)]
+    specs = [
+        ChannelSpec(POSES, poses),
+        ChannelSpec(ROBOTS, cloud),
+        ChannelSpec(LABELS, scene),
+        ChannelSpec(PATHS, scene),
+    ]
     for i in range(1, count + 1):
         specs += [
             ChannelSpec(estimate_topic(i), cloud),
@@ -140,27 +147,72 @@ def poses_sdk(ns: int, points: np.ndarray, heading: np.ndarray) -> bytes:
     ).encode()
 
 
-def robots(ns: int, points: np.ndarray, heading: np.ndarray, faulty: np.ndarray) -> bytes:
-    """One sphere and label per robot (``robot/<k>``, replaced by the next update), red while faulty."""
+_U8, _U16, _F32 = (
+    fm.PackedElementFieldNumericType.Uint8,
+    fm.PackedElementFieldNumericType.Uint16,
+    fm.PackedElementFieldNumericType.Float32,
+)
+_ROBOT_LAYOUT = [
+    ("x", "<f4", _F32),
+    ("y", "<f4", _F32),
+    ("z", "<f4", _F32),
+    ("red", "u1", _U8),
+    ("green", "u1", _U8),
+    ("blue", "u1", _U8),
+    ("alpha", "u1", _U8),
+    ("faulty", "u1", _U8),
+    ("pad", "u1", None),
+    ("robot", "<u2", _U16),
+]
+_ROBOT = np.dtype([(name, kind) for name, kind, _ in _ROBOT_LAYOUT])
+_ROBOT_FIELDS = [
+    fm.PackedElementField(name=name, offset=_ROBOT.fields[name][1], type=numeric)
+    for name, _, numeric in _ROBOT_LAYOUT
+    if numeric is not None
+]
+_ROBOTS = fm.PointCloud(frame_id=FRAME, point_stride=_ROBOT.itemsize, fields=_ROBOT_FIELDS).encode()
+_RGBA = {False: (64, 140, 255, 255), True: (255, 38, 26, 255)}
+
+
+def robots(times: Sequence[int], points: np.ndarray, faulty: np.ndarray) -> list[bytes]:
+    """The robots at each of R plant steps (``foxglove.PointCloud``): a point per robot, red while its
+    fault acts (fields red, green, blue, alpha; ``faulty`` 0/1; ``robot`` its number)."""
+    cloud = np.zeros(points.shape[:-1], dtype=_ROBOT)
+    cloud["x"], cloud["y"] = points[..., 0], points[..., 1]
+    bad = np.asarray(faulty) > 0
+    for channel, (healthy, sick) in zip(
+        ("red", "green", "blue", "alpha"), zip(_RGBA[False], _RGBA[True], strict=True), strict=True
+    ):
+        cloud[channel] = np.where(bad, sick, healthy)
+    cloud["faulty"] = bad
+    cloud["robot"] = np.arange(1, points.shape[-2] + 1)
+    return [
+        proto.timestamp_field(1, ns) + _ROBOTS + proto.length_delimited(6, cloud[r].tobytes())
+        for r, ns in enumerate(times)
+    ]
+
+
+def labels(ns: int, points: np.ndarray) -> bytes:
+    """Each robot's number beside it (``label/<k>``, replaced by the next update)."""
     timestamp_ = timestamp(ns)
-    entities = []
-    for k, (p, h, bad) in enumerate(zip(points.tolist(), heading.tolist(), faulty.tolist(), strict=True), start=1):
-        pose = _pose(p[0], p[1], h)
-        colour = FAULTY if bad else HEALTHY
-        entities.append(
-            fm.SceneEntity(
-                timestamp=timestamp_,
-                frame_id=FRAME,
-                id=f"robot/{k}",
-                spheres=[fm.SpherePrimitive(pose=pose, size=SPHERE, color=colour)],
-                texts=[
-                    fm.TextPrimitive(
-                        pose=pose, billboard=True, font_size=14.0, scale_invariant=True, color=LABEL, text=str(k)
-                    )
-                ],
-                metadata=[fm.KeyValuePair(key="faulty", value="1" if bad else "0")],
-            )
+    entities = [
+        fm.SceneEntity(
+            timestamp=timestamp_,
+            frame_id=FRAME,
+            id=f"label/{k}",
+            texts=[
+                fm.TextPrimitive(
+                    pose=_pose(p[0] + 0.08, p[1] + 0.08, 0.0),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=LABEL,
+                    text=str(k),
+                )
+            ],
         )
+        for k, p in enumerate(points.tolist(), start=1)
+    ]
     return fm.SceneUpdate(entities=entities).encode()
 
 

@@ -58,12 +58,14 @@ class RunView:
         self._sources = {i: scenario.in_neighbours(i) for i in range(1, self.count + 1)}
         self._packed_sources = {i: proto.packed_sources(s) for i, s in self._sources.items()}
         self._robots_bin = -1
+        self._labels_bin = -1
         self._path_bin = -1
         self._path: list[tuple[int, np.ndarray, np.ndarray]] = []  # (ns, points (N, 2), faulty (N,)) of the segment
         self._segment = 0
         self._open_alarms: dict[tuple[int, int], int] = {}  # (observer, target) -> start ns
         self._open_link_alarms: dict[tuple[int, int], int] = {}  # (observer, source) -> start ns
         self._logged_faults: list[Fault] = []
+        self._scheduled: list[tuple[float, bytes, int]] = []  # (run time, span, ns) of the scenario's, latest first
         self.closed = False
 
     @property
@@ -88,7 +90,17 @@ class RunView:
             for begin, end in cut_windows(scenario.network, j, i):
                 end_ns = None if end == float("inf") else self.ns(min(end, scenario.duration))
                 meta = {"what": "link_cut", "source": str(j), "target": str(i)}
-                self._emit(ch.INJECTED, ch.span(self.ns(begin), end_ns, meta), self.ns(begin))
+                self._scheduled.append((begin, ch.span(self.ns(begin), end_ns, meta), self.ns(begin)))
+        self._scheduled.sort(key=lambda item: item[0])
+        self._scheduled.reverse()  # popped from the end: earliest first, ties in the scenario's order
+
+    def _release_scheduled(self, until: float) -> None:
+        """The scheduled spans that start by run time ``until``: logged when the run gets there, so that
+        a live viewer's clock never jumps ahead."""
+        scheduled = self._scheduled
+        while scheduled and scheduled[-1][0] <= until:
+            _begin, data, ns = scheduled.pop()
+            self._emit(ch.INJECTED, data, ns)
 
     def _run_metadata(self, start: int) -> dict[str, str]:
         scenario = self.scenario
@@ -155,10 +167,9 @@ class RunView:
         self._emit_all(ch.residual_topic(observer), rows, times)
         if link_age is not None and link_latency is not None:
             unheard = np.asarray(link_age) < 0  # -1: no Y held from that in-neighbour yet
-            link_age = np.where(unheard, np.nan, link_age)
-            link_latency = np.where(unheard, np.nan, link_latency)
+            age32 = np.where(unheard, np.nan, link_age).astype("<f4")
+            latency32 = np.where(unheard, np.nan, link_latency).astype("<f4")
             sources = self._packed_sources[observer]
-            age32, latency32 = link_age.astype("<f4"), link_latency.astype("<f4")
             rows = [
                 proto.link_times(run_times[r], observer, sources, age32[r], latency32[r]) for r in range(len(times))
             ]
@@ -169,10 +180,16 @@ class RunView:
         if not self.outlets:
             return
         times = self._times(t)
+        if len(times):
+            self._release_scheduled(float(t[-1]))
         self._emit_all(ch.POSES, ch.poses(times, np.asarray(points), np.asarray(heading)), times)
         rows, self._robots_bin = ch.sample_rows(t, ch.ROBOTS_RATE, self._robots_bin)
+        if len(rows):
+            sampled = [times[row] for row in rows.tolist()]
+            self._emit_all(ch.ROBOTS, ch.robots(sampled, np.asarray(points)[rows], np.asarray(faulty)[rows]), sampled)
+        rows, self._labels_bin = ch.sample_rows(t, ch.LABELS_RATE, self._labels_bin)
         for row in rows.tolist():
-            self._emit(ch.ROBOTS, ch.robots(times[row], points[row], heading[row], faulty[row]), times[row])
+            self._emit(ch.LABELS, ch.labels(times[row], np.asarray(points[row])), times[row])
         rows, self._path_bin = ch.sample_rows(t, ch.PATH_RATE, self._path_bin)
         run_times = np.asarray(t)
         for row in rows.tolist():
@@ -234,7 +251,11 @@ class RunView:
     def _fault_span(self, fault: Fault, injected: bool) -> None:
         end = None if fault.end is None else self.ns(fault.end)
         meta = {"what": "fault", "kind": fault.kind, "robot": str(fault.robot), "at_run_time": str(int(injected))}
-        self._emit(ch.INJECTED, ch.span(self.ns(fault.start), end, meta), self.ns(fault.start))
+        span = ch.span(self.ns(fault.start), end, meta)
+        if injected:
+            self._emit(ch.INJECTED, span, self.ns(fault.start))
+        else:
+            self._scheduled.append((fault.start, span, self.ns(fault.start)))
         self._logged_faults.append(fault)
 
     # --- end -------------------------------------------------------------------------------------
@@ -253,6 +274,7 @@ class RunView:
         self.closed = True
         if self.outlets:
             end_ns = self.ns(self.scenario.duration if end is None else end)
+            self._release_scheduled(float("inf"))  # and those starting after the run's end
             self._flush_path()
             for (observer, target), start in sorted(self._open_alarms.items()):
                 meta = {"what": "alarm", "observer": str(observer), "target": str(target), "open": "1"}
