@@ -91,6 +91,14 @@ def emulator_run(robots: int, rate: float, duration: float, extra: list[str], wa
             raise SystemExit(f"run failed ({code}):\n" + "\n".join(lines[-15:]))
         summary = read_summary(out / "summary.json")
         size = (out / "run.mcap").stat().st_size if (out / "run.mcap").exists() else 0
+        view_cpu = 0.0
+        if size:
+            from mcap.reader import make_reader
+
+            with (out / "run.mcap").open("rb") as stream:
+                for record in make_reader(stream).iter_metadata():
+                    if record.name == "summary":
+                        view_cpu = float(record.metadata.get("view_cpu_s", 0.0))
     timing = summary.timing
     assert timing is not None
     return {
@@ -98,6 +106,7 @@ def emulator_run(robots: int, rate: float, duration: float, extra: list[str], wa
         "orchestrator": timing.cpu_s.orchestrator,
         "missed": 100 * (timing.missed_tick_fraction or 0.0),
         "mcap_mb": size / 1e6,
+        "view_cpu": view_cpu,
         "frames": counts.get("frames", 0),
         "viewer_mb": counts.get("bytes", 0) / 1e6,
     }
@@ -107,6 +116,7 @@ def line(label: str, r: dict[str, float]) -> str:
     return (
         f"    {label:<22} run CPU {r['total']:7.2f} s, orchestrator {r['orchestrator']:6.2f} s, "
         f"missed ticks {r['missed']:.3f} %, run.mcap {r['mcap_mb']:.1f} MB"
+        + (f" (the view's own CPU {r['view_cpu']:.2f} s)" if r["view_cpu"] else "")
         + (f", viewer got {r['frames']} frames ({r['viewer_mb']:.1f} MB)" if r["frames"] else "")
     )
 
@@ -122,6 +132,8 @@ def ab(robots: int, rate: float, duration: float, off: list[str], on: list[str],
         f"    cost: orchestrator +{cost:.2f} s CPU = {100 * cost / a['total']:.1f} % of the run's CPU "
         f"({cost / duration:.3f} cores); whole run {100 * (b['total'] - a['total']) / a['total']:+.1f} % (noisier)"
     )
+    if b["view_cpu"] and not live:
+        print(f"    the view's own CPU (thread time in it): {100 * b['view_cpu'] / a['total']:.1f} % of the run's CPU")
 
 
 def lockstep(overrides: dict, out: Path, mcap: bool = True) -> float:

@@ -67,6 +67,7 @@ class RunView:
         self._logged_faults: list[Fault] = []
         self._scheduled: list[tuple[float, bytes, int]] = []  # (run time, span, ns) of the scenario's, latest first
         self.closed = False
+        self.cpu_s = 0.0  # s of CPU this thread spent turning telemetry into messages and logging them
 
     @property
     def enabled(self) -> bool:
@@ -158,6 +159,7 @@ class RunView:
         and when recorded the age and latency (R, D) s of the Y of each of its D in-neighbours."""
         if not self.outlets:
             return
+        started = time.thread_time()
         times = self._times(t)
         run_times = np.asarray(t, dtype=np.float64).tolist()
         residual32 = np.ascontiguousarray(residual, dtype="<f4")
@@ -174,11 +176,13 @@ class RunView:
                 proto.link_times(run_times[r], observer, sources, age32[r], latency32[r]) for r in range(len(times))
             ]
             self._emit_all(ch.links_topic(observer), rows, times)
+        self.cpu_s += time.thread_time() - started
 
     def plant_telemetry(self, t: np.ndarray, points: np.ndarray, heading: np.ndarray, faulty: np.ndarray) -> None:
         """Plant steps: t (R,) s, points (R, N, 2) m, heading (R, N) rad, faulty (R, N)."""
         if not self.outlets:
             return
+        started = time.thread_time()
         times = self._times(t)
         if len(times):
             self._release_scheduled(float(t[-1]))
@@ -198,6 +202,7 @@ class RunView:
                 self._flush_path()
             self._segment = max(self._segment, segment)
             self._path.append((times[row], np.array(points[row]), np.array(faulty[row])))
+        self.cpu_s += time.thread_time() - started
 
     def _flush_path(self) -> None:
         if len(self._path) < 2:
@@ -298,7 +303,9 @@ class RunView:
                 self._emit(ch.INJECTED, ch.span(start, self.ns(later[0]) if later else None, meta), start)
         if self.mcap is not None:
             if summary is not None:
-                self.mcap.metadata("summary", summary_metadata(summary, self.live))
+                self.mcap.metadata(
+                    "summary", summary_metadata(summary, self.live) | {"view_cpu_s": f"{self.cpu_s:.3f}"}
+                )
             self.mcap.close()
 
     def abandon(self) -> None:
