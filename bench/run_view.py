@@ -91,7 +91,7 @@ def emulator_run(robots: int, rate: float, duration: float, extra: list[str], wa
             raise SystemExit(f"run failed ({code}):\n" + "\n".join(lines[-15:]))
         summary = read_summary(out / "summary.json")
         size = (out / "run.mcap").stat().st_size if (out / "run.mcap").exists() else 0
-        view_cpu = 0.0
+        view_cpu, live_dropped = 0.0, 0
         if size:
             from mcap.reader import make_reader
 
@@ -99,6 +99,7 @@ def emulator_run(robots: int, rate: float, duration: float, extra: list[str], wa
                 for record in make_reader(stream).iter_metadata():
                     if record.name == "summary":
                         view_cpu = float(record.metadata.get("view_cpu_s", 0.0))
+                        live_dropped = int(record.metadata.get("live_dropped", 0))
     timing = summary.timing
     assert timing is not None
     return {
@@ -107,6 +108,7 @@ def emulator_run(robots: int, rate: float, duration: float, extra: list[str], wa
         "missed": 100 * (timing.missed_tick_fraction or 0.0),
         "mcap_mb": size / 1e6,
         "view_cpu": view_cpu,
+        "live_dropped": live_dropped,
         "frames": counts.get("frames", 0),
         "viewer_mb": counts.get("bytes", 0) / 1e6,
     }
@@ -118,6 +120,7 @@ def line(label: str, r: dict[str, float]) -> str:
         f"missed ticks {r['missed']:.3f} %, run.mcap {r['mcap_mb']:.1f} MB"
         + (f" (the view's own CPU {r['view_cpu']:.2f} s)" if r["view_cpu"] else "")
         + (f", viewer got {r['frames']} frames ({r['viewer_mb']:.1f} MB)" if r["frames"] else "")
+        + (f", {r['live_dropped']} dropped in the live queue" if r["frames"] else "")
     )
 
 
