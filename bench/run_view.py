@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from emulator import scenario
 from machine import describe
 
-from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.results.summary import read_summary
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -140,7 +140,7 @@ def ab(robots: int, rate: float, duration: float, off: list[str], on: list[str],
 
 
 def lockstep(overrides: dict, out: Path, mcap: bool = True) -> float:
-    from zenfdi.orchestrator.lockstep import simulate
+    from zenfdi.orchestrator.lockstep.runner import simulate
     from zenfdi.scenario import read_yaml, scenario_from_dict, set_dotted
 
     data = read_yaml(ROOT / "configs" / "paper-simulation.yaml")

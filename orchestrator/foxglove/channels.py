@@ -166,7 +166,7 @@ _ROBOT_LAYOUT = [
 ]
 _ROBOT = np.dtype([(name, kind) for name, kind, _ in _ROBOT_LAYOUT])
 _ROBOT_FIELDS = [
-    fm.PackedElementField(name=name, offset=_ROBOT.fields[name][1], type=numeric)
+    fm.PackedElementField(name=name, offset=int(_ROBOT.fields[name][1]), type=numeric)  # type: ignore[index]
     for name, _, numeric in _ROBOT_LAYOUT
     if numeric is not None
 ]

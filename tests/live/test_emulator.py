@@ -23,6 +23,7 @@ from zenfdi.cli.runs import ENDED_EARLY
 from zenfdi.endpoints import free_port
 from zenfdi.errors import WireError
 from zenfdi.orchestrator.lockstep.runner import simulate
+from zenfdi.orchestrator.results.alarm_log import read_alarm_log
 from zenfdi.orchestrator.results.summary import AlarmRecord
 from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.scenario import load_scenario

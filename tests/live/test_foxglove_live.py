@@ -16,12 +16,11 @@ import time
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.foxglove_read import Schemas
-from tests.processes import Zenfdi, wait_until
-from tests.test_foxglove import check_recording, well_known
+from tests.support.foxglove_read import Schemas, check_recording, well_known
+from tests.support.processes import Zenfdi, wait_until
 from zenfdi.orchestrator.foxglove.channels import channel_specs
 from zenfdi.orchestrator.foxglove.outlets import LiveServer
-from zenfdi.orchestrator.results import read_summary
+from zenfdi.orchestrator.results.summary import read_summary
 
 websockets_sync = pytest.importorskip("websockets.sync.client")
 ConnectionClosed = pytest.importorskip("websockets.exceptions").ConnectionClosed

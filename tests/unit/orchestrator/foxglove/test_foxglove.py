@@ -1,7 +1,7 @@
 """run.mcap read back with mcap's reader (no viewer): channels and schemas, message counts against the
 trace rows, absolute rising times, residuals and thresholds equal to the .npz traces (to float32), alarm
 raise and clear times equal to alarms.jsonl; for a lockstep run and ``zenfdi export``. The emulator's
-recording and the live server are tested on a real run in tests/test_foxglove_live.py."""
+recording and the live server are tested on a real run in tests/live/test_foxglove_live.py."""
 
 from __future__ import annotations
 
@@ -13,14 +13,11 @@ import numpy as np
 import pytest
 
 from tests.conftest import scenario_variant
-from tests.foxglove_read import Recording, ns_of
+from tests.support.foxglove_read import Recording, check_recording
 from zenfdi.errors import ZenfdiError
 from zenfdi.orchestrator.foxglove.export import export
 from zenfdi.orchestrator.foxglove.proto import file_descriptor_set, residuals
-from zenfdi.orchestrator.lockstep import simulate
-from zenfdi.orchestrator.results import AlarmRecord, LinkAlarmRecord, Summary, read_alarm_log
-from zenfdi.orchestrator.traces import load_trace
-from zenfdi.scenario import scenario_from_yaml
+from zenfdi.orchestrator.lockstep.runner import simulate
 
 # an additive fault that ends (its alarms clear) and a stop fault that lasts (its alarms stay up)
 FAULTS = [
@@ -28,118 +25,6 @@ FAULTS = [
     {"robot": 2, "kind": "stop", "start": 10.0},
 ]
 SECOND = 1_000_000_000
-
-
-def well_known(topic: str) -> str:
-    if topic.endswith("/residual"):
-        return "zenfdi.Residuals"
-    if topic.endswith("/links"):
-        return "zenfdi.LinkTimes"
-    if topic.endswith("/estimate"):
-        return "foxglove.PointCloud"
-    return {
-        "/team/poses": "foxglove.PosesInFrame",
-        "/team/robots": "foxglove.PointCloud",
-        "/team/labels": "foxglove.SceneUpdate",
-        "/team/paths": "foxglove.SceneUpdate",
-        "/alarms": "foxglove.Log",
-        "/alarms/spans": "foxglove.Event",
-        "/link_alarms": "foxglove.Log",
-        "/link_alarms/spans": "foxglove.Event",
-        "/injected": "foxglove.Event",
-        "/plant/events": "foxglove.Log",
-    }[topic]
-
-
-def check_recording(folder: Path, runner: str) -> Recording:
-    """Everything the issue asks of a results folder's run.mcap, against the folder's other files."""
-    recording = Recording.read(folder / "run.mcap")
-    summary = Summary.model_validate_json((folder / "summary.json").read_text())
-    count = summary.robots
-    # channels and schemas
-    named = {"/team/poses", "/team/robots", "/team/labels", "/team/paths", "/alarms", "/alarms/spans", "/injected"}
-    for i in range(1, count + 1):
-        named |= {f"/observer/{i}/estimate", f"/observer/{i}/residual", f"/observer/{i}/links"}
-    assert named <= set(recording.schemas)
-    for topic, schema in recording.schemas.items():
-        assert schema == well_known(topic), topic
-        assert recording.encodings[topic] == ("protobuf", "protobuf"), topic
-    # metadata, attachment
-    run = recording.metadata["run"]
-    assert run["runner"] == runner and run["seed"] == str(summary.seed)
-    assert run["threshold_mode"] == summary.threshold
-    assert summary.age_bound is not None and run["age_bound_max_age_s"] == f"{summary.age_bound.max_age:g}"
-    assert Summary.model_validate_json(recording.metadata["summary"]["json"]) == summary
-    assert recording.attachments["scenario.yaml"] == (folder / "scenario.yaml").read_bytes()
-    start = int(run["start_wall_ns"])
-    # times: absolute (now-ish epoch ns), rising per channel, start + run time
-    assert abs(start / SECOND - time.time()) < 24 * 3600
-    for topic, messages in recording.messages.items():
-        times = np.array([ns for ns, _ in messages], dtype=np.int64)
-        assert (times >= start - SECOND).all() and (times <= start + int((summary.duration + 5) * SECOND)).all()
-        if topic.startswith(("/team/", "/observer/")):  # one source each (logs: several, in arrival order)
-            assert (np.diff(times) >= 0).all(), topic
-    # counts against the traces, values against the traces
-    plant = load_trace(folder / "traces" / "plant.npz")
-    assert recording.counts["/team/poses"] == len(plant["t"])
-    poses = recording.messages["/team/poses"]
-    assert [ns for ns, _ in poses] == [start + round(t * SECOND) for t in plant["t"]]
-    last = poses[-1][1]["poses"]
-    assert np.allclose([[p["position"].get("x", 0.0), p["position"].get("y", 0.0)] for p in last], plant["points"][-1])
-    for i in range(1, count + 1):
-        trace = load_trace(folder / "traces" / f"observer-{i}.npz")
-        rows = len(trace["t"])
-        for kind in ("estimate", "residual", "links"):
-            assert recording.counts[f"/observer/{i}/{kind}"] == rows, (i, kind)
-        topic = f"/observer/{i}/residual"
-        assert [ns for ns, _ in recording.messages[topic]] == [start + round(t * SECOND) for t in trace["t"]]
-        assert np.array_equal(recording.array(topic, "t"), trace["t"].astype(np.float32))
-        assert np.array_equal(recording.array(topic, "residual"), trace["residual"].astype(np.float32))
-        assert np.array_equal(recording.array(topic, "threshold"), trace["threshold"].astype(np.float32))
-        links = recording.messages[f"/observer/{i}/links"]
-        ages = np.array([m["age"] for _, m in links], dtype=np.float32).reshape(rows, -1)
-        expected = np.where(trace["link_age"] < 0, np.nan, trace["link_age"]).astype(np.float32)
-        assert np.array_equal(ages, expected, equal_nan=True)
-        estimate = recording.messages[f"/observer/{i}/estimate"][-1][1]
-        cloud = np.frombuffer(estimate["data"], dtype="<f4").reshape(count, 3)
-        assert np.array_equal(cloud[:, :2], trace["x_hat"][-1].astype(np.float32))
-    # alarms: raise and clear times equal alarms.jsonl, as log entries and as spans
-    alarms = [r for r in read_alarm_log(folder / "alarms.jsonl") if isinstance(r, AlarmRecord)]
-    assert alarms, "the run raised no alarm to compare"
-    logged = recording.messages["/alarms"]
-    assert [ns for ns, _ in logged] == [start + round(r.t * SECOND) for r in alarms]
-    assert [ns_of(m["timestamp"]) for _, m in logged] == [ns for ns, _ in logged]
-    assert [m["level"] for _, m in logged] == [3 if r.raised else 2 for r in alarms]  # warning, info
-    expected_spans, up = set(), {}
-    for r in alarms:
-        key = (r.observer, r.target)
-        if r.raised:
-            up.setdefault(key, start + round(r.t * SECOND))
-        elif key in up:
-            expected_spans.add((*key, up.pop(key), start + round(r.t * SECOND)))
-    expected_spans |= {(*key, begin, None) for key, begin in up.items()}
-    spans = set()
-    for _, m in recording.messages["/alarms/spans"]:
-        meta = {kv["key"]: kv["value"] for kv in m["metadata"]}
-        end = ns_of(m["end_time"]) if "end_time" in m else None
-        spans.add((int(meta["observer"]), int(meta["target"]), ns_of(m["start_time"]), end))
-    assert spans == expected_spans
-    link_alarms = [r for r in read_alarm_log(folder / "alarms.jsonl") if isinstance(r, LinkAlarmRecord)]
-    assert recording.counts.get("/link_alarms", 0) == len(link_alarms)
-    # the scenario's faults as spans
-    faults = [
-        {kv["key"]: kv["value"] for kv in m["metadata"]}
-        | {"start": ns_of(m["start_time"])}
-        | ({"end": ns_of(m["end_time"])} if "end_time" in m else {})
-        for _, m in recording.messages["/injected"]
-    ]
-    scenario = scenario_from_yaml((folder / "scenario.yaml").read_text())
-    assert [(f["robot"], f["kind"], f["start"], f.get("end")) for f in faults if f["what"] == "fault"] == [
-        (str(f.robot), f.kind, start + round(f.start * SECOND), f.end and start + round(f.end * SECOND))
-        for f in sorted(scenario.faults, key=lambda f: f.start)
-    ]
-    assert [ns for ns, _ in recording.messages["/injected"]] == [f["start"] for f in faults]  # logged as they start
-    return recording
 
 
 @pytest.fixture(scope="module")
@@ -255,7 +140,7 @@ def test_the_layout_shows_channels_the_paper_run_has():
 def test_poses_and_clouds_written_by_hand_read_as_the_sdk_writes_them():
     import foxglove.messages as fm
 
-    from tests.foxglove_read import Schemas
+    from tests.support.foxglove_read import Schemas, ns_of
     from zenfdi.orchestrator.foxglove import channels as ch
 
     rng = np.random.default_rng(1)

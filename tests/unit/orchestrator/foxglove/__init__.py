@@ -1,0 +1,1 @@
+"""Unit tests of the room of the same path."""
