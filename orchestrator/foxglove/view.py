@@ -62,8 +62,8 @@ class RunView:
         self._path_bin = -1
         self._path: list[tuple[int, np.ndarray, np.ndarray]] = []  # (ns, points (N, 2), faulty (N,)) of the segment
         self._segment = 0
-        self._open_alarms: dict[tuple[int, int], int] = {}  # (observer, target) -> start ns
-        self._open_link_alarms: dict[tuple[int, int], int] = {}  # (observer, source) -> start ns
+        self._open_alarms: dict[tuple[str, str], int] = {}  # (observer, target) -> start ns
+        self._open_link_alarms: dict[tuple[str, str], int] = {}  # (observer, source) -> start ns
         self._logged_faults: list[Fault] = []
         self._scheduled: list[tuple[float, bytes, int]] = []  # (run time, span, ns) of the scenario's, latest first
         self.closed = False
@@ -222,13 +222,8 @@ class RunView:
             f"observer {record.observer}: alarm on robot {record.target} {state} at t = {record.t:.3f} s "
             f"(residual {record.residual:.4g} m, threshold {record.threshold:.4g} m)"
         )
-        self._emit(ch.ALARMS, ch.log(ns, ch.LEVEL[record.raised], f"observer/{record.observer}", text), ns)
-        key = (record.observer, record.target)
-        if record.raised:
-            self._open_alarms.setdefault(key, ns)
-        elif key in self._open_alarms:
-            meta = {"what": "alarm", "observer": str(record.observer), "target": str(record.target)}
-            self._emit(ch.ALARM_SPANS, ch.span(self._open_alarms.pop(key), ns, meta), ns)
+        meta = {"what": "alarm", "observer": str(record.observer), "target": str(record.target)}
+        self._change(ch.ALARMS, ch.ALARM_SPANS, self._open_alarms, record.raised, ns, text, meta)
 
     def link_alarm(self, record: LinkAlarmRecord) -> None:
         if not self.outlets:
@@ -238,13 +233,19 @@ class RunView:
         state = "raised" if record.raised else "cleared"
         age = "never heard" if record.age is None else f"age {record.age:.3f} s"
         text = f"observer {record.observer}: communication alarm on {source} {state} at t = {record.t:.3f} s ({age})"
-        self._emit(ch.LINK_ALARMS, ch.log(ns, ch.LEVEL[record.raised], f"observer/{record.observer}", text), ns)
-        key = (record.observer, record.source)
-        if record.raised:
-            self._open_link_alarms.setdefault(key, ns)
-        elif key in self._open_link_alarms:
-            meta = {"what": "communication_alarm", "observer": str(record.observer), "source": str(record.source)}
-            self._emit(ch.LINK_ALARM_SPANS, ch.span(self._open_link_alarms.pop(key), ns, meta), ns)
+        meta = {"what": "communication_alarm", "observer": str(record.observer), "source": str(record.source)}
+        self._change(ch.LINK_ALARMS, ch.LINK_ALARM_SPANS, self._open_link_alarms, record.raised, ns, text, meta)
+
+    def _change(
+        self, log: str, spans: str, open_: dict[tuple[str, str], int], raised: bool, ns: int, text: str, meta: dict
+    ) -> None:
+        """An alarm raised or cleared: a log entry, and its span once it clears (``meta``: what and who)."""
+        self._emit(log, ch.log(ns, ch.LEVEL[raised], f"observer/{meta['observer']}", text), ns)
+        key = (meta["observer"], meta.get("target", meta.get("source", "")))
+        if raised:
+            open_.setdefault(key, ns)
+        elif key in open_:
+            self._emit(spans, ch.span(open_.pop(key), ns, meta), ns)
 
     def plant_event(self, record: PlantEventRecord) -> None:
         if not self.outlets:
@@ -281,11 +282,11 @@ class RunView:
             end_ns = self.ns(self.scenario.duration if end is None else end)
             self._release_scheduled(float("inf"))  # and those starting after the run's end
             self._flush_path()
-            for (observer, target), start in sorted(self._open_alarms.items()):
-                meta = {"what": "alarm", "observer": str(observer), "target": str(target), "open": "1"}
+            for (observer, target), start in sorted(self._open_alarms.items(), key=lambda item: item[1]):
+                meta = {"what": "alarm", "observer": observer, "target": target, "open": "1"}
                 self._emit(ch.ALARM_SPANS, ch.span(start, None, meta), end_ns)
-            for (observer, source), start in sorted(self._open_link_alarms.items()):
-                meta = {"what": "communication_alarm", "observer": str(observer), "source": str(source), "open": "1"}
+            for (observer, source), start in sorted(self._open_link_alarms.items(), key=lambda item: item[1]):
+                meta = {"what": "communication_alarm", "observer": observer, "source": source, "open": "1"}
                 self._emit(ch.LINK_ALARM_SPANS, ch.span(start, None, meta), end_ns)
             for fault in faults:
                 if fault not in self._logged_faults:
