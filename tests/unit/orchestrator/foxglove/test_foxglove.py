@@ -5,6 +5,7 @@ recording and the live server are tested on a real run in tests/live/test_foxglo
 
 from __future__ import annotations
 
+import base64
 import shutil
 import time
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 
 from tests.conftest import scenario_variant
 from tests.support.foxglove_read import Recording, check_recording
+from tests.support.processes import wait_until
 from zenfdi.errors import ZenfdiError
 from zenfdi.orchestrator.foxglove.export import export
 from zenfdi.orchestrator.foxglove.proto import file_descriptor_set, residuals
@@ -167,3 +169,46 @@ def test_poses_and_clouds_written_by_hand_read_as_the_sdk_writes_them():
         mine = clouds.decode("foxglove.PointCloud", data)
         sdk = clouds.decode("foxglove.PointCloud", ch.estimate_sdk(times[r], x_hat[r]))
         assert mine == sdk
+
+
+def test_simulate_live_plays_the_lockstep_run_at_its_pace(tmp_path):
+    """``zenfdi simulate --live`` at pace 4: a 2 s run takes at least 0.5 s, and a viewer connected
+    before it sees its residuals tick by tick, run time rising."""
+    import json
+    import struct
+    import threading
+
+    websockets_sync = pytest.importorskip("websockets.sync.client")
+    from tests.support.foxglove_read import Schemas
+    from zenfdi.orchestrator.foxglove.channels import channel_specs
+    from zenfdi.orchestrator.foxglove.outlets import LiveServer
+
+    scenario = scenario_variant(duration=2.0, faults=[])
+    server = LiveServer(channel_specs(scenario.robots.count), "127.0.0.1", 0)
+    times: list[float] = []
+    try:
+        with websockets_sync.connect(server.url, subprotocols=["foxglove.sdk.v1"]) as viewer:
+            assert json.loads(viewer.recv(timeout=10))["op"] == "serverInfo"
+            channels = json.loads(viewer.recv(timeout=10))["channels"]
+            residual = next(c for c in channels if c["topic"] == "/observer/1/residual")
+            viewer.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": residual["id"]}]}))
+            assert wait_until(server.channels["/observer/1/residual"].has_sinks, 10)
+            schema = Schemas.parse(base64.b64decode(residual["schema"]))
+            started = time.monotonic()
+            run = threading.Thread(
+                target=simulate,
+                args=(scenario, tmp_path / "run"),
+                kwargs={"figures": False, "live": server, "pace": 4.0},
+            )
+            run.start()
+            while len(times) < 100:  # the run's 100 ticks
+                frame = viewer.recv(timeout=30)
+                if isinstance(frame, bytes) and frame[0] == 1 and struct.unpack_from("<I", frame, 1)[0] == 7:
+                    times.append(schema.decode("zenfdi.Residuals", frame[13:])["t"])
+            run.join(timeout=60)
+            elapsed = time.monotonic() - started
+    finally:
+        server.close()
+    assert elapsed >= 2.0 / 4.0
+    assert times == sorted(times) and len(set(times)) == 100
+    assert (tmp_path / "run" / "run.mcap").exists()
