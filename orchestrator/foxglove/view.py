@@ -326,7 +326,7 @@ def summary_metadata(summary: Summary, live: LiveServer | None) -> dict[str, str
     """The summary as MCAP metadata: its JSON whole, and its main figures one per key."""
     values = {
         "json": summary.model_dump_json(),
-        "alarms": str(summary.alarms),
+        "alarms_raised": str(summary.alarms_raised),
         "false_alarms": str(len(summary.false_alarms)),
         "communication_alarms": str(summary.link_alarm_count),
         "recorded_until_s": f"{summary.recorded_until:g}",

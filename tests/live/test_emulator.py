@@ -18,7 +18,6 @@ import pytest
 
 from tests.conftest import CONFIGS, scenario_variant
 from tests.support.processes import RunProbe, Zenfdi, pid_alive, run_args, wait_until
-from zenfdi.orchestrator.results.alarm_log import read_alarm_log
 from zenfdi.cli.runs import ENDED_EARLY
 from zenfdi.endpoints import free_port
 from zenfdi.errors import WireError

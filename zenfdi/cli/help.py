@@ -24,10 +24,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": (
         "Run a scenario in the lockstep runner: the agents' and the plant's code on an in-memory bus in "
         "one process, deterministic for a seed, faster than real time. Writes the results folder "
-        "(scenario.yaml, summary.json, alarms.jsonl, traces/, figures/) and prints the detection table.",
+        "(scenario.yaml, summary.json, alarms.jsonl, traces/, figures/, run.mcap) and prints the detection table.",
         "zenfdi simulate configs/paper-simulation.yaml --out results/sim\n"
         "zenfdi simulate configs/paper-simulation.yaml --out results/sim --force --seed 3 --threshold paper\n"
-        "zenfdi simulate configs/paper-simulation.yaml --out results/d --set network.default.delay=0.1",
+        "zenfdi simulate configs/paper-simulation.yaml --out results/d --set network.default.delay=0.1\n"
+        "zenfdi simulate configs/paper-simulation.yaml --out results/live --force --live 0 --pace 2",
     ),
     "run": (
         "Run a scenario on the emulator: an orchestrator (here also the Zenoh router, policing every "
@@ -35,7 +36,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "time. Writes the same results folder as simulate and prints the detection table.",
         "zenfdi run configs/paper-simulation.yaml --out results/paper-simulation\n"
         "zenfdi run configs/paper-simulation.yaml --out results/x --check\n"
-        "zenfdi run configs/paper-simulation.yaml --out results/x --launch none --listen tcp/0.0.0.0:7447",
+        "zenfdi run configs/paper-simulation.yaml --out results/x --launch none --listen tcp/0.0.0.0:7447\n"
+        "zenfdi run configs/paper-simulation.yaml --out results/live --live 0",
     ),
     "inject": (
         "Change a live emulator run: add a fault (it starts now unless it says start), end a fault by its "
@@ -86,6 +88,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "run --runs times in the lockstep runner on seeds from 1000000; the largest residual of each "
         "observer and target after --transient s, times --margin.",
         "zenfdi calibrate configs/paper-experiment.yaml --runs 5 --margin 1.5 --transient 10",
+    ),
+    "export": (
+        "Write the run.mcap of a results folder (its Foxglove/Lichtblick recording: poses, paths, "
+        "estimates, residuals against thresholds, alarms) from its traces, alarm log and summary, for a "
+        "folder recorded before runs wrote one (docs/foxglove.md).",
+        "zenfdi export results/paper-simulation\n"
+        "zenfdi export results/paper-simulation --output /tmp/paper.mcap --start 1797600000",
     ),
     "plot": (
         "Draw the figures of a results folder again (into DIR/figures) from its traces, summary and "

@@ -246,7 +246,7 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         "--pace",
         type=_pace,
         default=1.0,
-        help="with --live: play the run at this many times real time (default 1; 0: as fast as it goes)",
+        help="with --live: play the run at this many times real time, 0 as fast as it goes (default: 1.0)",
     )
     p.set_defaults(func=cmd_simulate, prefix="")
 

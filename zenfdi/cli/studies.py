@@ -129,7 +129,7 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
     p.set_defaults(func=cmd_plot, prefix="")
 
     p = sub.add_parser("export", help="write the run.mcap of a results folder (Foxglove, Lichtblick)", parents=[parent])
-    p.add_argument("results")
+    p.add_argument("results", help="results folder of zenfdi simulate or run")
     p.add_argument("--output", help="file to write (default: RESULTS/run.mcap)")
     p.add_argument(
         "--start", type=float, help="wall-clock time of t = 0, epoch s (default: when scenario.yaml was written)"
