@@ -82,6 +82,8 @@ class NeighbourLink:
     age: Quantiles = field(default_factory=Quantiles)  # s, age at use on the tick grid
     timed_out: int = 0  # ticks at which Y_j was older than network.neighbour_timeout
     alarm: bool = False  # communication alarm active
+    delays: dict[int, float] = field(default_factory=dict)  # seq -> s publish -> release, of the Y_j held
+    used_delay: float = 0.0  # s publish -> release of the Y_j of the last tick (0: the initial estimate)
 
     @classmethod
     def holding(cls, capacity: int) -> NeighbourLink:
@@ -146,6 +148,7 @@ class Reception:
         ahead = math.ceil(FUTURE_TOLERANCE / self.dt) + 1
         capacity = HELD + self.base + ahead  # the buffer holds what waits for its turn, and a margin
         self.neighbours = scenario.in_neighbours(robot)
+        self.columns = tuple(self.neighbours)  # the in-neighbours of the scenario: the columns of ages and delays
         self.links = {j: NeighbourLink.holding(capacity) for j in self.neighbours}
         self.link_models = {j: LinkModel.for_link(scenario.network, scenario.seed, j, robot) for j in self.neighbours}
         self.start_wall = 0.0  # wall time of t = 0: run time = wall - start_wall (0 in lockstep)
@@ -159,6 +162,9 @@ class Reception:
         # runs, the rest only counted
         self.violations: list[list[int]] = []
         self.violations_dropped = 0
+        # per in-neighbour, in order, at the last tick: age at use (s; -1: none held) and its delay (s)
+        self.used_ages: list[float] = []
+        self.used_delays: list[float] = []
 
     # --- arrivals ---------------------------------------------------------------------------------
 
@@ -205,8 +211,11 @@ class Reception:
         link, start = self.links[j], self.start_wall
         for when, estimate in released:
             link.received += 1
-            link.delay.add(when - (estimate.header.wall - start))
+            delay = when - (estimate.header.wall - start)
+            link.delay.add(delay)
             link.hold(estimate, counted=True)
+            if link.held and link.held[-1] is estimate:
+                link.delays[estimate.header.seq] = delay
 
     # --- the recovery hook --------------------------------------------------------------------------
 
@@ -266,14 +275,23 @@ class Reception:
         timeout = self.timeout
         n = round(t / self.dt)
         latest = max(n - self.base, 0)  # Y_j^(n - D); the initial estimate stands for every index up to 0
+        ages, delays = self.used_ages, self.used_delays
+        ages.clear()
+        delays.clear()
         for j, link in self.links.items():
             newest = link.newest_usable(latest)
-            if newest is not None:
+            if newest is not None and newest is not link.used:
                 link.used = newest
+                seq = newest.header.seq
+                link.used_delay = link.delays.pop(seq, 0.0)
+                if link.delays:
+                    link.delays = {s: d for s, d in link.delays.items() if s > seq}
             used = link.used
             if self.age.proven and used is not None and n - used.header.seq > self.base + self.window:
                 self.violated(j, used.header.seq, n)
             age = None if used is None else self.age_of(t, used)
+            ages.append(-1.0 if age is None else age)
+            delays.append(link.used_delay)
             late = self.late(age)
             if late != link.alarm:
                 events.append(LinkAlarmEvent(j, late, age, t))
@@ -285,6 +303,10 @@ class Reception:
                 continue
             heard.append(used.y)
             link.age.add(age or 0.0)
+        if len(ages) != len(self.columns):  # a neighbour was excluded: its column stays, empty
+            present = dict(zip(self.links, zip(ages, delays, strict=True), strict=True))
+            ages[:] = [present.get(j, (-1.0, 0.0))[0] for j in self.columns]
+            delays[:] = [present.get(j, (-1.0, 0.0))[1] for j in self.columns]
         pose_age = abs(t - pose.header.t) if pose is not None else None
         if pose_age is not None:
             self.pose_age.add(pose_age)

@@ -304,6 +304,12 @@ class Emulator(Strict):
     tick_phase: Literal["aligned", "staggered"] = "staggered"
 
 
+class Outputs(Strict):
+    """What a run writes besides its results layout (a campaign sets ``outputs.mcap: false`` to skip it)."""
+
+    mcap: bool = True  # run.mcap, the run's Foxglove recording (docs/foxglove.md)
+
+
 # --- the scenario ---------------------------------------------------------------------------------
 
 
@@ -324,6 +330,7 @@ class Scenario(Strict):
     emulator: Emulator = Emulator()
     ros2: Ros2 = Ros2()
     accommodation: Accommodation = Accommodation()
+    outputs: Outputs = Outputs()
 
     @model_validator(mode="before")
     @classmethod
