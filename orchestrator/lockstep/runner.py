@@ -253,7 +253,7 @@ class Team:
         self.rows, self.link_rows = [], []
         for b, member in enumerate(self.members):
             header = Header(member.robot, member.sender.seq, float(time[-1]), float(time[-1]))
-            degree = len(member.inboxes)
+            degree = len(member.reception.columns)  # an excluded neighbour keeps its column
             age = np.array([tick[0][b] for tick in links], dtype=np.float64).reshape(rows, degree)
             delay = np.array([tick[1][b] for tick in links], dtype=np.float64).reshape(rows, degree)
             batch = msg.AgentTelemetry(header, time, residual[b], threshold[b], x_hat[b], 0, age, delay)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.support.alarm_log import read_alarm_log
 from tests.support.processes import Zenfdi
+from zenfdi.orchestrator.results.alarm_log import read_alarm_log
 from zenfdi.orchestrator.results.summary import AlarmRecord
 
 pytestmark = pytest.mark.integration

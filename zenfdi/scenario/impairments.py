@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import ConfigDict, Field, StrictInt, model_validator
+from pydantic import ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from zenfdi.scenario.base import MAX_DELAY, MAX_DURATION, Strict
 
@@ -79,15 +79,20 @@ class Partition(Strict):
     start: Time
     end: Time | None = None
 
+    @field_validator("groups")
+    @classmethod
+    def _disjoint(cls, groups: list[list[int]]) -> list[list[int]]:
+        if len(groups) < 2 or not all(groups):
+            sizes = [len(group) for group in groups]
+            raise ValueError(f"expected at least 2 groups of robots, none empty, but found sizes {sizes}")
+        robots = [robot for group in groups for robot in group]
+        if len(set(robots)) != len(robots):
+            raise ValueError(f"expected each robot in one group at most but found {robots}")
+        return groups
+
     @model_validator(mode="after")
     def _possible(self) -> Partition:
         _window(self.start, self.end)
-        if len(self.groups) < 2 or not all(self.groups):
-            sizes = [len(group) for group in self.groups]
-            raise ValueError(f"groups: expected at least 2 groups of robots, none empty, but found sizes {sizes}")
-        robots = [robot for group in self.groups for robot in group]
-        if len(set(robots)) != len(robots):
-            raise ValueError(f"groups: expected each robot in one group at most but found {robots}")
         return self
 
 

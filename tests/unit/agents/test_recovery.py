@@ -12,7 +12,6 @@ import pytest
 
 from tests.conftest import scenario_variant
 from tests.support.acl_model import Check, matching_rule
-from tests.support.alarm_log import read_alarm_log
 from zenfdi.access import Mesh, process_grants, robot_user, router_access
 from zenfdi.agents.reception import Reception, Wanted
 from zenfdi.agents.recovery import Recovery, YHistory, plan_requests, wait_for
@@ -20,6 +19,7 @@ from zenfdi.agents.thresholds.age import admit
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.errors import ScenarioError, WireError
 from zenfdi.orchestrator.lockstep.runner import simulate
+from zenfdi.orchestrator.results.alarm_log import read_alarm_log
 from zenfdi.orchestrator.results.summary import LinkAlarmRecord
 from zenfdi.scenario import Scenario
 from zenfdi.stats import DropCounter
