@@ -107,6 +107,7 @@ def test_a_shipped_lockstep_report_has_the_rows_todays_code_gives(shipped, tmp_p
                 if r["point"] == run.name
                 and r["seed"] == str(run.seed)
                 and r.get("fault_robot") == str(row.get("fault_robot"))
+                and r.get("fault_start") == str(row.get("fault_start"))  # a robot may have two faults
             ]
             assert len(match) == 1, f"{name}: no row {run.name} seed {run.seed} robot {row.get('fault_robot')}"
             for column in COMPARED:
