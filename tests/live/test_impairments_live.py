@@ -22,7 +22,10 @@ NETWORK = (
 
 
 def test_loss_delay_and_partition_do_what_they_say_on_their_links_only(tmp_path, processes):
-    run = Zenfdi(*run_args(SCENARIO, tmp_path, sets=["duration=10", "faults=[]", NETWORK]), registry=processes)
+    # newest-message reception: each link's age is its own (fixed-lag, the default under delay, plays
+    # every link out at the same lag, which would hide what the untouched link does)
+    sets = ["duration=10", "faults=[]", NETWORK, "agents.reception=newest"]
+    run = Zenfdi(*run_args(SCENARIO, tmp_path, sets=sets), registry=processes)
     assert run.wait(timeout=120) == 0, "\n".join(run.lines[-20:])
     links = json.loads((tmp_path / "summary.json").read_text())["network"]["links"]
     lossy = links["1->2"]
