@@ -17,7 +17,6 @@ from tests.conftest import ROOT
 from zenfdi.cli import main
 
 README = (ROOT / "README.md").read_text()
-PENDING_PAGES = {"docs/foxglove.md", "docs/ros2.md"}  # written on other branches (issue 22's lead merges them)
 
 
 def section(title: str) -> str:
@@ -106,7 +105,7 @@ def test_the_output_the_readme_explains_is_the_shape_the_code_prints():
 def test_the_readme_is_short_and_every_page_it_links_exists():
     assert len(README.splitlines()) <= 220
     for link in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", README):
-        if link.startswith("http") or link in PENDING_PAGES:
+        if link.startswith("http"):
             continue
         assert (ROOT / link).exists(), link
 
@@ -114,7 +113,7 @@ def test_the_readme_is_short_and_every_page_it_links_exists():
 def test_every_docs_page_links_to_pages_that_exist():
     for page in sorted((ROOT / "docs").glob("*.md")):
         for link in re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", page.read_text()):
-            if link.startswith("http") or f"docs/{link}" in PENDING_PAGES:
+            if link.startswith("http"):
                 continue
             assert (page.parent / link).exists(), f"{page.name}: {link}"
 
