@@ -34,6 +34,7 @@ from machine import describe
 from zenfdi.access import robot_user
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.deployment import read_acl
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
@@ -128,8 +129,8 @@ def one(path: Path, acl: Path, out: Path, attacked: bool, flood_rate: float, flo
         assert process.stdout is not None
         for line in process.stdout:
             lines.append(line)
-            if m := re.search(r"t = 0 at ([0-9.]+)", line):
-                start_wall[0] = float(m.group(1))
+            if m := re.search(START_LOG, line):
+                start_wall[0] = wall_of(m.group(1))
                 started.set()
 
     threading.Thread(target=pump, daemon=True).start()

@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from tests.support.fake_ros2 import POSE_STAMPED, STORE, FakeTeam, key_of  # noqa: E402
 from zenfdi.endpoints import free_port  # noqa: E402
+from zenfdi.orchestrator.run.status import START_LOG, wall_of  # noqa: E402
 from zenfdi.placement import initial_positions  # noqa: E402
 from zenfdi.scenario import load_scenario, parse_yaml, scenario_from_dict, set_dotted  # noqa: E402
 from zenfdi.wire import messages as msg  # noqa: E402
@@ -124,8 +125,8 @@ def one_run(count: int, out_side: bool, duration: float, work: Path) -> dict[str
                 points = initial_positions(scenario.robots, scenario.seed)
                 probe = Probe(endpoint, run_id, count)
                 team = FakeTeam(endpoint, points, scenario.robots.heading, scenario.plant.offset)
-            if match := re.search(r"t = 0 at ([0-9.]+)", line):
-                start = float(match.group(1))
+            if match := re.search(START_LOG, line):
+                start = wall_of(match.group(1))
                 assert probe is not None and adapter_pid is not None
                 probe.start_wall = start
 

@@ -27,6 +27,8 @@ from pathlib import Path
 import yaml
 from machine import describe
 
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
+
 MOMENTS = ("start-up", "middle", "final write")
 
 
@@ -71,8 +73,8 @@ def one(path: Path, out: Path, moment: str, sig: int, duration: float) -> tuple[
             if m := re.search(r"spawned (.*)", line):
                 children.extend(int(item.split("=")[1]) for item in m.group(1).split())
                 events["spawned"].set()
-            if m := re.search(r"t = 0 at ([0-9.]+)", line):
-                start_wall[0] = float(m.group(1))
+            if m := re.search(START_LOG, line):
+                start_wall[0] = wall_of(m.group(1))
                 events["start"].set()
 
     threading.Thread(target=pump, daemon=True).start()

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from zenfdi import __version__
+from zenfdi.orchestrator.foxglove.view import MCAP_NAME
 
 RUN_RESOURCE = "runs"  # worker resource: a worker started with --resources runs=K runs K at once
 CALIBRATION_NAME = "calibration.json"  # the run's calibration file, next to its input in the scratch folder
@@ -130,10 +131,12 @@ def tail(path: Path) -> str:
 
 def result_files(folder: Path, traces: bool) -> dict[str, bytes]:
     """Every file of the run folder but ``scenario.yaml`` (the client writes its own: this one names the
-    worker's scratch copy of a calibration file), and but ``traces/`` unless ``traces``."""
+    worker's scratch copy of a calibration file), and but ``traces/`` and ``run.mcap`` (a recording of
+    the same, for Foxglove) unless ``traces``."""
     files = {}
     for path in sorted(folder.rglob("*")):
         name = path.relative_to(folder).as_posix()
-        if path.is_file() and name != "scenario.yaml" and (traces or not name.startswith("traces/")):
+        recording = name.startswith("traces/") or name == MCAP_NAME
+        if path.is_file() and name != "scenario.yaml" and (traces or not recording):
             files[name] = path.read_bytes()
     return files

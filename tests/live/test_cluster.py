@@ -91,7 +91,12 @@ def lockstep(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Path]:
 
 
 def files_of(folder: Path) -> dict[str, bytes]:
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+    """Every file's bytes; a run.mcap (stamped with the wall-clock time of its run) by its presence only."""
+    return {
+        p.relative_to(folder).as_posix(): b"" if p.name == "run.mcap" else p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def runs_on(worker: psutil.Process) -> list[psutil.Process]:

@@ -18,6 +18,7 @@ from tests.conftest import scenario_variant
 from tests.live.test_acl_live import assert_detects_like_lockstep, client, policed_run
 from tests.unit.zenfdi.test_plausibility import stats
 from zenfdi.access import robot_user
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
@@ -31,7 +32,7 @@ FLOOD = 19_980  # junk estimates in about 2 s, as in the issue
 def test_a_compromised_robot_rewrites_nobodys_history_and_its_flood_is_counted(tmp_path, processes):
     acl, endpoint, out, run = policed_run(tmp_path, processes, "forge")
     run.child_pids()
-    start_wall = float(run.expect(r"t = 0 at ([0-9.]+)", 60).group(1))
+    start_wall = wall_of(run.expect(START_LOG, 60).group(1))
     keys, scenario = Keys("forge"), scenario_variant(duration=24.0)
     robot1 = acl.login(robot_user(1))
     forged: dict[str, int] = {}

@@ -16,6 +16,7 @@ from zenfdi.bus.connection import Login
 from zenfdi.bus.zenoh_bus import ZenohBus, zenoh_config
 from zenfdi.deployment import read_acl
 from zenfdi.endpoints import free_port
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
@@ -51,7 +52,7 @@ def test_a_lost_y_is_recovered_live_and_only_an_in_neighbour_may_ask(tmp_path, p
         "run", SCENARIO, *RECOVERING, *RUN, "--acl", str(acl_dir), "--listen", endpoint, "--out", str(out),
         "--no-figures", registry=processes,
     )  # fmt: skip
-    start = float(run.expect(r"t = 0 at ([0-9.]+)", 90).group(1))
+    start = wall_of(run.expect(START_LOG, 90).group(1))
 
     keys = Keys("rec")  # robot 1 is heard by robot 2 only (arcs 1->2, 2->3, 3->4, 4->5, 5->1, 4->2)
     # sessions of their own: a session's own subscribers also get what its allowed ones bring in

@@ -15,6 +15,7 @@ import pytest
 
 from tests.live.test_acl_live import SCENARIO
 from tests.support.processes import Zenfdi, pid_alive, wait_until
+from zenfdi.orchestrator.run.status import START_LOG, wall_of
 
 pytestmark = pytest.mark.integration
 
@@ -48,7 +49,7 @@ def test_a_stop_in_the_middle_keeps_what_was_recorded(tmp_path, processes):
     out = tmp_path / "run"
     run = Zenfdi("run", SCENARIO, "--out", str(out), "--no-figures", registry=processes)
     children = run.child_pids()
-    start_wall = float(run.expect(r"t = 0 at ([0-9.]+)", 120).group(1))
+    start_wall = wall_of(run.expect(START_LOG, 120).group(1))
     assert wait_until(lambda: time.time() > start_wall + 2.0, timeout=30)  # 2 s of run time
     code, took = stopped(run, children, signal.SIGINT)
     print(f"SIGINT at t = 2 s: everything gone in {took:.2f} s")

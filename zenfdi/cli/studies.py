@@ -174,7 +174,7 @@ def add_commands(sub: Subcommands, parent: OneLineParser) -> None:
         "--no-traces",
         dest="traces",
         action="store_false",
-        help="with --scheduler: bring back only summary and alarms (the report's margin sweep needs traces)",
+        help="with --scheduler: bring back summary and alarms only, no traces or run.mcap (margin sweep needs traces)",
     )
     p.add_argument("--check", action="store_true", help="validate every run and exit")
     p.set_defaults(func=cmd_campaign, prefix="")

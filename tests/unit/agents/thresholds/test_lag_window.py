@@ -96,7 +96,8 @@ def test_random_graphs_hold_the_window_bound(count, seed):
 
 
 def test_the_window_is_about_a_tenth_of_a_second_at_any_base_lag_and_a_wider_one_is_refused():
-    scenario = windowed(0.5, "auto")
+    lossy = {"network__default__loss": 0.1}  # a window is for a late or lost Y
+    scenario = windowed(0.5, "auto", **lossy)
     widest = [widest_window_lags(windowed(age, "auto"), lags) for age, lags in [(0.02, 0), (0.1, 4), (0.5, 24)]]
     assert widest == [5, 6, 5]
     with pytest.raises(ScenarioError, match=r"thresholds\.lag_window: expected at most 0\.1 s \(5 agent periods"):
@@ -104,6 +105,19 @@ def test_the_window_is_about_a_tenth_of_a_second_at_any_base_lag_and_a_wider_one
     age = admit(scenario, "lockstep")
     assert age.proven and age.lags == 24 and age.window == 2  # auto: loop gain at most 1/2
     assert age.limit == pytest.approx(0.54)
+    steady = admit(windowed(0.5, "auto"), "lockstep")  # a constant lag: no window, none needed
+    assert steady.proven and steady.lags == 24 and steady.window == 0
+
+
+def test_auto_takes_a_window_only_where_a_link_can_lose_jitter_or_reorder():
+    for network, expected in [
+        ({}, 0),
+        ({"network__default__delay": 0.1}, 0),
+        ({"network__default__loss": 0.1}, 2),
+        ({"network__default__jitter": {"kind": "uniform", "scale": 0.05}}, 2),
+        ({"network__default__reorder": 0.1}, 2),
+    ]:
+        assert admit(windowed(0.5, "auto", **network), "lockstep").window == expected, network
 
 
 def test_a_violation_beyond_the_window_is_bounded_by_its_error_term_and_the_guarantee_comes_back():
@@ -148,6 +162,7 @@ def test_the_thresholds_command_prints_the_widest_window_for_the_scenarios_base_
 
     path = str(CONFIGS / "paper-simulation.yaml")
     overrides = ["--set", "agents.reception=fixed_lag", "--set", "network.default.delay=0.48", "--set", "duration=5"]
+    overrides += ["--set", "network.default.loss=0.1"]  # a window is taken where a Y can be lost
     assert main(["thresholds", path, *overrides]) == 0
     out = capsys.readouterr().out
     assert "widest admissible lag window above the base lag 0.5 s (fixed-lag reception): 0.1 s (5 agent periods)" in out
