@@ -343,8 +343,8 @@ class AgentNode:
             threshold=np.array(rows.threshold),
             x_hat=np.array(rows.x_hat),
             late_ticks=self.catch_up_ticks,
-            link_age=np.array(rows.link_age, dtype=np.float64).reshape(len(rows), len(self.neighbours)),
-            link_latency=np.array(rows.link_latency, dtype=np.float64).reshape(len(rows), len(self.neighbours)),
+            link_age=np.array(rows.link_age, dtype=np.float64).reshape(len(rows), len(self.reception.columns)),
+            link_latency=np.array(rows.link_latency, dtype=np.float64).reshape(len(rows), len(self.reception.columns)),
         )
         self.bus.publish(self.keys.telemetry(self.robot), msg.encode(batch))
 

@@ -23,7 +23,7 @@ LIVE_FAULTS = "[{robot: 3, kind: additive, vector: [0.3, 0.3], start: 8.0}, {rob
 
 def live(tmp_path, processes, mode: str) -> tuple[list[str], Path]:
     out = tmp_path / mode
-    settings = ["duration=24", f"accommodation.mode={mode}", f"faults={LIVE_FAULTS}"]
+    settings = ["duration=30", f"accommodation.mode={mode}", f"faults={LIVE_FAULTS}"]  # robot 2 excluded at ~20 s
     args = [arg for setting in settings for arg in ("--set", setting)]
     run = Zenfdi(
         "run",

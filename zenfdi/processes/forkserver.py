@@ -41,6 +41,7 @@ import socket
 import subprocess
 import sys
 import threading
+import traceback
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from typing import IO, Any, NoReturn
@@ -110,6 +111,9 @@ class Server:
             code = 1
             try:
                 code = self.become_child(request, output, launcher)
+            except Exception:  # noqa: BLE001 (the child's own error, whatever it is: said on its output, as an exec'd child would)
+                traceback.print_exc()
+                sys.stderr.flush()
             finally:
                 os._exit(code)
         os.close(output)
