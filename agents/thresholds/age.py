@@ -17,7 +17,6 @@ import numpy as np
 
 from zenfdi.errors import ScenarioError
 from zenfdi.scenario import LinkSettings, Scenario
-from zenfdi.scenario.model import unsteady
 
 Runner = Literal["lockstep", "emulator"]
 TICK = 1e-9  # s: tolerance when counting whole periods
@@ -199,15 +198,12 @@ def widest_window_lags(scenario: Scenario, lags: int, loop_gain: float = 1.0) ->
 def window_lags(scenario: Scenario, lags: int) -> tuple[int, str]:
     """K of fixed-lag reception above the base lag D, and a note when it is not what was asked: an
     explicit window beyond the widest admissible is refused (:class:`ScenarioError` naming it); ``auto``
-    takes none where no link can lose a Y or deliver it late by a varying amount (:func:`unsteady`), else
-    the widest whose loop gain is at most ``WINDOW_LOOP_GAIN`` (the steady thresholds grow like
+    takes the widest whose loop gain is at most ``WINDOW_LOOP_GAIN`` (the steady thresholds grow like
     1 / (1 - loop gain): the widest admissible makes them 10-50 times those of fixed-lag reception on
     the paper graph, and flags nothing), and says so when that is none at all."""
     setting = scenario.thresholds.lag_window
     dt = scenario.agent_dt
     if setting == "auto":
-        if not unsteady(scenario.network):  # a constant lag: nothing for a window to absorb, its cost for nothing
-            return 0, ""
         window = widest_window_lags(scenario, lags, WINDOW_LOOP_GAIN)
         if window == 0:
             return 0, "no lag window fits the loop gain of lag_window: auto: a late or lost Y voids the guarantee"

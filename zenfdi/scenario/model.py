@@ -149,13 +149,6 @@ def delayed(network: Network) -> bool:
     return any(link.delay > 0 or link.jitter.scale > 0 or link.reorder > 0 for link in links)
 
 
-def unsteady(network: Network) -> bool:
-    """Some link can lose a Y or deliver it late by a varying amount (loss, bursts, jitter, reordering):
-    what a lag window above the base lag is for."""
-    links = [network.default, *network.links]
-    return any(link.loss > 0 or link.burst is not None or link.jitter.scale > 0 or link.reorder > 0 for link in links)
-
-
 def auto_reception(mode: str, max_age: object, network: Network) -> Literal["newest", "fixed_lag"]:
     """What ``reception: auto`` becomes: ``fixed_lag`` for the age-aware exact thresholds on delayed
     links (:data:`AUTO_RECEPTION_WHY`), ``newest`` (the paper's observer) otherwise."""
@@ -283,9 +276,9 @@ class Thresholds(Strict):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
     max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
     # s, with fixed-lag reception: the lag window K dt above the base lag within which a late or lost Y
-    # keeps the guarantee (docs/math.md, "the lag window"); "auto": none where no link loses, jitters or
-    # reorders (a constant lag), else the widest whose loop gain is at most 1/2 (the widest admissible makes
-    # the thresholds 10-50 times those of fixed-lag and flags nothing)
+    # keeps the guarantee (docs/math.md, "the lag window"); "auto": the widest whose loop gain is at most 1/2
+    # (the widest admissible makes the thresholds 10-50 times those of fixed-lag and flags nothing); 0 on
+    # links that only delay (a constant lag) detects sooner, by up to 2x under delay (docs/thresholds.md)
     lag_window: Literal["auto"] | Annotated[float, Field(ge=0.0, le=MAX_DELAY)] = "auto"
     # proven thresholds are (1 + reentry_margin) times the bound: a violation of the age bound is
     # absorbed, and the guarantee comes back, once its error term is below the margin (docs/math.md,

@@ -105,19 +105,6 @@ def test_the_window_is_about_a_tenth_of_a_second_at_any_base_lag_and_a_wider_one
     age = admit(scenario, "lockstep")
     assert age.proven and age.lags == 24 and age.window == 2  # auto: loop gain at most 1/2
     assert age.limit == pytest.approx(0.54)
-    steady = admit(windowed(0.5, "auto"), "lockstep")  # a constant lag: no window, none needed
-    assert steady.proven and steady.lags == 24 and steady.window == 0
-
-
-def test_auto_takes_a_window_only_where_a_link_can_lose_jitter_or_reorder():
-    for network, expected in [
-        ({}, 0),
-        ({"network__default__delay": 0.1}, 0),
-        ({"network__default__loss": 0.1}, 2),
-        ({"network__default__jitter": {"kind": "uniform", "scale": 0.05}}, 2),
-        ({"network__default__reorder": 0.1}, 2),
-    ]:
-        assert admit(windowed(0.5, "auto", **network), "lockstep").window == expected, network
 
 
 def test_a_violation_beyond_the_window_is_bounded_by_its_error_term_and_the_guarantee_comes_back():
