@@ -23,6 +23,7 @@ variants:
   exact-age:
     thresholds.mode: exact
     thresholds.max_age: auto
+    agents.reception: newest
   exact-fixed-lag:
     thresholds.mode: exact
     thresholds.max_age: auto
@@ -38,3 +39,4 @@ margins:
 - 1.25
 - 1.5
 - 2.0
+zenfdi: 0.1.0

@@ -33,7 +33,6 @@ ROWS_CHECKED = 3  # runs made again per lockstep report: the first, middle and l
 
 DEFAULTS = "agents.reception defaults to fixed_lag under delay (issue 22)"
 STALE_SPEC = {  # the campaign file changed since the report was made
-    "delay-aware": "its exact-age variant now says agents.reception: newest (the default changed)",
     "delay-aware-emulator": "its exact-age variant now says agents.reception: newest (the default changed)",
 }
 STALE_ROWS = {  # today's code gives other rows
