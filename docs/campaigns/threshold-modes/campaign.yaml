@@ -19,6 +19,7 @@ sweep:
   network.default.loss:
   - 0.0
   - 0.3
+variants: {}
 set:
   thresholds.calibration: paper-simulation.calibration.json
 margins:
@@ -27,3 +28,4 @@ margins:
 - 1.0
 - 1.5
 - 2.0
+zenfdi: 0.1.0

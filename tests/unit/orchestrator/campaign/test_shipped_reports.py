@@ -36,7 +36,6 @@ STALE_SPEC = {  # the campaign file changed since the report was made
     "delay-aware-emulator": "its exact-age variant now says agents.reception: newest (the default changed)",
 }
 STALE_ROWS = {  # today's code gives other rows
-    "threshold-modes": f"made before {DEFAULTS}: the exact mode's rows under delay change",
 }
 # Emulator reports cannot be remade here (real time, not deterministic): delay-loss is out of date too
 # (made before max_age: auto and before the new default), which no test here can see.
