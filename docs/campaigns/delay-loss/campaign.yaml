@@ -1,6 +1,6 @@
 name: delay-loss
 base: ../paper-simulation.yaml
-runner: emulator
+runner: lockstep
 seeds:
 - 0
 - 1
@@ -16,6 +16,7 @@ sweep:
   - 0.0
   - 0.1
   - 0.3
+variants: {}
 set:
   thresholds.mode: exact
 margins:
@@ -26,3 +27,4 @@ margins:
 - 1.5
 - 2.0
 - 3.0
+zenfdi: 0.1.0

@@ -37,8 +37,8 @@ STALE_SPEC = {  # the campaign file changed since the report was made
 }
 STALE_ROWS = {  # today's code gives other rows
 }
-# Emulator reports cannot be remade here (real time, not deterministic): delay-loss is out of date too
-# (made before max_age: auto and before the new default), which no test here can see.
+# Emulator reports cannot be remade here (real time, not deterministic); their rows are not checked.
+# delay-loss, an emulator campaign, ships a lockstep report (its report says so), whose rows are.
 
 
 def shipped_name(path: Path) -> str:
