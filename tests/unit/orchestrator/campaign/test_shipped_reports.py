@@ -33,14 +33,12 @@ ROWS_CHECKED = 3  # runs made again per lockstep report: the first, middle and l
 
 DEFAULTS = "agents.reception defaults to fixed_lag under delay (issue 22)"
 STALE_SPEC = {  # the campaign file changed since the report was made
-    "delay-aware": "its exact-age variant now says agents.reception: newest (the default changed)",
     "delay-aware-emulator": "its exact-age variant now says agents.reception: newest (the default changed)",
 }
 STALE_ROWS = {  # today's code gives other rows
-    "threshold-modes": f"made before {DEFAULTS}: the exact mode's rows under delay change",
 }
-# Emulator reports cannot be remade here (real time, not deterministic): delay-loss is out of date too
-# (made before max_age: auto and before the new default), which no test here can see.
+# Emulator reports cannot be remade here (real time, not deterministic); their rows are not checked.
+# delay-loss, an emulator campaign, ships a lockstep report (its report says so), whose rows are.
 
 
 def shipped_name(path: Path) -> str:
