@@ -17,6 +17,7 @@ import numpy as np
 
 from zenfdi.errors import ScenarioError
 from zenfdi.scenario import LinkSettings, Scenario
+from zenfdi.scenario.model import steady
 
 Runner = Literal["lockstep", "emulator"]
 TICK = 1e-9  # s: tolerance when counting whole periods
@@ -200,9 +201,12 @@ def window_lags(scenario: Scenario, lags: int) -> tuple[int, str]:
     explicit window beyond the widest admissible is refused (:class:`ScenarioError` naming it); ``auto``
     takes the widest whose loop gain is at most ``WINDOW_LOOP_GAIN`` (the steady thresholds grow like
     1 / (1 - loop gain): the widest admissible makes them 10-50 times those of fixed-lag reception on
-    the paper graph, and flags nothing), and says so when that is none at all."""
+    the paper graph, and flags nothing), and says so when that is none at all; ``auto`` is 0 where every
+    link delivers at a constant lag (:func:`~zenfdi.scenario.model.steady`)."""
     setting = scenario.thresholds.lag_window
     dt = scenario.agent_dt
+    if setting == "auto" and steady(scenario.network):
+        return 0, ""
     if setting == "auto":
         window = widest_window_lags(scenario, lags, WINDOW_LOOP_GAIN)
         if window == 0:

@@ -13,7 +13,7 @@ from zenfdi.agents.thresholds.age import AgeBound, Runner, admit
 from zenfdi.agents.thresholds.calibration import calibration_of
 from zenfdi.orchestrator.run.footprint import check_footprint
 from zenfdi.scenario import Scenario
-from zenfdi.scenario.model import AUTO_RECEPTION_WHY, delayed
+from zenfdi.scenario.model import AUTO_RECEPTION_WHY, AUTO_WINDOW_WHY, delayed, steady
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +36,8 @@ def warn_at_start(scenario: Scenario, age: AgeBound) -> None:
         log.warning("%s", age.note)
     if scenario.agents.reception == "fixed_lag" and delayed(scenario.network):
         log.info("reception: fixed_lag (the default on delayed links: %s)", AUTO_RECEPTION_WHY)
+        if age.proven and scenario.thresholds.lag_window == "auto" and steady(scenario.network):
+            log.info("lag_window: auto is 0 s (%s)", AUTO_WINDOW_WHY)
     for index, fault in enumerate(scenario.faults):
         if fault.start >= scenario.duration:
             log.warning(

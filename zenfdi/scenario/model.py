@@ -149,6 +149,18 @@ def delayed(network: Network) -> bool:
     return any(link.delay > 0 or link.jitter.scale > 0 or link.reorder > 0 for link in links)
 
 
+def steady(network: Network) -> bool:
+    """Every link delivers every message at its own constant lag: no loss (Bernoulli or burst), no jitter,
+    no reordering, no cut and no partition. There a lag window buys nothing and delays detection, so
+    ``lag_window: auto`` is 0 (duplicates do not matter: a playout buffer holds each Y once)."""
+    links = [network.default, *network.links]
+    varying = any(link.loss > 0 or link.burst is not None or link.jitter.scale > 0 or link.reorder > 0 for link in links)
+    return not varying and not network.down and not network.partitions
+
+
+AUTO_WINDOW_WHY = "every link delivers at a constant lag, where a lag window only delays detection (docs/thresholds.md)"
+
+
 def auto_reception(mode: str, max_age: object, network: Network) -> Literal["newest", "fixed_lag"]:
     """What ``reception: auto`` becomes: ``fixed_lag`` for the age-aware exact thresholds on delayed
     links (:data:`AUTO_RECEPTION_WHY`), ``newest`` (the paper's observer) otherwise."""
@@ -276,9 +288,9 @@ class Thresholds(Strict):
     # "auto" derives it from the scenario, "off" assumes instant communication (continuous time)
     max_age: Literal["auto", "off"] | Annotated[float, Field(gt=0.0, le=MAX_DELAY)] = "auto"
     # s, with fixed-lag reception: the lag window K dt above the base lag within which a late or lost Y
-    # keeps the guarantee (docs/math.md, "the lag window"); "auto": the widest whose loop gain is at most 1/2
-    # (the widest admissible makes the thresholds 10-50 times those of fixed-lag and flags nothing); 0 on
-    # links that only delay (a constant lag) detects sooner, by up to 2x under delay (docs/thresholds.md)
+    # keeps the guarantee (docs/math.md, "the lag window"); "auto": 0 where every link delivers at a
+    # constant lag (no loss, jitter, reordering or cut: a window would only delay detection, by up to 2x,
+    # docs/thresholds.md), else the widest whose loop gain is at most 1/2 (the widest admissible flags nothing)
     lag_window: Literal["auto"] | Annotated[float, Field(ge=0.0, le=MAX_DELAY)] = "auto"
     # proven thresholds are (1 + reentry_margin) times the bound: a violation of the age bound is
     # absorbed, and the guarantee comes back, once its error term is below the margin (docs/math.md,

@@ -107,6 +107,25 @@ def test_the_window_is_about_a_tenth_of_a_second_at_any_base_lag_and_a_wider_one
     assert age.limit == pytest.approx(0.54)
 
 
+@pytest.mark.parametrize(
+    ("impairment", "window"),
+    [
+        ({"network__default__delay": 0.1}, 0),  # a constant lag: a window would only delay detection
+        ({"network__default__duplicate": 0.2}, 0),  # a playout buffer holds each Y once
+        ({"network__default__loss": 0.1}, 3),
+        ({"network__default__jitter": {"kind": "uniform", "scale": 0.05}}, 3),
+        ({"network__default__reorder": 0.1}, 3),
+        ({"network__default__burst": {"p_good_to_bad": 0.01, "p_bad_to_good": 0.5}}, 3),
+        ({"network__down": [{"from": 1, "to": 2, "start": 10.0, "end": 11.0}]}, 3),
+        ({"network__links": [{"from": 1, "to": 2, "loss": 0.1}]}, 3),
+    ],
+)
+def test_auto_opens_a_window_only_where_a_link_can_lose_jitter_reorder_or_be_cut(impairment, window):
+    age = admit(windowed(0.1, "auto", **impairment), "lockstep")
+    assert age.proven and age.lags == 4
+    assert age.window == window
+
+
 def test_a_violation_beyond_the_window_is_bounded_by_its_error_term_and_the_guarantee_comes_back():
     # every link in the window, except bursts held far beyond it (lost messages): mu + E, with E the
     # error term of the recorded violations (agents/window.py), is never crossed by worst-case noise;
