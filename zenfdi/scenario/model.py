@@ -154,7 +154,9 @@ def steady(network: Network) -> bool:
     no reordering, no cut and no partition. There a lag window buys nothing and delays detection, so
     ``lag_window: auto`` is 0 (duplicates do not matter: a playout buffer holds each Y once)."""
     links = [network.default, *network.links]
-    varying = any(link.loss > 0 or link.burst is not None or link.jitter.scale > 0 or link.reorder > 0 for link in links)
+    varying = any(
+        link.loss > 0 or link.burst is not None or link.jitter.scale > 0 or link.reorder > 0 for link in links
+    )
     return not varying and not network.down and not network.partitions
 
 
