@@ -420,12 +420,14 @@ def inflation_figure(
 
 def point_table(rows: Sequence[Row]) -> list[str]:
     robots = sorted({r["fault_robot"] for r in rows if r.get("fault_robot") is not None})
+    # in real time a loaded machine makes agents miss ticks, which the rows then measure: say how many
+    real_time = any(r.get("runner") == "emulator" for r in rows)
     lines = [
         "| point | "
         + " | ".join(f"robot {r} detected by all | robot {r} median delay s" for r in robots)
         + " | false alarms (premise held) | link alarms | proven | measured loss | measured delay p50 ms "
-        "| y age p99 ms |",
-        "|---|" + "---|---|" * len(robots) + "---|---|---|---|---|---|",
+        "| y age p99 ms |" + (" missed ticks (worst seed) |" if real_time else ""),
+        "|---|" + "---|---|" * len(robots) + "---|---|---|---|---|---|" + ("---|" if real_time else ""),
     ]
     per_point: dict[str, list[Row]] = {}
     for row in rows:
@@ -445,6 +447,9 @@ def point_table(rows: Sequence[Row]) -> list[str]:
             f"{mean_of(unique, 'measured_loss'):.3f} | {mean_of(unique, 'measured_delay_p50_s', 1e3):.1f} | "
             f"{mean_of(unique, 'y_age_p99_s', 1e3):.1f}"
         )
+        if real_time:
+            missed = [r.get("missed_tick_fraction") for r in unique if r.get("missed_tick_fraction") is not None]
+            measured += f" | {max(missed):.2%}" if missed else " | "
         lines.append(
             f"| {point} | " + " | ".join(cells) + f" | {false} ({held}) | {links} | {proven:.0%} | {measured} |"
         )

@@ -102,3 +102,26 @@ def test_a_killed_campaign_loses_nothing_finished(tmp_path, processes):
     assert second.wait(timeout=300) == 0, second.lines[-5:]
     assert f"6 runs ({6 - len(finished)} run now), 0 failed" in "\n".join(second.lines)
     assert all((p / "summary.json").stat().st_mtime_ns == stamp for p, stamp in stamps.items())  # not run again
+
+
+def test_an_emulator_report_says_how_many_ticks_its_agents_missed():
+    from zenfdi.orchestrator.campaign.report import point_table
+
+    def row(runner: str, seed: int, missed: float) -> dict:
+        return {
+            "point": "p00",
+            "seed": seed,
+            "runner": runner,
+            "false_alarms": 0,
+            "age_proven": True,
+            "missed_tick_fraction": missed,
+            "measured_loss": 0.0,
+            "measured_delay_p50_s": 0.001,
+            "y_age_p99_s": 0.02,
+        }
+
+    emulator = point_table([row("emulator", 0, 0.001), row("emulator", 1, 0.0312)])
+    assert emulator[0].endswith("| missed ticks (worst seed) |")
+    assert emulator[2].endswith("| 3.12% |")  # the worst seed, so that one loaded run cannot hide
+    lockstep = point_table([row("lockstep", 0, 0.0)])
+    assert "missed ticks" not in lockstep[0] and lockstep[2].count("|") == lockstep[0].count("|")
