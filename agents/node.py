@@ -34,7 +34,7 @@ from zenfdi.network import LinkModel
 from zenfdi.plausibility import drained
 from zenfdi.scenario import MESSAGE_FAULT_TYPES, Fault, LinkSettings, MessageFault, Scenario
 from zenfdi.shell import handshake_every
-from zenfdi.stats import AgentStats, DropCounter, LoopTiming, RecoveryStats
+from zenfdi.stats import AccommodationEvent, AgentStats, DropCounter, LoopTiming, RecoveryStats
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header
 from zenfdi.wire.keys import Keys
@@ -90,9 +90,10 @@ def agent_stats(
     reception: Reception,
     loop: LoopTiming | None = None,
     recovery: RecoveryStats | None = None,
+    accommodation: list[AccommodationEvent] | None = None,
 ) -> AgentStats:
     """An agent's final statistics (``loop``: the shell's deadline figures, None in lockstep;
-    ``recovery``: with agents.recovery.enabled)."""
+    ``recovery``: with agents.recovery.enabled; ``accommodation``: what its accommodation did)."""
     return AgentStats(
         robot=robot,
         ticks=ticks,
@@ -105,6 +106,7 @@ def agent_stats(
         violations=[list(run) for run in reception.violations],
         violations_dropped=reception.violations_dropped,
         recovery=recovery,
+        accommodation=accommodation or [],
     )
 
 
@@ -379,6 +381,7 @@ class AgentNode:
             self.reception,
             loop,
             recovery,
+            self.accommodator.reported(self.robot) if self.accommodator is not None else None,
         )
 
     def finish(self, wall: float, loop: LoopTiming | None = None) -> AgentStats:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from ddsketch import DDSketch
@@ -228,8 +229,20 @@ class LoopTiming(Record):
     stopped_by: str
 
 
+class AccommodationEvent(Record):
+    """What an agent's accommodation did (agents/accommodation/team.py, ``Event``): ``kind`` exclude, halt,
+    compensate (its estimator started) or settled (frozen, ``value`` the estimate), at run time t."""
+
+    t: float
+    observer: int = Field(ge=1)  # the robot whose agent did it
+    kind: Literal["exclude", "halt", "compensate", "settled"]
+    robot: int = Field(ge=1)  # the robot it is about
+    value: list[float] = []
+
+
 class AgentStats(Record):
-    """An agent's final statistics: ticks, messages, drops, links, pose age, loop timing."""
+    """An agent's final statistics: ticks, messages, drops, links, pose age, loop timing, and what its
+    accommodation did (the events the run's ``accommodation.json`` is scored on, either runner)."""
 
     robot: int = Field(ge=1)
     ticks: int = Field(ge=0)  # ticks stepped
@@ -244,6 +257,7 @@ class AgentStats(Record):
     violations: list[list[int]] = []
     violations_dropped: int = Field(default=0, ge=0)
     recovery: RecoveryStats | None = None  # with agents.recovery.enabled
+    accommodation: list[AccommodationEvent] = []  # with an accommodation mode other than none, in time order
 
 
 class PlantEventRecord(Record):

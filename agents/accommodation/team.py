@@ -48,6 +48,7 @@ from zenfdi.agents.thresholds.tables import every_tick
 from zenfdi.network import LinkModel, cut_windows
 from zenfdi.scenario import Scenario
 from zenfdi.seeding import Stream, generator
+from zenfdi.stats import AccommodationEvent
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +130,15 @@ class Accommodator:
             estimators=[comp.EstimatorState.idle(estimator.window) for _ in range(rows)],
             compensated_columns=[set() for _ in range(rows)],
         )
+
+    def reported(self, robot: int) -> list[AccommodationEvent]:
+        """What robot (1-based)'s agent did, in time order, as its final statistics report it to the
+        orchestrator (the events a run's accommodation is scored on, whichever runner drove it)."""
+        return [
+            AccommodationEvent(t=e.t, observer=e.observer, kind=e.kind, robot=e.robot, value=list(map(float, e.value)))
+            for e in self.events
+            if e.observer == robot
+        ]
 
     # --- inputs of the core ----------------------------------------------------------------------
 

@@ -1,12 +1,19 @@
 """Scoring the accommodation of a run (docs/accommodation.md, "scoring"): pure functions of its series
 (``accommodation.npz``), its events and its alarms, and the ``accommodation.json`` they give.
 
+One scorer for both runners: the events are those the agents report in their final statistics
+(``AgentStats.accommodation``, :func:`reported_events`), the slots and the team steered to are rebuilt from
+them (:func:`team_track`, the rule of agents/accommodation/slots.py), and the true positions are the
+plant's at each agent tick (the lockstep runner samples them as it goes; the emulator's come from
+``traces/plant.npz``, :func:`plant_points`).
+
 - centroid error ``||mean_M x - mean_M x_d||`` and formation error
   ``sqrt(mean_M ||(x_i - mean_M x) - (x_d,i - mean_M x_d)||^2)`` over the robots M still in the team
   (every robot with ``none``), x the true positions, x_d the slots the team steers to;
 - the fault-free level: the median formation error over the 10 s before the first fault's onset;
 - recovery after an exclusion: the time from the exclusion until the formation error stays within
-  2 x that level (up to the next fault's onset, or the end);
+  2 x that level (up to the next fault's onset, or the end); ``window`` says how long that was, so that
+  an exclusion too close to the end of the run to be seen recovering is told from one that did not;
 - an exclusion is right when the robot has an actuator or measurement fault started before it, wrong
   otherwise (the worst outcome, counted apart);
 - false alarms after the switch: raised after the first exclusion or settled compensation by an
@@ -23,8 +30,12 @@ from typing import Any
 
 import numpy as np
 
+from zenfdi.agents.accommodation.slots import reassign
+from zenfdi.agents.tasks import TaskReference
 from zenfdi.orchestrator.results.summary import AlarmRecord
-from zenfdi.scenario import ACTUATOR_FAULT_TYPES, MEASUREMENT_FAULT_TYPES, Fault
+from zenfdi.orchestrator.results.traces import load_trace
+from zenfdi.scenario import ACTUATOR_FAULT_TYPES, MEASUREMENT_FAULT_TYPES, Fault, Scenario
+from zenfdi.stats import AgentStats
 
 LEVEL_WINDOW = 10.0  # s before the first onset that sets the fault-free level
 RECOVERY_FACTOR = 2.0
@@ -40,6 +51,89 @@ def team_errors(points: np.ndarray, desired: np.ndarray, members: np.ndarray) ->
     shape = (points - centre[:, None]) - (desired - centre_d[:, None])
     formation = np.sqrt((np.einsum("tnd,tnd->tn", shape, shape) * members).sum(axis=1) / size[:, 0])
     return centroid, formation
+
+
+def reported_events(agents: dict[int, AgentStats]) -> list[dict[str, Any]]:
+    """Every agent's reported accommodation events, by time then observer (the order the lockstep runner's
+    batch takes them in: each agent's own list is already in time order)."""
+    events = [e.model_dump() for stats in agents.values() for e in stats.accommodation]
+    return sorted(events, key=lambda e: (e["t"], e["observer"]))
+
+
+def team_track(scenario: Scenario, events: Sequence[dict[str, Any]], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N, 2) m slots and (T, N) bool team that the team steers to at each time of ``t``, rebuilt from
+    the events: as seen by the first robot still in the team (not excluded by itself, not halted), whose
+    slots are re-spaced at each of its exclusions as its agent did (:func:`slots.reassign`). An event at
+    tick n changes what is steered to from tick n + 1 on."""
+    count = scenario.robots.count
+    base = TaskReference.compile(scenario.task, count)
+    half = 0.5 * scenario.agent_dt
+    out_at = dict.fromkeys(range(1, count + 1), math.inf)  # when each robot left the team or halted
+    switches: dict[int, list[tuple[float, np.ndarray, np.ndarray]]] = {}  # observer: (t, members, stages)
+    for observer in range(1, count + 1):
+        mine = [e for e in events if e["observer"] == observer]
+        for e in mine:
+            if (e["kind"] == "exclude" and e["robot"] == observer) or e["kind"] == "halt":
+                out_at[observer] = min(out_at[observer], e["t"])
+        members, stages = np.ones(count, bool), base.stage_positions
+        steps = []
+        for when in sorted({e["t"] for e in mine if e["kind"] == "exclude"}):
+            for e in mine:
+                if e["kind"] == "exclude" and e["t"] == when:
+                    members = members.copy()
+                    members[e["robot"] - 1] = False
+            stages = reassign(scenario.task, stages, members)
+            steps.append((when, members, stages))
+        switches[observer] = steps
+    desired = np.empty((len(t), count, 2))
+    team = np.ones((len(t), count), bool)
+    for n, now in enumerate(t):
+        staying = [r for r in range(1, count + 1) if out_at[r] >= now - half]
+        row = staying[0] if staying else 1
+        members, stages = np.ones(count, bool), base.stage_positions
+        for when, after, stage_positions in switches[row]:
+            if when < now - half:
+                members, stages = after, stage_positions
+        centroid, _rate = base.centroid(float(now))
+        desired[n] = stages[base.stage(float(now))] + centroid
+        team[n] = members
+    return desired, team
+
+
+def plant_points(out: Path, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """The agent ticks (T,) s the run recorded and the true positions (T, N, 2) m of ``traces/plant.npz``
+    at them, interpolated (the lockstep runner samples the same positions at the same ticks as it goes).
+    Raises ``FileNotFoundError`` when the run left no plant trace."""
+    trace = load_trace(out / "traces" / "plant.npz")
+    when, points = trace["t"], trace["points"]
+    t = np.arange(scenario.ticks) * scenario.agent_dt
+    t = t[(t >= when[0]) & (t <= when[-1])] if len(when) else t[:0]
+    flat = points.reshape(len(when), -1)
+    columns = [np.interp(t, when, flat[:, c]) for c in range(flat.shape[1])]
+    return t, np.stack(columns, axis=1).reshape(len(t), *points.shape[1:])
+
+
+def score_run(
+    out: Path,
+    scenario: Scenario,
+    agents: dict[int, AgentStats],
+    alarms: Sequence[AlarmRecord],
+    t: np.ndarray,
+    points: np.ndarray,
+) -> dict[str, Any]:
+    """Score a run from the agents' final statistics, its alarms and the true positions (T, N, 2) at the
+    agent ticks ``t``, and write its ``accommodation.npz`` and ``accommodation.json``; returns the score."""
+    events = reported_events(agents)
+    desired, members = team_track(scenario, events, t)
+    centroid, formation = team_errors(points, desired, members)
+    score = score_accommodation(
+        scenario.accommodation.mode, scenario.faults, events, alarms, t, formation, centroid, scenario.duration
+    )
+    score["reported_by"] = sorted(agents)
+    score["events"] = events
+    series = {"t": t, "centroid": centroid, "formation": formation, "points": points, "desired": desired}
+    write_accommodation(out, {**series, "members": members}, score)
+    return score
 
 
 def physical(faults: Sequence[Fault]) -> list[Fault]:
@@ -95,7 +189,9 @@ def score_accommodation(
         started = [f.start for f in physical(faults) if f.robot == robot and f.start <= entry["t"]]
         entry["onset_to_exclusion"] = entry["t"] - max(started) if started else None
         later = [s for s in onsets if s > entry["t"]]
-        entry["recovery"] = recovery(t, formation, level, entry["t"], later[0] if later else duration)
+        stop = later[0] if later else duration
+        entry["recovery"] = recovery(t, formation, level, entry["t"], stop)
+        entry["window"] = stop - entry["t"]
     compensations: dict[int, dict[str, Any]] = {}
     for event in events:
         if event["kind"] in ("compensate", "settled"):
@@ -112,6 +208,7 @@ def score_accommodation(
             later = [s for s in onsets if s > entry["settled"]]
             stop = later[0] if later else duration
             entry["recovery"] = recovery(t, formation, level, entry["settled"], stop)
+            entry["window"] = stop - entry["settled"]
     switches = [e["t"] for e in excluded.values()] + [c["settled"] for c in compensations.values() if c["settled"]]
     switch = min(switches) if switches else None
     out_at: dict[int, float] = {r: e["t"] for r, e in excluded.items()}

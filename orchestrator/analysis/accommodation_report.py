@@ -1,5 +1,7 @@
 """The accommodation campaign's report (docs/campaigns/accommodation/): reads the runs of a campaign
 folder, writes ``README.md`` (tables and the issue's goal, checked) and ``figures/*.png``; runs nothing.
+Either runner's campaign: both write the same ``accommodation.json`` and ``.npz``
+(:func:`analysis.accommodation.score_run`).
 
     python -m zenfdi.orchestrator.analysis.accommodation_report CAMPAIGN_DIR OUT_DIR
 """
@@ -39,6 +41,7 @@ def runs(campaign: Path) -> list[dict[str, Any]]:
                 "delay": scenario.network.default.delay,
                 "loss": scenario.network.default.loss,
                 "seed": scenario.seed,
+                "runner": json.loads(summary_path.read_text())["runner"],
                 "score": json.loads(score_path.read_text()),
                 "summary": json.loads(summary_path.read_text()),
             }
@@ -62,11 +65,18 @@ def table(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
         groups[(row["variant"], row["mode"], row["delay"], row["loss"])].append(row)
     lines = [
         "| faults | mode | delay s | loss | runs | excluded rightly | excluded wrongly | onset→exclusion s "
-        "(median, robot 3 / 2) | onset→settled s (robot 3) | recovery s (max) | within 10 s | false alarms "
+        "(median, robot 3 / 2) | onset→settled s (robot 3) | recovery s (max) | within 10 s (cut short) | false alarms "
         "after switch | final formation error m (median) | 2nd fault detected |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    goal = {"both_exclusions": 0, "both_recovered": 0, "wrong": 0, "second_runs": 0, "second_detected": 0}
+    goal = {
+        "both_exclusions": 0,
+        "both_recovered": 0,
+        "both_cut": 0,
+        "wrong": 0,
+        "second_runs": 0,
+        "second_detected": 0,
+    }
     order = sorted(groups, key=lambda k: (k[0] != "paper", MODES.index(k[1]), k[2], k[3]))
     for key in order:
         group = groups[key]
@@ -74,7 +84,7 @@ def table(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
         right = sum(sum(1 for e in r["score"]["excluded"] if e["rightly"]) for r in group)
         wrong = sum(len(r["score"]["excluded_wrongly"]) for r in group)
         to_excl: dict[int, list[float]] = {3: [], 2: []}
-        recoveries, within, total = [], 0, 0
+        recoveries, within, total, cut = [], 0, 0, 0
         for r in group:
             for e in r["score"]["excluded"]:
                 if e["robot"] in to_excl and e["onset_to_exclusion"] is not None:
@@ -83,6 +93,8 @@ def table(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
                 if e["recovery"] is not None:
                     recoveries.append(e["recovery"])
                     within += e["recovery"] <= GOAL_WINDOW
+                else:
+                    cut += cut_short(e)
         settled = [
             c["onset_to_settled"]
             for r in group
@@ -101,13 +113,21 @@ def table(rows: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
         if mode == "both":
             goal["both_exclusions"] += total
             goal["both_recovered"] += within
+            goal["both_cut"] += cut
         goal["wrong"] += wrong
         lines.append(
             f"| {variant} | {mode} | {delay:g} | {loss:g} | {len(group)} | {right} | {wrong} | "
             f"{_median(to_excl[3])} / {_median(to_excl[2])} | {_median(settled)} | {_max(recoveries)} | "
-            f"{within}/{total} | {false_after} | {_median(final)} | {second} |"
+            f"{within}/{total}{f' ({cut})' if cut else ''} | {false_after} | {_median(final)} | {second} |"
         )
     return lines, goal
+
+
+def cut_short(exclusion: dict[str, Any]) -> bool:
+    """An exclusion not seen recovering because less than GOAL_WINDOW s of run (before the next onset or
+    the end) followed it: its recovery could not be seen, which is not a recovery that failed."""
+    window = exclusion.get("window")
+    return exclusion["recovery"] is None and window is not None and window < GOAL_WINDOW
 
 
 def agreement(rows: list[dict[str, Any]]) -> tuple[int, int]:
@@ -198,23 +218,40 @@ def write_report(campaign: Path, out: Path) -> Path:
         for f in (error_figure(rows, out / "figures", variant), paths_figure(rows, out / "figures", variant))
         if f is not None
     ]
+    runners = sorted({r["runner"] for r in rows})
+    seeds = sorted({r["seed"] for r in rows})
+    second = [r for r in rows if r["variant"] == "second-fault"]
+    goal_lines = [
+        f"- with `both`, exclusions whose remaining team's formation error returned within 2 x its fault-free level "
+        f"within {GOAL_WINDOW:g} s: {goal['both_recovered']}/{goal['both_exclusions']}"
+        + (
+            f" ({goal['both_cut']} followed by less than {GOAL_WINDOW:g} s of run, so not seen either way)"
+            if goal["both_cut"]
+            else ""
+        )
+        + ";",
+        f"- healthy robots excluded, every mode and run: {goal['wrong']};",
+    ]
+    if second:
+        goal_lines.append(
+            f"- the second fault (robot 3 at 50 s, after its first was compensated) detected with `both`: "
+            f"{goal['second_detected']}/{goal['second_runs']} runs (with `exclude` robot 3 is out of the team by "
+            "then: nobody watches it any more, by design, so its second fault is not flagged);"
+        )
+    goal_lines.append(f"- exclusions decided at one tick by every robot still in the team: {same}/{total}.")
     text = [
-        "# Accommodation campaign (configs/campaigns/accommodation.yaml)",
+        f"# Accommodation campaign ({campaign.name})",
         "",
-        f"{len(rows)} lockstep runs read from `{campaign.name}` by "
+        f"{len(rows)} {'/'.join(runners)} runs read from `{campaign.name}` by "
         "`python -m zenfdi.orchestrator.analysis.accommodation_report`",
-        "(docs/accommodation.md says what each column is).",
+        '(docs/accommodation.md says what each column is; "cut short": exclusions followed by less than '
+        f"{GOAL_WINDOW:g} s of run, whose recovery could not be seen).",
         "",
         "## The issue's goal, checked",
         "",
-        f"- with `both`, exclusions whose remaining team's formation error returned within 2 x its fault-free level "
-        f"within {GOAL_WINDOW:g} s: {goal['both_recovered']}/{goal['both_exclusions']};",
-        f"- healthy robots excluded, every mode and run: {goal['wrong']};",
-        f"- the second fault (robot 3 at 50 s, after its first was compensated) detected with `both`: "
-        f"{goal['second_detected']}/{goal['second_runs']} runs;",
-        f"- exclusions decided at one tick by every robot still in the team: {same}/{total}.",
+        *goal_lines,
         "",
-        "## Every grid point (5 seeds each)",
+        f"## Every grid point (seeds {', '.join(map(str, seeds))})",
         "",
         *lines,
         "",

@@ -34,14 +34,13 @@ from zenfdi.agents.observer import neighbour_sum
 from zenfdi.agents.publishing import Sender
 from zenfdi.agents.reception import Reception
 from zenfdi.agents.recovery import Recovery, recovery_for
-from zenfdi.agents.tasks import TaskReference
 from zenfdi.agents.thresholds.age import AgeBound
 from zenfdi.agents.thresholds.tables import thresholds_for
 from zenfdi.bus.memory import MemoryBus
 from zenfdi.network import LinkModel
 from zenfdi.orchestrator.foxglove.outlets import LiveServer
 from zenfdi.orchestrator.foxglove.view import MCAP_NAME, RunView
-from zenfdi.orchestrator.results.summary import AlarmRecord, Summary
+from zenfdi.orchestrator.results.summary import Summary
 from zenfdi.orchestrator.run.preflight import preflight, warn_at_start
 from zenfdi.orchestrator.run.recorder import Recorder, summarize, write_summary
 from zenfdi.plant.node import PlantNode, plant_rng
@@ -271,53 +270,31 @@ class Team:
                     member.reception.release(j, last)
         for member in self.members:
             recovery = member.recovery.stats() if member.recovery is not None else None
-            stats = agent_stats(
-                member.robot, self.ticks, 0, member.sender.published, member.drops, member.reception, None, recovery
-            )
+            acc = self.accommodator.reported(member.robot) if self.accommodator is not None else None
+            published, reception = member.sender.published, member.reception
+            stats = agent_stats(member.robot, self.ticks, 0, published, member.drops, reception, None, recovery, acc)
             final = msg.AgentFinal(Header(member.robot, member.sender.seq, 0.0, end), stats)
             self.bus.publish(self.keys.stats(member.robot), msg.encode(final))
 
 
 class Track:
-    """The true positions, the slots steered to and the team as seen by one robot that stays in it, at
-    every tick: what the accommodation is scored on (kept only when the scenario names ``accommodation``)."""
+    """The true positions at every tick, kept only when the scenario names ``accommodation``: what its
+    accommodation is scored on, with the events the agents report (:func:`analysis.accommodation.score_run`,
+    the emulator's scorer too)."""
 
-    def __init__(self, team: Team) -> None:
-        self.team = team
-        self.base = TaskReference.compile(team.scenario.task, team.count)
+    def __init__(self) -> None:
         self.t: list[float] = []
         self.points: list[np.ndarray] = []
-        self.desired: list[np.ndarray] = []
-        self.members: list[np.ndarray] = []
-        self.rows: list[int] = []
 
     def add(self, t: float, points: np.ndarray) -> None:
         self.t.append(t)
         self.points.append(points.copy())
-        acc = self.team.accommodator
-        if acc is None:
-            self.desired.append(self.base.positions_at(t)[0])
-            self.members.append(np.ones(self.team.count, bool))
-            return
-        staying = [b for b in range(self.team.count) if acc.members[b, b] and not acc.halted[b]]
-        row = staying[0] if staying else 0
-        self.desired.append(acc.reference.positions_at(t)[0][row])
-        self.members.append(acc.members[row].copy())
 
-    def write(self, out: Path, scenario: Scenario, alarms: list[AlarmRecord]) -> None:
-        from zenfdi.orchestrator.analysis.accommodation import score_accommodation, team_errors, write_accommodation
+    def write(self, out: Path, scenario: Scenario, recorder: Recorder) -> None:
+        from zenfdi.orchestrator.analysis.accommodation import score_run
 
-        t, points, desired = np.array(self.t), np.array(self.points), np.array(self.desired)
-        members = np.array(self.members)
-        centroid, formation = team_errors(points, desired, members)
-        acc = self.team.accommodator
-        events = [dataclasses.asdict(e) for e in acc.events] if acc is not None else []
-        score = score_accommodation(
-            scenario.accommodation.mode, scenario.faults, events, alarms, t, formation, centroid, scenario.duration
-        )
-        score["events"] = events
-        series = {"t": t, "centroid": centroid, "formation": formation, "points": points, "desired": desired}
-        write_accommodation(out, {**series, "members": members}, score)
+        t, points = np.array(self.t), np.array(self.points)
+        score_run(out, scenario, dict(sorted(recorder.agent_stats.items())), recorder.alarm_events, t, points)
 
 
 def simulate(
@@ -357,7 +334,7 @@ def simulate(
     plant.telemetry_sink = recorder.record_plant_telemetry
     agent_dt, plant_dt, ratio = scenario.agent_dt, scenario.plant_dt, scenario.plant_steps_per_tick
     team.start(plant.measure_poses(0.0, 0.0))
-    track = Track(team) if "accommodation" in scenario.model_fields_set else None
+    track = Track() if "accommodation" in scenario.model_fields_set else None
     for n in range(scenario.ticks):
         now.t = n * agent_dt
         if track is not None:
@@ -387,7 +364,7 @@ def simulate(
     plant.finish(end)
     summary = write_results(scenario, recorder, out, age, figures)
     if track is not None:
-        track.write(Path(out), scenario, recorder.alarm_events)
+        track.write(Path(out), scenario, recorder)
     return summary
 
 

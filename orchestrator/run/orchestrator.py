@@ -164,6 +164,8 @@ class Orchestrator:
         )
         summary = write_summary(self.out, summary)
         view.finish(summary, faults=self.desk.faults, link_changes=self.desk.link_changes)
+        if "accommodation" in scenario.model_fields_set:
+            self._score_accommodation(recorder)
         if self.figures and self.user_stopped:
             log.info(
                 "figures skipped (stopped by %s): `zenfdi plot` on the results folder draws them", self.stop.reason
@@ -172,6 +174,28 @@ class Orchestrator:
             self._render_figures()
         log.info("results recorded%s", f" (interrupted: {interrupted})" if interrupted else "")
         return summary
+
+    def _score_accommodation(self, recorder: Recorder) -> None:
+        """``accommodation.json`` and ``.npz`` from the exclusions and compensations the agents reported in
+        their final statistics and the plant's trace: the lockstep runner's scorer, on what was recorded."""
+        from zenfdi.orchestrator.analysis.accommodation import plant_points, score_run
+
+        missing = sorted(set(range(1, self.scenario.robots.count + 1)) - set(recorder.agent_stats))
+        if missing:
+            log.warning("accommodation scored without the events of robot(s) %s: no final statistics", missing)
+        try:
+            t, points = plant_points(self.out, self.scenario)
+        except FileNotFoundError:
+            log.warning("accommodation not scored: the run left no plant trace")
+            return
+        agents = dict(sorted(recorder.agent_stats.items()))
+        score = score_run(self.out, self.scenario, agents, recorder.alarm_events, t, points)
+        log.info(
+            "accommodation: excluded %s (wrongly %s), final formation error %s m",
+            [(e["robot"], round(e["t"], 2)) for e in score["excluded"]],
+            score["excluded_wrongly"],
+            score["final_formation_error"],
+        )
 
     def _render_figures(self) -> None:
         """The figures, drawn in a thread so that a user's stop meanwhile is felt at once (the results

@@ -1,5 +1,6 @@
 """Accommodation after isolation (issue 23) on the emulator: a short live run of an exclusion and of a
-compensation (real local Zenoh processes; they wait on the run's end, bounded in time)."""
+compensation (real local Zenoh processes; they wait on the run's end, bounded in time), scored from what
+the agents report to the orchestrator (``accommodation.json``, the lockstep runner's scorer)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 
 from tests.conftest import CONFIGS
 from tests.support.processes import Zenfdi
+from zenfdi.orchestrator.analysis.accommodation import read_accommodation
 from zenfdi.orchestrator.results.alarm_log import read_alarm_log
 from zenfdi.orchestrator.results.summary import AlarmRecord
 
@@ -54,6 +56,19 @@ def test_exclusion_on_the_emulator_every_agent_switches_at_the_same_tick_and_the
         final = plant["points"][-1]
     along = np.sort(final[[0, 3, 4], 1])
     assert np.allclose(np.diff(along), 0.4, atol=0.06)  # robots 1, 4, 5: the line of three, 0.4 m apart
+    score = read_accommodation(out)
+    assert score is not None and score["reported_by"] == [1, 2, 3, 4, 5], score
+    excluded = {e["robot"]: e for e in score["excluded"]}
+    assert set(excluded) == {2, 3} and score["excluded_wrongly"] == [], score["excluded"]
+    assert {1, 4, 5} <= set(excluded[2]["by"]) and {1, 2, 4, 5} <= set(excluded[3]["by"]), score["excluded"]
+    assert excluded[2]["t"] == pytest.approx(switches[2][1], abs=1e-6) and excluded[2]["onset_to_exclusion"] > 0
+    # the stopped robot's exclusion is the last switch: the remaining three's formation error comes back
+    # within 2 x its fault-free level within 10 s, and stays there to the end
+    assert excluded[2]["recovery"] is not None and excluded[2]["recovery"] <= 10.0, excluded[2]
+    assert score["final_formation_error"] < 2 * score["fault_free_level"], score
+    assert score["false_alarms_after_switch"] == []
+    with np.load(out / "accommodation.npz") as series:
+        assert series["members"][-1].tolist() == [True, False, False, True, True]
 
 
 def test_compensation_on_the_emulator_settles_and_the_alarms_on_the_robot_clear(tmp_path, processes):
@@ -62,3 +77,7 @@ def test_compensation_on_the_emulator_settles_and_the_alarms_on_the_robot_clear(
     alarms = [a for a in read_alarm_log(out / "alarms.jsonl") if isinstance(a, AlarmRecord) and a.target == 3]
     cleared = {a.observer for a in alarms if not a.raised and a.t > 8.0}
     assert {1, 2, 4, 5} <= cleared
+    score = read_accommodation(out)
+    assert score is not None and score["excluded"] == [] and score["excluded_wrongly"] == [], score
+    settled = {c["robot"]: c for c in score["compensated"] if c["settled"] is not None}
+    assert 3 in settled and settled[3]["onset_to_settled"] > 0 and np.allclose(settled[3]["phi_hat"], 0.3, atol=0.1)
