@@ -229,13 +229,16 @@ class LoopTiming(Record):
     stopped_by: str
 
 
+AccommodationKind = Literal["exclude", "halt", "compensate", "settled"]
+
+
 class AccommodationEvent(Record):
     """What an agent's accommodation did (agents/accommodation/team.py, ``Event``): ``kind`` exclude, halt,
     compensate (its estimator started) or settled (frozen, ``value`` the estimate), at run time t."""
 
     t: float
     observer: int = Field(ge=1)  # the robot whose agent did it
-    kind: Literal["exclude", "halt", "compensate", "settled"]
+    kind: AccommodationKind
     robot: int = Field(ge=1)  # the robot it is about
     value: list[float] = []
 

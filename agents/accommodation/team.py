@@ -48,7 +48,7 @@ from zenfdi.agents.thresholds.tables import every_tick
 from zenfdi.network import LinkModel, cut_windows
 from zenfdi.scenario import Scenario
 from zenfdi.seeding import Stream, generator
-from zenfdi.stats import AccommodationEvent
+from zenfdi.stats import AccommodationEvent, AccommodationKind
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ class Event:
 
     t: float
     observer: int  # 1-based robot whose agent did it
-    kind: str
+    kind: AccommodationKind
     robot: int  # 1-based robot it is about
     value: tuple[float, ...] = ()
 
