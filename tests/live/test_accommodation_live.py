@@ -52,23 +52,25 @@ def test_exclusion_on_the_emulator_every_agent_switches_at_the_same_tick_and_the
     assert set(switches) == {2, 3}, lines[-30:]
     for robot in (2, 3):
         assert {1, 4, 5} <= set(switches[robot]) and len(set(switches[robot].values())) == 1, switches
-    with np.load(out / "traces" / "plant.npz") as plant:
-        final = plant["points"][-1]
-    along = np.sort(final[[0, 3, 4], 1])
-    assert np.allclose(np.diff(along), 0.4, atol=0.06)  # robots 1, 4, 5: the line of three, 0.4 m apart
-    score = read_accommodation(out)
+    score = read_accommodation(out)  # what the agents reported to the orchestrator, scored
     assert score is not None and score["reported_by"] == [1, 2, 3, 4, 5], score
     excluded = {e["robot"]: e for e in score["excluded"]}
     assert set(excluded) == {2, 3} and score["excluded_wrongly"] == [], score["excluded"]
     assert {1, 4, 5} <= set(excluded[2]["by"]) and {1, 2, 4, 5} <= set(excluded[3]["by"]), score["excluded"]
     assert excluded[2]["t"] == pytest.approx(switches[2][1], abs=1e-6) and excluded[2]["onset_to_exclusion"] > 0
-    # the stopped robot's exclusion is the last switch: the remaining three's formation error comes back
-    # within 2 x its fault-free level within 10 s, and stays there to the end
-    assert excluded[2]["recovery"] is not None and excluded[2]["recovery"] <= 10.0, excluded[2]
-    assert score["final_formation_error"] < 2 * score["fault_free_level"], score
     assert score["false_alarms_after_switch"] == []
     with np.load(out / "accommodation.npz") as series:
         assert series["members"][-1].tolist() == [True, False, False, True, True]
+    # the stopped robot's exclusion is the last switch: the formation error of the three that remain comes
+    # back within 10 s and ends near zero (the lockstep runner's run of this scenario: 0.004 m). The
+    # fault-free level is no yardstick here: with the first onset at 8 s its window holds the initial
+    # convergence.
+    assert excluded[2]["recovery"] is not None and excluded[2]["recovery"] <= 10.0, excluded[2]
+    assert score["final_formation_error"] < 0.03, score
+    with np.load(out / "traces" / "plant.npz") as plant:
+        final = plant["points"][-1]
+    along = np.sort(final[[0, 3, 4], 1])
+    assert np.allclose(np.diff(along), 0.4, atol=0.06)  # robots 1, 4, 5: the line of three, 0.4 m apart
 
 
 def test_compensation_on_the_emulator_settles_and_the_alarms_on_the_robot_clear(tmp_path, processes):
