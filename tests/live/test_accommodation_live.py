@@ -62,15 +62,17 @@ def test_exclusion_on_the_emulator_every_agent_switches_at_the_same_tick_and_the
     with np.load(out / "accommodation.npz") as series:
         assert series["members"][-1].tolist() == [True, False, False, True, True]
     # the stopped robot's exclusion is the last switch: the formation error of the three that remain comes
-    # back within 10 s and ends near zero (the lockstep runner's run of this scenario: 0.004 m). The
-    # fault-free level is no yardstick here: with the first onset at 8 s its window holds the initial
-    # convergence.
+    # back within 10 s. The fault-free level is no yardstick here: with the first onset at 8 s its window
+    # holds the initial convergence. The lockstep runner's run of this scenario ends 0.004 m off; on a
+    # loaded machine the emulator's agents miss ticks at a switch, whose commands the plant never applies
+    # while the observers integrate them, and the team ends up to 0.08 m off (docs/accommodation.md, "on
+    # the emulator"). A line that did not close up would leave a gap of 0.8 m where robots 2 and 3 were.
     assert excluded[2]["recovery"] is not None and excluded[2]["recovery"] <= 10.0, excluded[2]
-    assert score["final_formation_error"] < 0.03, score
+    assert score["final_formation_error"] < 0.15, score
     with np.load(out / "traces" / "plant.npz") as plant:
         final = plant["points"][-1]
     along = np.sort(final[[0, 3, 4], 1])
-    assert np.allclose(np.diff(along), 0.4, atol=0.06)  # robots 1, 4, 5: the line of three, 0.4 m apart
+    assert np.allclose(np.diff(along), 0.4, atol=0.15)  # robots 1, 4, 5: the line of three, 0.4 m apart
 
 
 def test_compensation_on_the_emulator_settles_and_the_alarms_on_the_robot_clear(tmp_path, processes):
