@@ -22,6 +22,7 @@ sweep:
 variants:
   paper: {}
   second-fault:
+    duration: 75.0
     faults:
     - robot: 3
       kind: additive
