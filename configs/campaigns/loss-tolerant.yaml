@@ -8,8 +8,10 @@
 #   x reception (the variants):
 #     newest    the paper's observer, newest Y (bootstrapped bound; beyond 0.12 s not proven, falls back)
 #     fixed     fixed-lag reception, no lag window (thresholds.lag_window: 0)
-#     window    fixed-lag reception with the lag window (lag_window: auto, loop gain at most 1/2)
-#     recovery  window + re-requesting lost Y from the sender (agents.recovery, branch recovery)
+#     window    fixed-lag reception with the lag window (lag_window: auto: loop gain at most 1/2 where a
+#               link loses, jitters or reorders; none where it only delays, so there it is `fixed`)
+#     recovery  window + re-requesting lost Y from the sender (agents.recovery, with slack: auto, one
+#               retransmission's time added to the base lag)
 #     fixed-recovery  fixed-lag reception with recovery and no window: the thresholds of `fixed` (which
 #               flag both paper faults at 0.5 s), with recovery to keep lost Y within the base lag
 # Every proven variant gets a 5 % re-entry margin: a violation's error term within it keeps or restores
@@ -30,8 +32,8 @@ variants:
   newest: {agents.reception: newest}
   fixed: {agents.reception: fixed_lag, thresholds.lag_window: 0.0}
   window: {agents.reception: fixed_lag, thresholds.lag_window: auto}
-  recovery: {agents.reception: fixed_lag, thresholds.lag_window: auto, agents.recovery.enabled: true}
-  fixed-recovery: {agents.reception: fixed_lag, thresholds.lag_window: 0.0, agents.recovery.enabled: true}
+  recovery: {agents.reception: fixed_lag, thresholds.lag_window: auto, agents.recovery.enabled: true, agents.recovery.slack: auto}
+  fixed-recovery: {agents.reception: fixed_lag, thresholds.lag_window: 0.0, agents.recovery.enabled: true, agents.recovery.slack: auto}
 sweep:
   network.default:
     - {delay: 0.03, loss: 0.0}
