@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -99,34 +99,77 @@ def _planar(header: Any, pose: Any) -> StampedPose:
     return StampedPose(stamp, header.frame_id, float(p.x), float(p.y), yaw_of(q.x, q.y, q.z, q.w))
 
 
-_STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (with its NUL)
+_TIME = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
+_LENGTH = struct.Struct("<I")  # of a string (with its NUL) or a sequence
 _POSE = struct.Struct("<7d")  # position x y z, orientation x y z w
+_ODOMETRY_REST = 8 * (7 + 36 + 6 + 36)  # pose, its covariance, twist, its covariance: doubles after the frames
+
+
+def _string_at(payload: bytes, at: int) -> tuple[str, int] | None:
+    """The CDR string whose length (with its NUL) is at ``at`` (aligned to 4 already), and the offset after
+    it; None if it runs past the payload, lacks its NUL, is empty of even that, or is not UTF-8."""
+    if at + 4 > len(payload):
+        return None
+    (length,) = _LENGTH.unpack_from(payload, at)
+    end = at + 4 + length
+    if length < 1 or end > len(payload) or payload[end - 1] != 0:
+        return None
+    try:
+        return payload[at + 4 : end - 1].decode(), end
+    except UnicodeDecodeError:
+        return None
+
+
+def _aligned(at: int, size: int) -> int:
+    """``at`` moved up to a multiple of ``size`` counted from the end of the encapsulation header (CDR's rule)."""
+    return 4 + (at - 4 + size - 1) // size * size
+
+
+def _fast_pose(payload: bytes, odometry: bool) -> StampedPose | None:
+    """A little-endian PoseStamped or Odometry read directly (it comes at the pose rate from every robot),
+    or None for anything else (which rosbags then reads, or refuses): the header, the frame id, for an
+    Odometry the child frame id, padding to 8 bytes, the seven doubles of the pose, for an Odometry its
+    covariance, the twist and its covariance, nothing after. Field for field what rosbags makes of the
+    same bytes (tests/unit/zenfdi/ros2/test_ros2_conventions.py)."""
+    if payload[:4] != CDR_LE or len(payload) < 4 + _TIME.size:
+        return None
+    sec, nanosec = _TIME.unpack_from(payload, 4)
+    frame = _string_at(payload, 12)
+    if frame is None:
+        return None
+    frame_id, end = frame
+    if odometry:
+        child = _string_at(payload, _aligned(end, 4))
+        if child is None:
+            return None
+        end = child[1]
+    start = _aligned(end, 8)
+    if start + (_ODOMETRY_REST if odometry else _POSE.size) != len(payload):
+        return None
+    x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(payload, start)
+    if not (
+        math.isfinite(x)
+        and math.isfinite(y)
+        and math.isfinite(qx)
+        and math.isfinite(qy)
+        and math.isfinite(qz)
+        and math.isfinite(qw)
+    ):
+        return None
+    return StampedPose(sec * 1_000_000_000 + nanosec, frame_id, x, y, yaw_of(qx, qy, qz, qw))
 
 
 def _fast_pose_stamped(payload: bytes) -> StampedPose | None:
-    """A little-endian PoseStamped read directly (it comes at the pose rate from every robot), or None
-    for anything else (which rosbags then reads, or refuses): the header, the frame id, padding to 8
-    bytes (CDR aligns from the end of the encapsulation header), seven doubles, nothing after."""
-    if payload[:4] != CDR_LE or len(payload) < 4 + _STAMP.size:
-        return None
-    sec, nanosec, length = _STAMP.unpack_from(payload, 4)
-    end = 4 + _STAMP.size + length
-    start = 4 + (end - 4 + 7) // 8 * 8
-    if length < 1 or start + _POSE.size != len(payload) or payload[end - 1] != 0:
-        return None
-    try:
-        frame = payload[4 + _STAMP.size : end - 1].decode()
-    except UnicodeDecodeError:
-        return None
-    x, y, _z, qx, qy, qz, qw = _POSE.unpack_from(payload, start)
-    if not all(math.isfinite(v) for v in (x, y, qx, qy, qz, qw)):
-        return None
-    return StampedPose(sec * 1_000_000_000 + nanosec, frame, x, y, yaw_of(qx, qy, qz, qw))
+    """A little-endian PoseStamped read directly, or None (:func:`_fast_pose`)."""
+    return _fast_pose(payload, odometry=False)
+
+
+_FAST = {POSE_STAMPED: False, ODOMETRY: True}  # type -> read as an Odometry
 
 
 def decode_pose(payload: bytes, type_name: str) -> StampedPose:
     """A PoseStamped's or an Odometry's planar pose."""
-    if type_name == POSE_STAMPED and (fast := _fast_pose_stamped(payload)) is not None:
+    if type_name in _FAST and (fast := _fast_pose(payload, _FAST[type_name])) is not None:
         return fast
     message = _decode(payload, type_name)
     if type_name == ODOMETRY:
@@ -163,10 +206,62 @@ def decode_twist(payload: bytes) -> tuple[float, float, float]:
     return float(message.linear.x), float(message.linear.y), float(message.angular.z)
 
 
+class _Cdr:
+    """A little-endian CDR payload being written: the encapsulation header, then each field aligned to
+    its size counted from the end of that header (as rosbags and the ROS 2 middlewares write it)."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self) -> None:
+        self.buf = bytearray(CDR_LE)
+
+    def align(self, size: int) -> None:
+        pad = -(len(self.buf) - 4) % size
+        if pad:
+            self.buf += bytes(pad)
+
+    def u32(self, value: int) -> None:
+        self.align(4)
+        self.buf += _LENGTH.pack(value)
+
+    def string(self, text: bytes) -> None:
+        """``text``: a string's CDR form from :func:`_cdr_string` (length with the NUL, bytes, NUL)."""
+        self.align(4)
+        self.buf += text
+
+    def header(self, ns: int, frame: bytes) -> None:
+        """std_msgs/Header, first in the message: the stamp (int32 s, uint32 ns), the frame id."""
+        self.buf += _TIME.pack(*divmod(int(ns), 1_000_000_000))
+        self.buf += frame
+
+
+def _cdr_string(text: str) -> bytes:
+    """A string as CDR writes it: uint32 length counting the NUL, the UTF-8 bytes, the NUL."""
+    data = text.encode()
+    return _LENGTH.pack(len(data) + 1) + data + b"\x00"
+
+
+_cdr_label = lru_cache(maxsize=1024)(_cdr_string)  # frames, names, labels: the same every batch
+
+
+_IDENTITY_TAIL = struct.pack("<5d", 0.0, 0.0, 0.0, 0.0, 1.0)  # z, then the identity quaternion x y z w
+_XY = struct.Struct("<2d")
+
+
 def encode_pose_array(stamp_ns: int, frame: str, points: np.ndarray) -> bytes:
-    """Positions (N, 2) m as a PoseArray (identity orientations)."""
-    poses = [_pose(x, y, 0.0) for x, y in np.asarray(points, float)]
-    return _encode(_types()[POSE_ARRAY](header=_header(stamp_ns, frame), poses=poses), POSE_ARRAY)
+    """Positions (N, 2) m as a PoseArray (identity orientations), written directly: the bytes rosbags
+    writes for the same message (tests/unit/zenfdi/ros2/test_ros2_conventions.py)."""
+    rows = np.asarray(points, float).reshape(-1, 2).tolist()
+    out = _Cdr()
+    out.header(stamp_ns, _cdr_label(frame))
+    out.u32(len(rows))
+    if rows:
+        out.align(8)
+    buf, pack, tail = out.buf, _XY.pack, _IDENTITY_TAIL
+    for x, y in rows:
+        buf += pack(x, y)
+        buf += tail
+    return bytes(buf)
 
 
 def decode_pose_array(payload: bytes) -> tuple[int, str, np.ndarray]:
@@ -189,20 +284,34 @@ class Status:
     values: tuple[tuple[str, str], ...] = ()
 
 
+_PADS = tuple(bytes(n) for n in range(4))  # zeros to align to 4: _PADS[-len(buf) % 4] (the header is 4 long)
+
+
 def encode_diagnostics(stamp_ns: int, statuses: list[Status]) -> bytes:
-    t = _types()
-    pair, status = t["diagnostic_msgs/msg/KeyValue"], t["diagnostic_msgs/msg/DiagnosticStatus"]
-    out = [
-        status(
-            level=s.level,
-            name=s.name,
-            message=s.message,
-            hardware_id=s.hardware_id,
-            values=[pair(key=k, value=v) for k, v in s.values],
-        )
-        for s in statuses
-    ]
-    return _encode(t[DIAGNOSTIC_ARRAY](header=_header(stamp_ns, ""), status=out), DIAGNOSTIC_ARRAY)
+    """A DiagnosticArray (empty frame id) of ``statuses``, written directly: the bytes rosbags writes for
+    the same message (tests/unit/zenfdi/ros2/test_ros2_conventions.py)."""
+    out = _Cdr()
+    out.header(stamp_ns, _cdr_label(""))
+    out.u32(len(statuses))
+    buf, label, length, pads = out.buf, _cdr_label, _LENGTH.pack, _PADS
+    for status in statuses:
+        if not 0 <= status.level <= 255:
+            raise WireError(f"diagnostic level: expected a byte 0..255 but found {status.level}")
+        buf.append(status.level)  # a byte, then strings and a sequence, each aligned to 4
+        buf += pads[-len(buf) % 4]
+        buf += label(status.name)
+        buf += pads[-len(buf) % 4]
+        buf += label(status.message)
+        buf += pads[-len(buf) % 4]
+        buf += label(status.hardware_id)
+        buf += pads[-len(buf) % 4]
+        buf += length(len(status.values))
+        for key, value in status.values:
+            buf += pads[-len(buf) % 4]
+            buf += label(key)
+            buf += pads[-len(buf) % 4]
+            buf += _cdr_string(value)
+    return bytes(buf)
 
 
 def decode_diagnostics(payload: bytes) -> tuple[int, list[Status]]:

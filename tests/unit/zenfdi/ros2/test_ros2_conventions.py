@@ -32,12 +32,15 @@ from zenfdi.ros2.messages import (
     DIAGNOSTIC_ARRAY,
     ERROR,
     ODOMETRY,
+    OK,
     POSE_ARRAY,
     POSE_STAMPED,
     TWIST,
     StampedPose,
     Status,
+    _fast_pose,
     _fast_pose_stamped,
+    _planar,
     decode_diagnostics,
     decode_pose,
     decode_pose_array,
@@ -269,24 +272,160 @@ def test_an_entity_is_hashable_data():
     assert {entity: 1}[parse_token(entity.token())] == 1
 
 
-@pytest.mark.parametrize("frame", ["", "m", "map", "odom", "base_link", "world_frame_7", "é"])
-def test_the_direct_pose_stamped_reader_agrees_with_rosbags_for_every_frame_length(frame):
+FRAMES = ["", "m", "map", "odom", "base_link", "world_frame_7", "é", "x" * 13]
+
+
+def rosbags_pose(frame: str, yaw: float, position=(0.5, -2.0, 9.0), stamp=(17, 999)):
+    t = store().types
+    return t["geometry_msgs/msg/Pose"](
+        position=t["geometry_msgs/msg/Point"](x=position[0], y=position[1], z=position[2]),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
+    )
+
+
+def rosbags_header(frame: str, stamp=(17, 999)):
+    t = store().types
+    return t["std_msgs/msg/Header"](
+        stamp=t["builtin_interfaces/msg/Time"](sec=stamp[0], nanosec=stamp[1]), frame_id=frame
+    )
+
+
+def rosbags_odometry(frame: str, child: str, yaw: float, stamp=(17, 999)):
+    t = store().types
+    covariance = np.arange(36, dtype=float)
+    vector = t["geometry_msgs/msg/Vector3"]
+    twist = t[TWIST](linear=vector(x=0.1, y=0.2, z=0.3), angular=vector(x=0.4, y=0.5, z=0.6))
+    return t[ODOMETRY](
+        header=rosbags_header(frame, stamp),
+        child_frame_id=child,
+        pose=t["geometry_msgs/msg/PoseWithCovariance"](pose=rosbags_pose(frame, yaw), covariance=covariance),
+        twist=t["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=covariance + 1.0),
+    )
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_the_direct_pose_stamped_reader_is_field_for_field_rosbags_for_every_frame_length(frame):
     rosbags = store()
-    t = rosbags.types
-    for yaw in (0.0, 1.0, -3.0):
-        message = t[POSE_STAMPED](
-            header=t["std_msgs/msg/Header"](
-                stamp=t["builtin_interfaces/msg/Time"](sec=17, nanosec=999), frame_id=frame
-            ),
-            pose=t["geometry_msgs/msg/Pose"](
-                position=t["geometry_msgs/msg/Point"](x=0.5, y=-2.0, z=9.0),
-                orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)),
-            ),
-        )
+    for yaw, stamp in ((0.0, (17, 999)), (1.0, (0, 0)), (-3.0, (-5, 999_999_999)), (2.0, (2**31 - 1, 1))):
+        message = rosbags.types[POSE_STAMPED](header=rosbags_header(frame, stamp), pose=rosbags_pose(frame, yaw))
         payload = bytes(rosbags.serialize_cdr(message, POSE_STAMPED))
-        assert _fast_pose_stamped(payload) is not None
-        pose = decode_pose(payload, POSE_STAMPED)
-        assert (pose.stamp_ns, pose.frame, pose.x, pose.y) == (17_000_000_999, frame, 0.5, -2.0)
+        reference = rosbags.deserialize_cdr(payload, POSE_STAMPED)
+        pose = _fast_pose_stamped(payload)
+        assert pose is not None and pose == _planar(reference.header, reference.pose)  # exact, every field
+        assert (pose.stamp_ns, pose.frame, pose.x, pose.y) == (stamp[0] * 1_000_000_000 + stamp[1], frame, 0.5, -2.0)
         assert math.isclose(pose.yaw, yaw, abs_tol=1e-12)
         big_endian = bytes(rosbags.serialize_cdr(message, POSE_STAMPED, little_endian=False))
         assert _fast_pose_stamped(big_endian) is None and decode_pose(big_endian, POSE_STAMPED) == pose
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("child", ["", "b", "base_link", "ü" * 3])
+def test_the_direct_odometry_reader_is_field_for_field_rosbags_for_every_frame_length(frame, child):
+    rosbags = store()
+    for yaw in (0.0, 1.0, -3.0):
+        payload = bytes(rosbags.serialize_cdr(rosbags_odometry(frame, child, yaw), ODOMETRY))
+        reference = rosbags.deserialize_cdr(payload, ODOMETRY)
+        pose = _fast_pose(payload, odometry=True)
+        assert pose is not None and pose == _planar(reference.header, reference.pose.pose)
+        assert decode_pose(payload, ODOMETRY) == pose and pose.frame == frame
+        assert _fast_pose(payload, odometry=False) is None  # an Odometry is no PoseStamped
+        big_endian = bytes(rosbags.serialize_cdr(rosbags_odometry(frame, child, yaw), ODOMETRY, little_endian=False))
+        assert _fast_pose(big_endian, odometry=True) is None and decode_pose(big_endian, ODOMETRY) == pose
+
+
+def rosbags_planar(payload: bytes, kind: str):
+    """What the adapter made of a pose through rosbags alone: the planar pose, or None if refused."""
+    try:
+        message = store().deserialize_cdr(payload, kind)
+        return _planar(message.header, message.pose if kind == POSE_STAMPED else message.pose.pose)
+    except Exception:  # noqa: BLE001 - rosbags refuses junk with many types, _planar with a WireError
+        return None
+
+
+def test_the_direct_readers_refuse_what_they_do_not_read_and_rosbags_decides():
+    rosbags = store()
+    message = rosbags.types[POSE_STAMPED](header=rosbags_header("map"), pose=rosbags_pose("map", 0.5))
+    good = bytes(rosbags.serialize_cdr(message, POSE_STAMPED))
+    odometry = bytes(rosbags.serialize_cdr(rosbags_odometry("odom", "base", 0.5), ODOMETRY))
+    nan = bytes.fromhex("000000000000f87f")
+    cases = [
+        (good + bytes(8), POSE_STAMPED, "refused"),  # trailing bytes
+        (good[:-1], POSE_STAMPED, "refused"),  # cut short
+        (good[:12] + bytes.fromhex("ff000000") + good[16:], POSE_STAMPED, "refused"),  # frame past the end
+        (good[:19] + b"x" + good[20:], POSE_STAMPED, "refused"),  # the frame without its NUL
+        (good[:16] + b"\xff" + good[17:], POSE_STAMPED, "refused"),  # not UTF-8
+        (good[:20] + nan + good[28:], POSE_STAMPED, "refused"),  # x not finite
+        (good[:36] + nan + good[44:], POSE_STAMPED, "read"),  # z not finite: not used, as through rosbags
+        (odometry[:-8], ODOMETRY, "refused"),
+        (odometry[:24] + bytes.fromhex("ffff0000") + odometry[28:], ODOMETRY, "refused"),  # child frame too long
+        (odometry[:21] + b"\xff" + odometry[22:], ODOMETRY, "read"),  # a padding byte: ignored, as by rosbags
+    ]
+    for payload, kind, outcome in cases:
+        expected = rosbags_planar(payload, kind)
+        assert (expected is not None) == (outcome == "read")
+        fast = _fast_pose(payload, kind == ODOMETRY)
+        assert fast is None or fast == expected
+        if expected is None:
+            with pytest.raises(WireError):
+                decode_pose(payload, kind)
+        else:
+            assert decode_pose(payload, kind) == expected
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("count", [0, 1, 2, 5, 25])
+def test_the_direct_pose_array_writer_writes_rosbags_bytes(frame, count):
+    rosbags = store()
+    t = rosbags.types
+    points = np.random.default_rng(count).normal(size=(count, 2))
+    for stamp in (0, 1_700_000_000_250_000_001, (2**31 - 1) * 1_000_000_000 + 999_999_999):
+        sec, nanosec = divmod(stamp, 1_000_000_000)
+        poses = [
+            t["geometry_msgs/msg/Pose"](
+                position=t["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=0.0),
+                orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            )
+            for x, y in points
+        ]
+        message = t[POSE_ARRAY](header=rosbags_header(frame, (sec, nanosec)), poses=poses)
+        assert encode_pose_array(stamp, frame, points) == bytes(rosbags.serialize_cdr(message, POSE_ARRAY))
+
+
+STATUS_SETS = [
+    [],
+    [Status(ERROR, "zenfdi: observer 1 on robot 2", "fault alarm raised", "robot_2", (("residual", "0.3"),))],
+    [Status(OK, "", "", "", ())],
+    [
+        Status(level, name, text, hw, values)
+        for level, name, text, hw, values in (
+            (0, "a", "ok", "robot_1", (("residual", "0.0123"), ("threshold", "0.3"), ("t", "12.5"))),
+            (1, "bb", "residual above threshold", "robot_10", (("k", ""), ("", "v"))),
+            (2, "ccc", "é", "r", ()),
+            (3, "dddd", "stale", "robot_25", (("x" * 7, "y" * 9),)),
+        )
+    ],
+]
+
+
+@pytest.mark.parametrize("statuses", STATUS_SETS)
+def test_the_direct_diagnostic_array_writer_writes_rosbags_bytes(statuses):
+    rosbags = store()
+    t = rosbags.types
+    pair, status = t["diagnostic_msgs/msg/KeyValue"], t["diagnostic_msgs/msg/DiagnosticStatus"]
+    for stamp in (0, 1_700_000_000_250_000_001):
+        sec, nanosec = divmod(stamp, 1_000_000_000)
+        message = t[DIAGNOSTIC_ARRAY](
+            header=rosbags_header("", (sec, nanosec)),
+            status=[
+                status(
+                    level=s.level,
+                    name=s.name,
+                    message=s.message,
+                    hardware_id=s.hardware_id,
+                    values=[pair(key=k, value=v) for k, v in s.values],
+                )
+                for s in statuses
+            ],
+        )
+        assert encode_diagnostics(stamp, statuses) == bytes(rosbags.serialize_cdr(message, DIAGNOSTIC_ARRAY))
+        assert decode_diagnostics(encode_diagnostics(stamp, statuses)) == (stamp, statuses)
