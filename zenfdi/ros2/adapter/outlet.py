@@ -49,6 +49,9 @@ def level(raised: bool, residual: float, threshold: float) -> int:
     return WARN if residual > threshold else OK
 
 
+TEXT = {ERROR: "fault alarm raised", WARN: "residual above threshold", OK: "ok"}  # a state's status message
+
+
 class Outlet:
     """Subscribes to every robot's telemetry and alarms on the run's bus and publishes them on the ROS
     2 side; :meth:`drain` does the work (the adapter's loop calls it)."""
@@ -64,6 +67,11 @@ class Outlet:
         self._telemetry: dict[int, Subscription] = {}
         self._alarms: dict[int, Subscription] = {}
         self._out: dict[int, dict[str, RosPublisher]] = {}
+        # per observer i, per monitored robot k (index k - 1): the status's name and hardware id, made once
+        self._names = {
+            i: [f"{self.node_name}: observer {i} on robot {k}" for k in range(1, count + 1)] for i in self._expect
+        }
+        self._hardware = [f"robot_{k}" for k in range(1, count + 1)]
         for i in range(1, count + 1):
             self._telemetry[i] = bus.subscribe(keys.telemetry(i), depth=8, stamped=False)
             self._alarms[i] = bus.subscribe(keys.alarm(i), depth=256, stamped=False)
@@ -92,7 +100,7 @@ class Outlet:
 
     def _status(self, i: int, k: int, lvl: int, text: str, residual: float, threshold: float, t: float) -> Status:
         values = (("residual", number(residual)), ("threshold", number(threshold)), ("t", number(t)))
-        return Status(lvl, f"{self.node_name}: observer {i} on robot {k}", text, f"robot_{k}", values)
+        return Status(lvl, self._names[i][k - 1], text, self._hardware[k - 1], values)
 
     def _alarm(self, i: int, change: msg.AlarmChange) -> None:
         k, t = change.target, change.header.t
@@ -109,12 +117,12 @@ class Outlet:
         t = float(batch.time[-1])
         stamp = self.stamp_ns(t)
         self._out[i]["estimate"].publish(encode_pose_array(stamp, self.frame, batch.x_hat[-1]))
+        at = number(t)
         statuses = []
-        for k in range(1, self.count + 1):
-            residual, threshold = float(batch.residual[-1, k - 1]), float(batch.threshold[-1, k - 1])
-            raised = bool(self.raised[i - 1, k - 1])
+        rows = zip(batch.residual[-1].tolist(), batch.threshold[-1].tolist(), self.raised[i - 1].tolist(), strict=True)
+        for name, hardware, (residual, threshold, raised) in zip(self._names[i], self._hardware, rows, strict=True):
             lvl = level(raised, residual, threshold)
-            text = {ERROR: "fault alarm raised", WARN: "residual above threshold", OK: "ok"}[lvl]
-            statuses.append(self._status(i, k, lvl, text, residual, threshold, t))
+            values = (("residual", number(residual)), ("threshold", number(threshold)), ("t", at))
+            statuses.append(Status(lvl, name, TEXT[lvl], hardware, values))
         self._out[i]["diagnostics"].publish(encode_diagnostics(stamp, statuses))
         self.published += 2

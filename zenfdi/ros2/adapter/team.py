@@ -94,10 +94,10 @@ class TeamNode:
         self.heard = [False] * count
         self.last_pose_t = [-math.inf] * count
         self.pose_seq = [0] * count
-        self.commands = np.zeros((count, 2))
-        self._command_seq = np.full(count, -1)
-        self._last_command_t = np.zeros(count)
-        self.timed_out = np.zeros(count, bool)
+        self.commands = [(0.0, 0.0)] * count  # m/s, each robot's held command (u_x, u_y)
+        self._command_seq = [-1] * count
+        self._last_command_t = [0.0] * count
+        self.timed_out = [False] * count
         self.applied = [Applied() for _ in range(count)]
         self.actuator_faults: list[ActuatorFault] = [f for f in scenario.faults if isinstance(f, ACTUATOR_FAULT_TYPES)]
         self.measurement_faults: list[MeasurementFault] = [
@@ -112,8 +112,11 @@ class TeamNode:
         self.steps = 0
         self.forwarded = 0
         self.forward_s = Quantiles()  # s from a pose's receipt to its publication to the agent
-        self._expect_cmd = {i: msg.Expect.robot(count, i) for i in range(1, count + 1)}
-        self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16, stamped=False) for i in range(1, count + 1)}
+        # per robot (row): its commands' subscription and what a command of it must be
+        self._cmd_inputs = [
+            (bus.subscribe(keys.cmd(i), depth=16, stamped=False), msg.Expect.robot(count, i))
+            for i in range(1, count + 1)
+        ]
         for i in range(1, count + 1):
             bus.advertise(keys.pose(i))
         bus.advertise(keys.plant_telemetry)
@@ -210,46 +213,53 @@ class TeamNode:
     # --- out: commands ---------------------------------------------------------------------------
 
     def _receive_commands(self, t: float, wall: float) -> None:
-        for i, subscription in self._cmd_subs.items():
-            for _key, command, _ in decoded(msg.Command, subscription.drain(), self._expect_cmd[i], self.drops, "cmd"):
-                row = i - 1
+        for row, (subscription, expect) in enumerate(self._cmd_inputs):
+            samples = subscription.drain()
+            if not samples:
+                continue
+            for _key, command, _ in decoded(msg.Command, samples, expect, self.drops, "cmd"):
                 if command.header.seq <= self._command_seq[row]:
                     continue
-                self._command_seq[row], self.commands[row], self._last_command_t[row] = command.header.seq, command.u, t
+                ux, uy = command.u.tolist()
+                self._command_seq[row], self.commands[row], self._last_command_t[row] = command.header.seq, (ux, uy), t
                 if self.timed_out[row]:
                     self.timed_out[row] = False
-                    self._event(t, wall, "command_resumed", i)
-        silent = (t - self._last_command_t > self.scenario.plant.command_timeout) & ~self.timed_out
-        for index in np.flatnonzero(silent):
-            self.timed_out[index] = True
-            self.commands[index] = 0.0
-            self._event(t, wall, "command_timeout", int(index) + 1)
+                    self._event(t, wall, "command_resumed", row + 1)
+        timeout = self.scenario.plant.command_timeout
+        for row, last in enumerate(self._last_command_t):
+            if t - last > timeout and not self.timed_out[row]:
+                self.timed_out[row] = True
+                self.commands[row] = (0.0, 0.0)
+                self._event(t, wall, "command_timeout", row + 1)
 
-    def twists(self, t: float) -> list[tuple[float, float, float]]:
-        """(vx, vy, wz) of every robot at run time t: the held commands with the actuator faults acting
-        then, through the low-level controller."""
+    def twists(self, t: float, commands: np.ndarray | None = None) -> list[tuple[float, float, float]]:
+        """(vx, vy, wz) of every robot at run time t: the held commands (``commands``, (N, 2) m/s, default
+        the ones held now) with the actuator faults acting then, through the low-level controller."""
         with self._lock:
             heading = np.array(self.heading)
-        velocity = faulty_input(self.commands, self.actuator_faults, np.array([t]))[0]
+        held = np.array(self.commands) if commands is None else commands
+        velocity = faulty_input(held, self.actuator_faults, np.array([t]))[0] if self.actuator_faults else held
         if not self.unicycle:
-            return [(float(vx), float(vy), 0.0) for vx, vy in velocity]
+            return [(vx, vy, 0.0) for vx, vy in velocity.tolist()]
         drive, turn = unicycle_arc(heading, velocity, self.offset, self.period)
-        return [(float(d) / self.period, 0.0, float(a) / self.period) for d, a in zip(drive, turn, strict=True)]
+        period = self.period
+        return [(d / period, 0.0, a / period) for d, a in zip(drive.tolist(), turn.tolist(), strict=True)]
 
     def step(self, wall: float) -> None:
         """One command period: receive the agents' commands, send every robot its Twist, record."""
         start = self.start_wall or wall
         t = wall - start
         self._receive_commands(t, wall)
-        held = self.commands.tolist()
+        held = self.commands
         with self._lock:
-            for row in range(self.count):
-                self.applied[row].hold(t, (held[row][0], held[row][1]))
+            for applied, u in zip(self.applied, held, strict=True):
+                applied.hold(t, u)
             points, heading = np.array(self.points), np.array(self.heading)
-        for publisher, (vx, vy, wz) in zip(self.cmd_vel, self.twists(t), strict=True):
+        commands = np.array(held)
+        for publisher, (vx, vy, wz) in zip(self.cmd_vel, self.twists(t, commands), strict=True):
             publisher.publish(encode_twist(vx, vy, wz), wall)
         self.steps += 1
-        self._rows.append((t, points, heading, self.commands.copy(), self._faulty(t)))
+        self._rows.append((t, points, heading, commands, self._faulty(t)))
         if len(self._rows) >= TELEMETRY_EVERY:
             self.flush_telemetry(wall)
 
