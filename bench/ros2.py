@@ -17,6 +17,14 @@ every robot's PoseStamped at 50 Hz and integrating the Twists it gets. Measured 
 - the agents' pose age p99 (their summary's ``pose_age_s``), for the record.
 
 Runs alternate out side on, off, on, off, ... so that drifts of the machine's load hit both alike.
+``--against DIR`` also runs another checkout's code (with its own ``.venv`` if it has one), run for run
+interleaved with this one's, for an A/B of two versions of the adapter in the same minutes:
+
+    python bench/ros2.py --duration 15 --repeat 2 --large 25 --against ../main
+
+The adapter's CPU is also given by thread, in cores: its main thread (the command loop, the outlet;
+``main_thread_cores`` is its steps alone, from its final statistics) and the others (Zenoh's one
+worker, which also runs the pose callbacks), with the process's context switches a second.
 """
 
 from __future__ import annotations
@@ -53,6 +61,41 @@ TICKS = os.sysconf("SC_CLK_TCK")
 def cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / TICKS
+
+
+def threads(pid: int) -> dict[int, tuple[float, int]]:
+    """Each thread's CPU s and context switches (voluntary or not), by thread id."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            status = (task / "status").read_text().splitlines()
+        except OSError:
+            continue  # the thread ended meanwhile
+        switches = sum(int(line.split()[1]) for line in status if "ctxt_switches:" in line)
+        out[int(task.name)] = ((int(fields[11]) + int(fields[12])) / TICKS, switches)
+    return out
+
+
+class Code:
+    """The checkout whose ``zenfdi run`` is measured, and the Python that runs it."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root.resolve()
+        venv = self.root / ".venv" / "bin" / "python"
+        self.python = str(venv) if venv.exists() else sys.executable
+        found = subprocess.run(
+            [self.python, "-c", "import zenfdi; print(zenfdi.__file__)"],
+            cwd=self.root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        if not Path(found).resolve().is_relative_to(self.root):
+            raise SystemExit(
+                f"--against: expected {self.python} to import zenfdi from {self.root} but it imports {found}"
+            )
+        self.name = self.root.name
 
 
 class Probe:
@@ -97,7 +140,8 @@ class Probe:
         self.session.close()
 
 
-def one_run(count: int, out_side: bool, duration: float, work: Path) -> dict[str, float]:
+def one_run(count: int, out_side: bool, duration: float, work: Path, code: Code | None = None) -> dict[str, float]:
+    code = code or Code(ROOT)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     run_id = f"bench-ros2-{count}-{int(out_side)}-{os.getpid()}-{free_port()}"
     sets = [f"duration={duration}", "faults=[]", f"ros2.publish={str(out_side).lower()}"]
@@ -109,14 +153,15 @@ def one_run(count: int, out_side: bool, duration: float, work: Path) -> dict[str
         path, _, value = setting.partition("=")
         data = set_dotted(data, path, parse_yaml(value))
     scenario = scenario_from_dict(data)
-    argv = [sys.executable, "-m", "zenfdi", "run", str(SCENARIO), "--out", str(work / run_id), "--no-figures"]
+    scenario_file = code.root / SCENARIO.relative_to(ROOT)
+    argv = [code.python, "-m", "zenfdi", "run", str(scenario_file), "--out", str(work / run_id), "--no-figures"]
     argv += ["--run-id", run_id, "--listen", endpoint, "--no-acl"]
     argv += [arg for setting in sets for arg in ("--set", setting)]
-    process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    process = subprocess.Popen(argv, cwd=code.root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert process.stdout is not None
     adapter_pid = None
     team = probe = None
-    cpu: list[tuple[float, float]] = []
+    cpu: list[tuple[float, float, dict[int, tuple[float, int]]]] = []
     try:
         for line in process.stdout:
             if (match := re.search(r"spawned (.*)", line)) and adapter_pid is None:
@@ -132,7 +177,7 @@ def one_run(count: int, out_side: bool, duration: float, work: Path) -> dict[str
 
                 def sample(at: float, start: float = start, pid: int = adapter_pid) -> None:
                     time.sleep(max(0.0, start + at - time.time()))
-                    cpu.append((time.time(), cpu_seconds(pid)))
+                    cpu.append((time.time(), cpu_seconds(pid), threads(pid)))
 
                 for at in (2.0, duration - 1.0):
                     threading.Thread(target=sample, args=(at,), daemon=True).start()
@@ -148,11 +193,17 @@ def one_run(count: int, out_side: bool, duration: float, work: Path) -> dict[str
     loop = summary["plant"]["loop"]  # the adapter's, in the plant's place: its main thread per command period
     main_thread = loop["cpu_per_step_s"]["p50"] * scenario.plant.team.command_rate
     pose_age = max(a["pose_age_s"]["p99"] for a in summary["agents"].values())
-    (t0, c0), (t1, c1) = cpu
+    (t0, c0, before), (t1, c1, after) = cpu
+    span = t1 - t0
+    main_cpu = (after[adapter_pid][0] - before[adapter_pid][0]) / span
+    switches = sum(s for _, s in after.values()) - sum(s for _, s in before.values())
     direct, adapted = np.array(probe.direct), np.array(probe.adapted)
     return {
-        "cores": (c1 - c0) / (t1 - t0),
+        "cores": (c1 - c0) / span,
         "main_thread_cores": main_thread,
+        "thread_main_cores": main_cpu,
+        "threads_other_cores": (c1 - c0) / span - main_cpu,
+        "switches_per_s": switches / span,
         "direct_p50_ms": 1e3 * float(np.percentile(direct, 50)),
         "direct_p99_ms": 1e3 * float(np.percentile(direct, 99)),
         "adapted_p50_ms": 1e3 * float(np.percentile(adapted, 50)),
@@ -174,22 +225,40 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--repeat", type=int, default=2, help="N = 5 runs per arm (out side on, off)")
     parser.add_argument("--large", type=int, default=25, help="robots of the large run (0: none)")
+    parser.add_argument("--against", type=Path, help="another checkout, run interleaved with this one (A/B)")
     args = parser.parse_args()
+    codes = [Code(ROOT)] + ([Code(args.against)] if args.against else [])
+    for code in codes:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=code.root, capture_output=True, text=True, check=False
+        )
+        print(f"{code.name}: commit {commit.stdout.strip() or '?'}", flush=True)
+    print(time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), flush=True)
     print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        arms: dict[bool, list[dict[str, float]]] = {True: [], False: []}
+        arms: dict[tuple[str, bool], list[dict[str, float]]] = {}
         for index in range(args.repeat):
             for out_side in (True, False):
-                figures = one_run(5, out_side, args.duration, work)
-                arms[out_side].append(figures)
-                show(f"N=5 out side {'on' if out_side else 'off'} #{index + 1}", figures)
-        for out_side, runs in arms.items():
+                for code in codes if index % 2 == 0 else codes[::-1]:
+                    figures = one_run(5, out_side, args.duration, work, code)
+                    arms.setdefault((code.name, out_side), []).append(figures)
+                    show(f"{label(code, codes)}N=5 out side {'on' if out_side else 'off'} #{index + 1}", figures)
+        for (name, out_side), runs in arms.items():
             medians = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-            show(f"N=5 out side {'on' if out_side else 'off'} median", medians)
+            code = next(c for c in codes if c.name == name)
+            show(f"{label(code, codes)}N=5 out side {'on' if out_side else 'off'} median", medians)
         if args.large:
-            show(f"N={args.large} out side on", one_run(args.large, True, args.duration, work))
+            for code in codes:
+                show(
+                    f"{label(code, codes)}N={args.large} out side on",
+                    one_run(args.large, True, args.duration, work, code),
+                )
     print(f"load average after: {os.getloadavg()[0]:.1f}", flush=True)
+
+
+def label(code: Code, codes: list[Code]) -> str:
+    return f"[{code.name}] " if len(codes) > 1 else ""
 
 
 if __name__ == "__main__":

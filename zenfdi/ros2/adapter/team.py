@@ -126,7 +126,8 @@ class TeamNode:
         for i, (pose_topic, cmd_topic) in enumerate(robot_topics(team, count), start=1):
             self.cmd_vel.append(ros.publisher(cmd_topic, TWIST))
             ros.subscription(pose_topic, self.pose_type, partial(self.on_pose, i))
-        self._rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        # per command period until a telemetry batch: t, points, heading, commands, faulty (a 0/1 per robot)
+        self._rows: list[tuple[float, list[list[float]], list[float], list[Pair], list[float]]] = []
 
     # --- in: poses -------------------------------------------------------------------------------
 
@@ -232,34 +233,39 @@ class TeamNode:
                 self.commands[row] = (0.0, 0.0)
                 self._event(t, wall, "command_timeout", row + 1)
 
-    def twists(self, t: float, commands: np.ndarray | None = None) -> list[tuple[float, float, float]]:
-        """(vx, vy, wz) of every robot at run time t: the held commands (``commands``, (N, 2) m/s, default
-        the ones held now) with the actuator faults acting then, through the low-level controller."""
-        with self._lock:
-            heading = np.array(self.heading)
-        held = np.array(self.commands) if commands is None else commands
+    def twists(
+        self, t: float, commands: list[Pair] | None = None, heading: list[float] | None = None
+    ) -> list[tuple[float, float, float]]:
+        """(vx, vy, wz) of every robot at run time t: the held commands (m/s, default the ones held now)
+        with the actuator faults acting then, through the low-level controller from ``heading`` (rad,
+        default the latest)."""
+        if heading is None:
+            with self._lock:
+                heading = list(self.heading)
+        held = np.array(self.commands if commands is None else commands)
         velocity = faulty_input(held, self.actuator_faults, np.array([t]))[0] if self.actuator_faults else held
         if not self.unicycle:
             return [(vx, vy, 0.0) for vx, vy in velocity.tolist()]
-        drive, turn = unicycle_arc(heading, velocity, self.offset, self.period)
+        drive, turn = unicycle_arc(np.array(heading), velocity, self.offset, self.period)
         period = self.period
         return [(d / period, 0.0, a / period) for d, a in zip(drive.tolist(), turn.tolist(), strict=True)]
 
     def step(self, wall: float) -> None:
-        """One command period: receive the agents' commands, send every robot its Twist, record."""
+        """One command period: receive the agents' commands, send every robot its Twist, record. Plain
+        lists on the way (numpy's first call after a sleep costs tens of microseconds: docs/performance.md),
+        arrays only for the low-level controller and when a telemetry batch is made."""
         start = self.start_wall or wall
         t = wall - start
         self._receive_commands(t, wall)
-        held = self.commands
+        held = list(self.commands)
         with self._lock:
             for applied, u in zip(self.applied, held, strict=True):
                 applied.hold(t, u)
-            points, heading = np.array(self.points), np.array(self.heading)
-        commands = np.array(held)
-        for publisher, (vx, vy, wz) in zip(self.cmd_vel, self.twists(t, commands), strict=True):
+            points, heading = list(self.points), list(self.heading)  # a pose replaces its row's list whole
+        for publisher, (vx, vy, wz) in zip(self.cmd_vel, self.twists(t, held, heading), strict=True):
             publisher.publish(encode_twist(vx, vy, wz), wall)
         self.steps += 1
-        self._rows.append((t, points, heading, commands, self._faulty(t)))
+        self._rows.append((t, points, heading, held, self._faulty(t)))
         if len(self._rows) >= TELEMETRY_EVERY:
             self.flush_telemetry(wall)
 
@@ -268,8 +274,8 @@ class TeamNode:
         for publisher in self.cmd_vel:
             publisher.publish(encode_twist(0.0, 0.0, 0.0))
 
-    def _faulty(self, t: float) -> np.ndarray:
-        mask = np.zeros(self.count)
+    def _faulty(self, t: float) -> list[float]:
+        mask = [0.0] * self.count
         for fault in (*self.actuator_faults, *self.measurement_faults):
             if acting(fault, np.array([t])) is not None:
                 mask[fault.robot - 1] = 1.0
@@ -307,7 +313,7 @@ class TeamNode:
         rows, self._rows = self._rows, []
         if not rows:
             return
-        time_, points, heading, command, faulty = (np.array(column) for column in zip(*rows, strict=True))
+        time_, points, heading, command, faulty = (np.array(column, float) for column in zip(*rows, strict=True))
         batch = msg.PlantTelemetry(
             Header(msg.PROCESS, self.steps, float(time_[-1]), wall),
             time=time_,
