@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
 from functools import cache, lru_cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -79,8 +78,7 @@ def yaw_of(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-@dataclass(frozen=True)
-class StampedPose:
+class StampedPose(NamedTuple):  # a named tuple: one is made for every pose, at a third of a frozen dataclass's cost
     """A robot's planar pose: header stamp (ns since the epoch), frame, position (m) and heading (rad)."""
 
     stamp_ns: int
@@ -272,8 +270,7 @@ def decode_pose_array(payload: bytes) -> tuple[int, str, np.ndarray]:
     return stamp, message.header.frame_id, points
 
 
-@dataclass(frozen=True)
-class Status:
+class Status(NamedTuple):  # a named tuple, as StampedPose: the outlet makes one per robot per telemetry batch
     """One diagnostic_msgs/msg/DiagnosticStatus: level OK / WARN / ERROR, name, message, hardware id and
     key/value pairs."""
 

@@ -117,8 +117,9 @@ class TeamNode:
             (bus.subscribe(keys.cmd(i), depth=16, stamped=False), msg.Expect.robot(count, i))
             for i in range(1, count + 1)
         ]
-        for i in range(1, count + 1):
-            bus.advertise(keys.pose(i))
+        self._pose_keys = [keys.pose(i) for i in range(1, count + 1)]  # by row
+        for key in self._pose_keys:
+            bus.advertise(key)
         bus.advertise(keys.plant_telemetry)
         for key in (keys.plant_events, keys.plant_stats):
             bus.advertise(key, must_arrive=True)
@@ -168,7 +169,7 @@ class TeamNode:
             seq = self.pose_seq[row]
             applied = self.applied[row].at(t)
         pose_out = msg.Pose(Header(msg.PROCESS, seq, t, time.time()), point, applied)
-        self.bus.publish(self.keys.pose(robot), msg.encode(pose_out))
+        self.bus.publish(self._pose_keys[row], msg.encode(pose_out))
         self.forwarded += 1
         self.forward_s.add(time.time() - received)
 
