@@ -30,6 +30,7 @@ worker, which also runs the pose callbacks), with the process's context switches
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -75,6 +76,10 @@ def threads(pid: int) -> dict[int, tuple[float, int]]:
         switches = sum(int(line.split()[1]) for line in status if "ctxt_switches:" in line)
         out[int(task.name)] = ((int(fields[11]) + int(fields[12])) / TICKS, switches)
     return out
+
+
+class RunFailedError(Exception):
+    """A run that did not go to its end (on an overloaded machine: a process starved past its lease)."""
 
 
 class Code:
@@ -162,8 +167,10 @@ def one_run(count: int, out_side: bool, duration: float, work: Path, code: Code 
     adapter_pid = None
     team = probe = None
     cpu: list[tuple[float, float, dict[int, tuple[float, int]]]] = []
+    log: list[str] = []
     try:
         for line in process.stdout:
+            log.append(line)
             if (match := re.search(r"spawned (.*)", line)) and adapter_pid is None:
                 pids = dict(item.split("=") for item in match.group(1).split())
                 adapter_pid = int(pids["ros2"])
@@ -177,7 +184,8 @@ def one_run(count: int, out_side: bool, duration: float, work: Path, code: Code 
 
                 def sample(at: float, start: float = start, pid: int = adapter_pid) -> None:
                     time.sleep(max(0.0, start + at - time.time()))
-                    cpu.append((time.time(), cpu_seconds(pid), threads(pid)))
+                    with contextlib.suppress(FileNotFoundError):  # the adapter is gone already: the run says why
+                        cpu.append((time.time(), cpu_seconds(pid), threads(pid)))
 
                 for at in (2.0, duration - 1.0):
                     threading.Thread(target=sample, args=(at,), daemon=True).start()
@@ -189,7 +197,13 @@ def one_run(count: int, out_side: bool, duration: float, work: Path, code: Code 
             probe.close()
         if process.poll() is None:
             process.kill()
-    summary = json.loads((work / run_id / "summary.json").read_text())
+    summary_file = work / run_id / "summary.json"
+    summary = json.loads(summary_file.read_text()) if summary_file.exists() else {}
+    if len(cpu) != 2 or not summary.get("plant"):
+        tail = "".join(log[-15:])
+        stopped = (summary.get("plant") or {}).get("loop", {}).get("stopped_by")
+        why = stopped or "no summary"
+        raise RunFailedError(f"expected a whole run but the adapter stopped ({why}); the run's end:\n{tail}")
     loop = summary["plant"]["loop"]  # the adapter's, in the plant's place: its main thread per command period
     main_thread = loop["cpu_per_step_s"]["p50"] * scenario.plant.team.command_rate
     pose_age = max(a["pose_age_s"]["p99"] for a in summary["agents"].values())
@@ -241,9 +255,14 @@ def main() -> None:
         for index in range(args.repeat):
             for out_side in (True, False):
                 for code in codes if index % 2 == 0 else codes[::-1]:
-                    figures = one_run(5, out_side, args.duration, work, code)
+                    name = f"{label(code, codes)}N=5 out side {'on' if out_side else 'off'} #{index + 1}"
+                    try:
+                        figures = one_run(5, out_side, args.duration, work, code)
+                    except RunFailedError as exc:
+                        print(f"{name}: {exc}", flush=True)
+                        continue
                     arms.setdefault((code.name, out_side), []).append(figures)
-                    show(f"{label(code, codes)}N=5 out side {'on' if out_side else 'off'} #{index + 1}", figures)
+                    show(name, figures)
         for (name, out_side), runs in arms.items():
             medians = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
             code = next(c for c in codes if c.name == name)

@@ -25,7 +25,7 @@ from zenfdi.ros2 import attachment
 from zenfdi.ros2.adapter.outlet import Outlet
 from zenfdi.ros2.adapter.process import run_adapter
 from zenfdi.ros2.adapter.ros import RosNode
-from zenfdi.ros2.adapter.team import Applied, TeamNode
+from zenfdi.ros2.adapter.team import TELEMETRY_EVERY, Applied, TeamNode
 from zenfdi.ros2.graph import parse_token
 from zenfdi.ros2.messages import (
     DIAGNOSTIC_ARRAY,
@@ -142,6 +142,28 @@ def test_an_actuator_fault_acts_on_the_outgoing_command_through_the_plants_low_l
     assert np.allclose(rig.last_pose(2).applied, u * 1.5)
     sequences = [attachment.decode(a).sequence for a, _ in rig.twists[2]]
     assert sequences == list(range(1, len(sequences) + 1))
+
+
+def test_the_plant_telemetry_holds_each_command_periods_points_heading_commands_and_faults():
+    stop = {"robot": 2, "kind": "stop", "start": 1.0}
+    rig = started(Rig(scenario_with(faults=[stop])))
+    telemetry = rig.bus.subscribe(rig.keys.plant_telemetry)
+    count, offset = rig.scenario.robots.count, rig.scenario.plant.offset
+    rig.send_pose(3, 1.0, 2.0, math.pi / 2, START + 0.2)
+    walls = [START + 0.5 + 0.1 * k for k in range(TELEMETRY_EVERY)]
+    for k, wall in enumerate(walls):
+        for robot in range(1, count + 1):
+            rig.command(robot, k + 1, [0.01 * robot, -0.02 * k])
+        rig.team.step(wall)
+    [(_, payload, _)] = telemetry.drain()
+    batch = msg.decode(msg.PlantTelemetry, payload, msg.Expect.process(count))
+    assert np.allclose(batch.time, np.array(walls) - START)
+    assert np.allclose(batch.points[:, 2], [1.0, 2.0 + offset]) and np.allclose(batch.heading[:, 2], math.pi / 2)
+    assert np.allclose(batch.points[:, 0], [1.0 + offset, 0.0]) and np.allclose(batch.heading[:, 0], 0.0)
+    expected = np.array([[[0.01 * robot, -0.02 * k] for robot in range(1, count + 1)] for k in range(len(walls))])
+    assert np.allclose(batch.command, expected)  # the nominal commands, the fault acts on the Twist only
+    assert np.array_equal(batch.faulty[:, 1], (batch.time >= 1.0).astype(float))
+    assert not batch.faulty[:, [0, 2, 3, 4]].any()
 
 
 def test_commands_stop_after_the_timeout_and_the_robots_are_halted_at_the_end():
