@@ -19,6 +19,7 @@ for a unicycle, the velocity itself (linear x, y) for a single integrator.
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 from collections import deque
@@ -39,7 +40,7 @@ from zenfdi.scenario.ros2 import robot_topics
 from zenfdi.shell import StopFlag, handshake_every
 from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats, Quantiles
 from zenfdi.wire import messages as msg
-from zenfdi.wire.codec import Header
+from zenfdi.wire.codec import Header, pack
 from zenfdi.wire.keys import Keys
 from zenfdi.wire.receive import decoded
 
@@ -66,12 +67,22 @@ class Applied:
         dt = max(0.0, t - start)
         self.segments.append((t, (ix + held[0] * dt, iy + held[1] * dt), u))
 
-    def at(self, t: float) -> np.ndarray:
+    def at(self, t: float) -> Pair:
         """m at run time t (0 before t = 0)."""
         for start, (ix, iy), (ux, uy) in reversed(self.segments):
             if start <= t:
-                return np.array([ix + ux * (t - start), iy + uy * (t - start)])
-        return np.zeros(2)
+                return ix + ux * (t - start), iy + uy * (t - start)
+        return 0.0, 0.0
+
+
+_XY = struct.Struct("<2d")
+
+
+def encode_pose(header: Header, point: Pair, applied: Pair) -> bytes:
+    """``msg.encode(msg.Pose(header, np.array(point), np.array(applied)))``, byte for byte
+    (tests/unit/zenfdi/ros2/adapter/test_ros2_adapter.py), without numpy: one is made for every pose, and
+    numpy's first calls after a wait cost tens of microseconds (docs/performance.md)."""
+    return pack(msg.Pose.KIND, header, {"x": _XY.pack(*point), "a": _XY.pack(*applied)})
 
 
 class TeamNode:
@@ -159,17 +170,15 @@ class TeamNode:
                 return  # older than the handshake's pose, or than one already sent
             self.last_pose_t[row] = t
             faults = self.measurement_faults
+            point: Pair = (x, y)
             if faults:
                 points = np.array(self.points)
                 measured, self._frozen = measure(points, np.zeros_like(points), faults, t, self._frozen)
-                point = measured[row]
-            else:
-                point = np.array([x, y])
+                point = (float(measured[row, 0]), float(measured[row, 1]))
             self.pose_seq[row] += 1
             seq = self.pose_seq[row]
             applied = self.applied[row].at(t)
-        pose_out = msg.Pose(Header(msg.PROCESS, seq, t, time.time()), point, applied)
-        self.bus.publish(self._pose_keys[row], msg.encode(pose_out))
+        self.bus.publish(self._pose_keys[row], encode_pose(Header(msg.PROCESS, seq, t, time.time()), point, applied))
         self.forwarded += 1
         self.forward_s.add(time.time() - received)
 

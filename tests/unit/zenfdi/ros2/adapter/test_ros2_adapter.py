@@ -25,7 +25,7 @@ from zenfdi.ros2 import attachment
 from zenfdi.ros2.adapter.outlet import Outlet
 from zenfdi.ros2.adapter.process import run_adapter
 from zenfdi.ros2.adapter.ros import RosNode
-from zenfdi.ros2.adapter.team import TELEMETRY_EVERY, Applied, TeamNode
+from zenfdi.ros2.adapter.team import TELEMETRY_EVERY, Applied, TeamNode, encode_pose
 from zenfdi.ros2.graph import parse_token
 from zenfdi.ros2.messages import (
     DIAGNOSTIC_ARRAY,
@@ -185,6 +185,22 @@ def test_applied_is_the_integral_of_the_held_commands_at_any_past_time():
     applied.hold(3.0, (0.0, 2.0))
     assert np.allclose(applied.at(-1.0), 0.0) and np.allclose(applied.at(0.5), 0.0)
     assert np.allclose(applied.at(2.0), [1.0, 0.0]) and np.allclose(applied.at(4.0), [2.0, 2.0])
+
+
+@pytest.mark.parametrize(
+    ("seq", "t", "point", "applied"),
+    [
+        (1, 0.0, (0.0, 0.0), (0.0, 0.0)),
+        (2, 0.02, (1.5, -2.25), (0.1, 1e-9)),
+        (2**40, 1e4, (-1e300, 5e-324), (7.0, -0.0)),
+    ],
+)
+def test_the_adapters_pose_bytes_are_the_wire_codecs(seq, t, point, applied):
+    header = Header(msg.PROCESS, seq, t, START + t)
+    expected = msg.encode(msg.Pose(header, np.array(point), np.array(applied)))
+    assert encode_pose(header, point, applied) == expected
+    back = msg.decode(msg.Pose, expected, msg.Expect.process(5))
+    assert back.header == header and back.x.tolist() == list(point) and back.applied.tolist() == list(applied)
 
 
 def test_junk_on_a_pose_topic_is_counted_and_harmless():
