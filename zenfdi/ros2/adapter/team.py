@@ -19,6 +19,7 @@ for a unicycle, the velocity itself (linear x, y) for a single integrator.
 from __future__ import annotations
 
 import math
+import struct
 import threading
 import time
 from collections import deque
@@ -39,7 +40,7 @@ from zenfdi.scenario.ros2 import robot_topics
 from zenfdi.shell import StopFlag, handshake_every
 from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats, Quantiles
 from zenfdi.wire import messages as msg
-from zenfdi.wire.codec import Header
+from zenfdi.wire.codec import Header, pack
 from zenfdi.wire.keys import Keys
 from zenfdi.wire.receive import decoded
 
@@ -66,12 +67,22 @@ class Applied:
         dt = max(0.0, t - start)
         self.segments.append((t, (ix + held[0] * dt, iy + held[1] * dt), u))
 
-    def at(self, t: float) -> np.ndarray:
+    def at(self, t: float) -> Pair:
         """m at run time t (0 before t = 0)."""
         for start, (ix, iy), (ux, uy) in reversed(self.segments):
             if start <= t:
-                return np.array([ix + ux * (t - start), iy + uy * (t - start)])
-        return np.zeros(2)
+                return ix + ux * (t - start), iy + uy * (t - start)
+        return 0.0, 0.0
+
+
+_XY = struct.Struct("<2d")
+
+
+def encode_pose(header: Header, point: Pair, applied: Pair) -> bytes:
+    """``msg.encode(msg.Pose(header, np.array(point), np.array(applied)))``, byte for byte
+    (tests/unit/zenfdi/ros2/adapter/test_ros2_adapter.py), without numpy: one is made for every pose, and
+    numpy's first calls after a wait cost tens of microseconds (docs/performance.md)."""
+    return pack(msg.Pose.KIND, header, {"x": _XY.pack(*point), "a": _XY.pack(*applied)})
 
 
 class TeamNode:
@@ -94,10 +105,10 @@ class TeamNode:
         self.heard = [False] * count
         self.last_pose_t = [-math.inf] * count
         self.pose_seq = [0] * count
-        self.commands = np.zeros((count, 2))
-        self._command_seq = np.full(count, -1)
-        self._last_command_t = np.zeros(count)
-        self.timed_out = np.zeros(count, bool)
+        self.commands = [(0.0, 0.0)] * count  # m/s, each robot's held command (u_x, u_y)
+        self._command_seq = [-1] * count
+        self._last_command_t = [0.0] * count
+        self.timed_out = [False] * count
         self.applied = [Applied() for _ in range(count)]
         self.actuator_faults: list[ActuatorFault] = [f for f in scenario.faults if isinstance(f, ACTUATOR_FAULT_TYPES)]
         self.measurement_faults: list[MeasurementFault] = [
@@ -112,10 +123,14 @@ class TeamNode:
         self.steps = 0
         self.forwarded = 0
         self.forward_s = Quantiles()  # s from a pose's receipt to its publication to the agent
-        self._expect_cmd = {i: msg.Expect.robot(count, i) for i in range(1, count + 1)}
-        self._cmd_subs = {i: bus.subscribe(keys.cmd(i), depth=16, stamped=False) for i in range(1, count + 1)}
-        for i in range(1, count + 1):
-            bus.advertise(keys.pose(i))
+        # per robot (row): its commands' subscription and what a command of it must be
+        self._cmd_inputs = [
+            (bus.subscribe(keys.cmd(i), depth=16, stamped=False), msg.Expect.robot(count, i))
+            for i in range(1, count + 1)
+        ]
+        self._pose_keys = [keys.pose(i) for i in range(1, count + 1)]  # by row
+        for key in self._pose_keys:
+            bus.advertise(key)
         bus.advertise(keys.plant_telemetry)
         for key in (keys.plant_events, keys.plant_stats):
             bus.advertise(key, must_arrive=True)
@@ -123,7 +138,8 @@ class TeamNode:
         for i, (pose_topic, cmd_topic) in enumerate(robot_topics(team, count), start=1):
             self.cmd_vel.append(ros.publisher(cmd_topic, TWIST))
             ros.subscription(pose_topic, self.pose_type, partial(self.on_pose, i))
-        self._rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        # per command period until a telemetry batch: t, points, heading, commands, faulty (a 0/1 per robot)
+        self._rows: list[tuple[float, list[list[float]], list[float], list[Pair], list[float]]] = []
 
     # --- in: poses -------------------------------------------------------------------------------
 
@@ -154,17 +170,15 @@ class TeamNode:
                 return  # older than the handshake's pose, or than one already sent
             self.last_pose_t[row] = t
             faults = self.measurement_faults
+            point: Pair = (x, y)
             if faults:
                 points = np.array(self.points)
                 measured, self._frozen = measure(points, np.zeros_like(points), faults, t, self._frozen)
-                point = measured[row]
-            else:
-                point = np.array([x, y])
+                point = (float(measured[row, 0]), float(measured[row, 1]))
             self.pose_seq[row] += 1
             seq = self.pose_seq[row]
             applied = self.applied[row].at(t)
-        pose_out = msg.Pose(Header(msg.PROCESS, seq, t, time.time()), point, applied)
-        self.bus.publish(self.keys.pose(robot), msg.encode(pose_out))
+        self.bus.publish(self._pose_keys[row], encode_pose(Header(msg.PROCESS, seq, t, time.time()), point, applied))
         self.forwarded += 1
         self.forward_s.add(time.time() - received)
 
@@ -210,46 +224,58 @@ class TeamNode:
     # --- out: commands ---------------------------------------------------------------------------
 
     def _receive_commands(self, t: float, wall: float) -> None:
-        for i, subscription in self._cmd_subs.items():
-            for _key, command, _ in decoded(msg.Command, subscription.drain(), self._expect_cmd[i], self.drops, "cmd"):
-                row = i - 1
+        for row, (subscription, expect) in enumerate(self._cmd_inputs):
+            samples = subscription.drain()
+            if not samples:
+                continue
+            for _key, command, _ in decoded(msg.Command, samples, expect, self.drops, "cmd"):
                 if command.header.seq <= self._command_seq[row]:
                     continue
-                self._command_seq[row], self.commands[row], self._last_command_t[row] = command.header.seq, command.u, t
+                ux, uy = command.u.tolist()
+                self._command_seq[row], self.commands[row], self._last_command_t[row] = command.header.seq, (ux, uy), t
                 if self.timed_out[row]:
                     self.timed_out[row] = False
-                    self._event(t, wall, "command_resumed", i)
-        silent = (t - self._last_command_t > self.scenario.plant.command_timeout) & ~self.timed_out
-        for index in np.flatnonzero(silent):
-            self.timed_out[index] = True
-            self.commands[index] = 0.0
-            self._event(t, wall, "command_timeout", int(index) + 1)
+                    self._event(t, wall, "command_resumed", row + 1)
+        timeout = self.scenario.plant.command_timeout
+        for row, last in enumerate(self._last_command_t):
+            if t - last > timeout and not self.timed_out[row]:
+                self.timed_out[row] = True
+                self.commands[row] = (0.0, 0.0)
+                self._event(t, wall, "command_timeout", row + 1)
 
-    def twists(self, t: float) -> list[tuple[float, float, float]]:
-        """(vx, vy, wz) of every robot at run time t: the held commands with the actuator faults acting
-        then, through the low-level controller."""
-        with self._lock:
-            heading = np.array(self.heading)
-        velocity = faulty_input(self.commands, self.actuator_faults, np.array([t]))[0]
+    def twists(
+        self, t: float, commands: list[Pair] | None = None, heading: list[float] | None = None
+    ) -> list[tuple[float, float, float]]:
+        """(vx, vy, wz) of every robot at run time t: the held commands (m/s, default the ones held now)
+        with the actuator faults acting then, through the low-level controller from ``heading`` (rad,
+        default the latest)."""
+        if heading is None:
+            with self._lock:
+                heading = list(self.heading)
+        held = np.array(self.commands if commands is None else commands)
+        velocity = faulty_input(held, self.actuator_faults, np.array([t]))[0] if self.actuator_faults else held
         if not self.unicycle:
-            return [(float(vx), float(vy), 0.0) for vx, vy in velocity]
-        drive, turn = unicycle_arc(heading, velocity, self.offset, self.period)
-        return [(float(d) / self.period, 0.0, float(a) / self.period) for d, a in zip(drive, turn, strict=True)]
+            return [(vx, vy, 0.0) for vx, vy in velocity.tolist()]
+        drive, turn = unicycle_arc(np.array(heading), velocity, self.offset, self.period)
+        period = self.period
+        return [(d / period, 0.0, a / period) for d, a in zip(drive.tolist(), turn.tolist(), strict=True)]
 
     def step(self, wall: float) -> None:
-        """One command period: receive the agents' commands, send every robot its Twist, record."""
+        """One command period: receive the agents' commands, send every robot its Twist, record. Plain
+        lists on the way (numpy's first call after a sleep costs tens of microseconds: docs/performance.md),
+        arrays only for the low-level controller and when a telemetry batch is made."""
         start = self.start_wall or wall
         t = wall - start
         self._receive_commands(t, wall)
-        held = self.commands.tolist()
+        held = list(self.commands)
         with self._lock:
-            for row in range(self.count):
-                self.applied[row].hold(t, (held[row][0], held[row][1]))
-            points, heading = np.array(self.points), np.array(self.heading)
-        for publisher, (vx, vy, wz) in zip(self.cmd_vel, self.twists(t), strict=True):
+            for applied, u in zip(self.applied, held, strict=True):
+                applied.hold(t, u)
+            points, heading = list(self.points), list(self.heading)  # a pose replaces its row's list whole
+        for publisher, (vx, vy, wz) in zip(self.cmd_vel, self.twists(t, held, heading), strict=True):
             publisher.publish(encode_twist(vx, vy, wz), wall)
         self.steps += 1
-        self._rows.append((t, points, heading, self.commands.copy(), self._faulty(t)))
+        self._rows.append((t, points, heading, held, self._faulty(t)))
         if len(self._rows) >= TELEMETRY_EVERY:
             self.flush_telemetry(wall)
 
@@ -258,8 +284,8 @@ class TeamNode:
         for publisher in self.cmd_vel:
             publisher.publish(encode_twist(0.0, 0.0, 0.0))
 
-    def _faulty(self, t: float) -> np.ndarray:
-        mask = np.zeros(self.count)
+    def _faulty(self, t: float) -> list[float]:
+        mask = [0.0] * self.count
         for fault in (*self.actuator_faults, *self.measurement_faults):
             if acting(fault, np.array([t])) is not None:
                 mask[fault.robot - 1] = 1.0
@@ -297,7 +323,7 @@ class TeamNode:
         rows, self._rows = self._rows, []
         if not rows:
             return
-        time_, points, heading, command, faulty = (np.array(column) for column in zip(*rows, strict=True))
+        time_, points, heading, command, faulty = (np.array(column, float) for column in zip(*rows, strict=True))
         batch = msg.PlantTelemetry(
             Header(msg.PROCESS, self.steps, float(time_[-1]), wall),
             time=time_,
