@@ -217,9 +217,9 @@ class AgentNode:
                 msg.Estimate, drained(subscription, "y", self.drops), self._expect_y[j], self.drops, "y"
             ):
                 self.reception.receive_estimate(j, estimate, received)
-            self.reception.release(j, self._now)
+            released = self.reception.release(j, self._now)
             if self.recovery is not None:
-                self.recovery.collect(j, self._now, self.start_wall)
+                self.recovery.collect(j, self._now, self.start_wall, released)
 
     # --- before the start ------------------------------------------------------------------------
 
@@ -275,7 +275,11 @@ class AgentNode:
         self.ticks += 1
         header, y, alarms = self.sender.tick(out, 0, t, wall, send_y=publish)
         if y is not None:
-            estimate = msg.Estimate(header, y)
+            if self.recovery is not None:  # this tick's requests and answers ride the Y (docs/recovery.md)
+                asks, resends = self.recovery.carry(t)
+                estimate = msg.Estimate(header, y, asks, resends)
+            else:
+                estimate = msg.Estimate(header, y)
             self.bus.publish(self.keys.y(self.robot), msg.encode(estimate))
             if self.recovery is not None:
                 self.recovery.published(estimate)

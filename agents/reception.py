@@ -203,11 +203,12 @@ class Reception:
         link.latency.add(received - header.wall)
         self.link_models[j].offer(estimate, now)
 
-    def release(self, j: int, now: float) -> None:
-        """Hold what the link model j -> i releases by run time ``now``."""
+    def release(self, j: int, now: float) -> list[tuple[float, msg.Estimate]]:
+        """Hold what the link model j -> i releases by run time ``now``; returns it (release time, Y_j),
+        for what a Y_j carries (recovery)."""
         released = self.link_models[j].release(now)
         if not released:
-            return
+            return released
         link, start = self.links[j], self.start_wall
         for when, estimate in released:
             link.received += 1
@@ -216,6 +217,7 @@ class Reception:
             link.hold(estimate, counted=True)
             if link.held and link.held[-1] is estimate:
                 link.delays[estimate.header.seq] = delay
+        return released
 
     # --- the recovery hook --------------------------------------------------------------------------
 

@@ -30,16 +30,18 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from zenfdi.agents.reception import Reception, Wanted
 from zenfdi.agents.thresholds.age import TICK, TRANSPORT_ALLOWANCE, Runner, jitter_bound
 from zenfdi.bus import Bus, Subscription
 from zenfdi.errors import WireError
 from zenfdi.network import LinkModel, cut_windows
+from zenfdi.plausibility import EMBEDDED, embedded_problem
 from zenfdi.scenario import LinkSettings, Scenario
 from zenfdi.scenario.recovery import Recovery as RecoverySettings
+from zenfdi.scenario.recovery import two_way
 from zenfdi.seeding import Stream, generator
 from zenfdi.stats import DropCounter, RecoveryStats
 from zenfdi.wire import messages as msg
@@ -142,18 +144,20 @@ def plan_requests(
 
 @dataclass
 class RecoveryLink:
-    """Robot i's recovery on one in-neighbour j: its keys, what comes back, the emulated legs, and the
-    last usable tick of each Y_j asked for."""
+    """Robot i's recovery on a one-way link j -> i (i does not send j its Y): its keys, what comes
+    back, and the emulated legs."""
 
     ask_key: str
     answers: Subscription
     request_leg: LinkModel
     reply_leg: LinkModel
-    last_usable: dict[int, float] = field(default_factory=dict)  # seq -> run time of its last usable tick
+
+
+Plan = list[tuple[int, tuple[int, ...]]]  # (sender, sequence numbers) to ask for
 
 
 class Recovery:
-    """Robot ``robot``'s recovery, serving and asking on ``bus`` (docs/recovery.md)."""
+    """Robot ``robot``'s recovery, serving and asking on ``bus`` or inside its Y (docs/recovery.md)."""
 
     def __init__(
         self,
@@ -176,8 +180,16 @@ class Recovery:
         self._expect_y = {j: msg.Expect.robot(self.count, j) for j in reception.neighbours}
         self._seq = 0
         network = scenario.network
+        arcs = set(scenario.listened_arcs())
+        # in-neighbours j that also listen to robot i: requests and answers ride the Y both ways
+        self.carried = frozenset(j for j in reception.neighbours if two_way(arcs, j, robot))
+        self.owed: dict[int, dict[int, None]] = {}  # asker -> seqs of its requests, answered in the next Y_i
+        self.last_usable: dict[int, dict[int, float]] = {j: {} for j in reception.neighbours}  # seq -> run time
+        self._planned: tuple[float, Plan, dict[tuple[int, int], float]] | None = None  # this tick's plan
         self.links: dict[int, RecoveryLink] = {}
         for j in reception.neighbours:
+            if j in self.carried:
+                continue
             link_settings, cuts = network.settings(j, robot), cut_windows(network, j, robot)
             ask_key = keys.recovery_request(j, robot)
             bus.advertise(ask_key)
@@ -191,11 +203,13 @@ class Recovery:
                     j, robot, link_settings, cuts, generator(scenario.seed, Stream.RECOVERY, j, robot, REPLY)
                 ),
             )
+        self._settings = {j: network.settings(j, robot) for j in reception.neighbours}  # of j -> i, as it stands
+        self._back = {j: network.settings(robot, j).delay for j in self.carried}  # s: the delay of i -> j
         self.waits: dict[int, float] = {}  # s after publication before a Y_j not held is asked for
-        self.trips: dict[int, float] = {}  # s: the shortest round trip the emulated link j -> i allows
-        for j in self.links:
+        self.trips: dict[int, float] = {}  # s: the shortest round trip a request to j allows
+        for j in reception.neighbours:
             self._timing(j)
-        for i in sorted({i for j, i in scenario.listened_arcs() if j == robot}):  # the out-neighbours
+        for i in sorted({i for j, i in arcs if j == robot and not two_way(arcs, robot, i)}):  # one-way out-arcs
             resend = keys.recovered(robot, i)
             bus.advertise(resend)  # before the run: the handler publishes from a bus thread
             bus.handle(keys.recovery_request(robot, i), self._server(i, resend))
@@ -203,8 +217,8 @@ class Recovery:
     # --- as a sender ----------------------------------------------------------------------------
 
     def published(self, estimate: msg.Estimate) -> None:
-        """Y_i as it went out on ``robot/<i>/y``: kept to be sent again."""
-        self.history.add(estimate)
+        """Y_i as it went out on ``robot/<i>/y``: kept (without what it carried) to be sent again."""
+        self.history.add(estimate.plain())
 
     def _server(self, asker: int, resend: str) -> Callable[[str, bytes], None]:
         expect = msg.Expect.robot(self.count, asker)  # only the asker may publish on its request key
@@ -230,50 +244,91 @@ class Recovery:
                 self.counters["served"] += 1
                 self.counters["served_bytes"] += len(again)
 
+    def carry(self, t: float) -> tuple[tuple[tuple[int, tuple[int, ...]], ...], tuple[tuple[int, msg.Estimate], ...]]:
+        """What the Y_i of the tick at run time t carries (called only when that Y goes out, after the
+        tick's inputs): the requests to the in-neighbours that listen to i, and the answers owed to the
+        out-neighbours whose requests came inside their Y since the last Y_i."""
+        resends: list[tuple[int, msg.Estimate]] = []
+        if self.owed:
+            counters = self.counters
+            for asker, seqs in self.owed.items():
+                for estimate in self.history.lookup(tuple(seqs)):
+                    resends.append((asker, estimate))
+                    counters["served"] += 1
+                    counters["served_bytes"] += msg.carried_bytes((asker, estimate))
+            self.owed = {}
+        asks: list[tuple[int, tuple[int, ...]]] = []
+        if self.carried:
+            plan, lasts = self._plan_for(t)
+            asks = [(j, seqs) for j, seqs in plan if j in self.carried]
+            for j, seqs in asks:
+                self._record(j, seqs, t, lasts)
+                self.counters["request_bytes"] += msg.carried_bytes((j, seqs))
+        return tuple(asks), tuple(resends)
+
     # --- as a receiver ----------------------------------------------------------------------------
 
-    def ask(self, t: float, wall: float) -> None:
-        """After the tick of run time t (its inputs taken, so the Y in use are that tick's): ask again
-        for what the playout buffer still needs."""
-        if not self.missing(t):
-            return
-        wanted = self.reception.wanted(t)
-        if not wanted:
-            return
-        window = self.reception.window
-        cover = None
-        if window:
-            links = self.reception.links
-            cover = {j: (links[j].used_seq(), frozenset(e.header.seq for e in links[j].held)) for j in self.links}
-        settings = self.settings
-        plan = plan_requests(
-            wanted,
-            t,
-            self.waits,
-            self.trips,
-            self.asked,
-            settings.max_requests,
-            settings.max_ticks,
-            self.dt,
-            window,
-            cover,
-        )
-        if not plan:
-            return
-        lasts = {(w.sender, w.seq): w.last for w in wanted}
+    def _plan_for(self, t: float) -> tuple[Plan, dict[tuple[int, int], float]]:
+        """The requests to send after the tick of run time t, all links (made once a tick)."""
+        planned = self._planned
+        if planned is not None and planned[0] == t:
+            return planned[1], planned[2]
+        plan: Plan = []
+        lasts: dict[tuple[int, int], float] = {}
+        if self.missing(t):
+            wanted = self.reception.wanted(t)
+            if wanted:
+                window = self.reception.window
+                cover = None
+                if window:
+                    links = self.reception.links
+                    cover = {
+                        j: (links[j].used_seq(), frozenset(e.header.seq for e in links[j].held)) for j in self.waits
+                    }
+                settings = self.settings
+                plan = plan_requests(
+                    wanted,
+                    t,
+                    self.waits,
+                    self.trips,
+                    self.asked,
+                    settings.max_requests,
+                    settings.max_ticks,
+                    self.dt,
+                    window,
+                    cover,
+                )
+                lasts = {(w.sender, w.seq): w.last for w in wanted}
+                self._forget(wanted)
+        self._planned = (t, plan, lasts)
+        return plan, lasts
+
+    def _record(self, j: int, seqs: tuple[int, ...], t: float, lasts: dict[tuple[int, int], float]) -> None:
+        last_usable = self.last_usable[j]
+        for seq in seqs:
+            self.asked[(j, seq)] = t
+            last_usable[seq] = lasts[(j, seq)]
         counters = self.counters
+        counters["requests"] += 1
+        counters["asked"] += len(seqs)
+
+    def ask(self, t: float, wall: float) -> None:
+        """After the tick of run time t (its inputs taken, so the Y in use are that tick's): ask again,
+        on the keys of the one-way links, for what the playout buffer still needs. The requests to the
+        in-neighbours that listen to i went inside Y_i (:meth:`carry`); without a Y_i this tick they
+        wait for the next one."""
+        if not self.links:
+            return
+        plan, lasts = self._plan_for(t)
         for j, seqs in plan:
+            link = self.links.get(j)
+            if link is None:
+                continue
             self._seq += 1
             payload = msg.encode(msg.RecoveryRequest(Header(self.robot, self._seq, t, wall), seqs))
-            link = self.links[j]
-            for seq in seqs:
-                self.asked[(j, seq)] = t
-                link.last_usable[seq] = lasts[(j, seq)]
-            counters["requests"] += 1
-            counters["request_bytes"] += len(payload)
-            counters["asked"] += len(seqs)
+            self._record(j, seqs, t, lasts)
+            self.counters["request_bytes"] += len(payload)
             self.bus.publish(link.ask_key, payload)
-        self._forget(wanted)
 
     def missing(self, t: float) -> bool:
         """Whether some in-neighbour's buffer lacks a Y that is overdue at run time t: the buffer holds
@@ -298,11 +353,23 @@ class Recovery:
             return
         still = {(w.sender, w.seq) for w in wanted}
         self.asked = {key: when for key, when in self.asked.items() if key in still}
+        for j, last_usable in self.last_usable.items():
+            if len(last_usable) > 4 * MAX_RECOVERY_TICKS:
+                self.last_usable[j] = {s: v for s, v in last_usable.items() if (j, s) in still}
 
-    def collect(self, j: int, now: float, start_wall: float) -> None:
-        """Before the tick at run time ``now``: the Y_j sent again and received since, through the
-        emulated legs, and whatever they release by ``now`` into the playout buffer."""
-        link, counters = self.links[j], self.counters
+    def collect(
+        self, j: int, now: float, start_wall: float, released: Sequence[tuple[float, msg.Estimate]] = ()
+    ) -> None:
+        """Before the tick at run time ``now``, once the link model j -> i released ``released``: the
+        requests and answers those Y_j carried, and on a one-way link the Y_j sent again and received
+        since, through the emulated legs, and whatever they release by ``now``."""
+        for when, carrier in released:
+            if carrier.asks or carrier.resends:
+                self._carried(j, carrier, when)
+        link = self.links.get(j)
+        if link is None:
+            return
+        counters = self.counters
         for _key, payload, received in link.answers.drain():
             counters["replies"] += 1
             counters["reply_bytes"] += len(payload)
@@ -311,20 +378,47 @@ class Recovery:
             except WireError as exc:
                 self.drops.drop("recover", f"y: {exc}")
                 continue
-            link.request_leg.offer(estimate, received - start_wall)
+            link.request_leg.offer(estimate.plain(), received - start_wall)
             for when, passed in link.request_leg.release(math.inf):  # the request leg's verdict, at once
                 link.reply_leg.offer(passed, when)
         for when, estimate in link.reply_leg.release(now):
-            self._accept(j, link, estimate, when)
+            self._accept(j, estimate, when)
 
-    def _accept(self, j: int, link: RecoveryLink, estimate: msg.Estimate, when: float) -> None:
+    def _carried(self, j: int, carrier: msg.Estimate, when: float) -> None:
+        """A Y_j released at run time ``when`` that carries requests or answers: j's requests to i are
+        owed in the next Y_i (if j listens to i), j's answers to i are checked and held."""
+        me, counters = self.robot, self.counters
+        for target, seqs in carrier.asks:
+            if target != me:
+                continue
+            if j not in self.carried:
+                counters["refused"] += 1
+                self.drops.drop("recover", f"request: expected none from robot {j}, which does not listen to {me}")
+                continue
+            owed = self.owed.setdefault(j, {})
+            owed.update(dict.fromkeys(seqs))
+            while len(owed) > self.settings.history:  # a long silence of Y_i: keep the newest asked
+                del owed[next(iter(owed))]
+        for asker, estimate in carrier.resends:
+            if asker != me:
+                continue
+            counters["replies"] += 1
+            counters["reply_bytes"] += msg.carried_bytes((asker, estimate))
+            problem = embedded_problem(carrier.header, estimate.header, self.dt, self.settings.history)
+            if problem is not None:
+                counters["implausible"] += 1
+                self.drops.drop("recover", f"resend: {problem}", EMBEDDED)
+                continue
+            self._accept(j, estimate, when)
+
+    def _accept(self, j: int, estimate: msg.Estimate, when: float) -> None:
         seq = estimate.header.seq
         held = self.reception.links[j]
+        last = self.last_usable[j].pop(seq, None)
         if any(e.header.seq == seq for e in held.held):
             self.counters["redundant"] += 1
             return
         kept = self.reception.receive_recovered(j, estimate, when)
-        last = link.last_usable.pop(seq, None)
         if kept and last is not None and when <= last + TICK:
             self.counters["in_time"] += 1
         else:
@@ -332,17 +426,28 @@ class Recovery:
 
     def change(self, source: int, settings: LinkSettings) -> None:
         """A runtime change of the link ``source`` -> i: the retransmissions' legs follow it."""
+        if source not in self._settings:
+            return
+        self._settings[source] = settings
         link = self.links.get(source)
         if link is not None:
             link.request_leg.change(settings)
             link.reply_leg.change(settings)
-            self._timing(source)
+        self._timing(source)
 
     def _timing(self, j: int) -> None:
-        settings = self.links[j].reply_leg.settings
+        """When a Y_j counts as missing, and the shortest round trip of a request: both legs at the
+        link's delay on a one-way link; inside the Y, the request reaches j after the delay of i -> j
+        (and the transport allowance), j answers in its Y of the next tick from then, which arrives
+        after the delay of j -> i."""
+        settings = self._settings[j]
         wait = self.settings.wait
         self.waits[j] = wait if wait is not None else wait_for(settings, self.dt, self.allowance)
-        self.trips[j] = 2.0 * settings.delay
+        if j in self.carried:
+            ticks = max(1, math.ceil((self._back[j] + self.allowance) / self.dt - TICK))
+            self.trips[j] = ticks * self.dt + settings.delay
+        else:
+            self.trips[j] = 2.0 * settings.delay
 
     def stats(self) -> RecoveryStats:
         counters = self.counters

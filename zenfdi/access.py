@@ -33,6 +33,7 @@ from typing import Any, Literal
 from zenfdi.bus.connection import Login
 from zenfdi.errors import RunError
 from zenfdi.scenario import Scenario
+from zenfdi.scenario.recovery import two_way
 from zenfdi.wire.keys import Keys, key_matches
 
 PLANT = "plant"
@@ -168,19 +169,23 @@ def adapter_grants(scenario: Scenario, keys: Keys, plant: Grants) -> Grants:
 
 def recovery_publishes(scenario: Scenario, keys: Keys, robot: int, arcs: list[tuple[int, int]]) -> tuple[str, ...]:
     """With recovery (docs/recovery.md): the requests ``robot`` sends its in-neighbours, on keys that
-    name it (so no robot can ask in another's name), and the Y it sends again to its out-neighbours."""
+    name it (so no robot can ask in another's name), and the Y it sends again to its out-neighbours;
+    only on one-way arcs: on an arc both ways they ride the Y themselves (``two_way``)."""
     if not scenario.agents.recovery.enabled:
         return ()
-    asks = tuple(keys.recovery_request(j, robot) for j, i in arcs if i == robot)
-    return asks + tuple(keys.recovered(robot, i) for j, i in arcs if j == robot)
+    single = [(j, i) for j, i in arcs if not two_way(arcs, j, i)]
+    asks = tuple(keys.recovery_request(j, robot) for j, i in single if i == robot)
+    return asks + tuple(keys.recovered(robot, i) for j, i in single if j == robot)
 
 
 def recovery_subscribes(scenario: Scenario, keys: Keys, robot: int, arcs: list[tuple[int, int]]) -> tuple[str, ...]:
-    """With recovery: the requests of ``robot``'s out-neighbours, and the Y its in-neighbours send it again."""
+    """With recovery: the requests of ``robot``'s out-neighbours, and the Y its in-neighbours send it
+    again, on one-way arcs only."""
     if not scenario.agents.recovery.enabled:
         return ()
-    asked = tuple(keys.recovery_request(robot, i) for j, i in arcs if j == robot)
-    return asked + tuple(keys.recovered(j, robot) for j, i in arcs if i == robot)
+    single = [(j, i) for j, i in arcs if not two_way(arcs, j, i)]
+    asked = tuple(keys.recovery_request(robot, i) for j, i in single if j == robot)
+    return asked + tuple(keys.recovered(j, robot) for j, i in single if i == robot)
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,27 @@ EARLY_FINAL = "final report before the end"
 OUT_OF_RANGE = "out of range"
 
 
+EMBEDDED = "impossible embedded resend"
+
+
+def embedded_problem(carrier: Header, embedded: Header, dt: float, depth: int) -> str | None:
+    """What makes a Y sent again inside a carrier Y (recovery, docs/recovery.md) impossible, None if
+    nothing: it must be the carrier's sender's, older than the carrier and within the ``depth`` Y the
+    sender keeps, stamped on the tick of its sequence number (``t = (seq - 1) dt``), and published no
+    later than the carrier (run time and wall time). The carrier itself passed the checks of any Y."""
+    seq = embedded.seq
+    if embedded.sender != carrier.sender:
+        return f"expected sender {carrier.sender} (the carrier's) but found {embedded.sender}"
+    if not carrier.seq - depth <= seq < carrier.seq:
+        oldest = max(1, carrier.seq - depth)
+        return f"expected seq in {oldest}..{carrier.seq - 1} (older than the carrier) but found {seq}"
+    if abs(embedded.t - (seq - 1) * dt) > GRID_TOLERANCE * dt:
+        return f"expected t = {(seq - 1) * dt:.9g} s (the tick of seq {seq}) but found {embedded.t:.9g}"
+    if embedded.t >= carrier.t or embedded.wall > carrier.wall:
+        return f"expected it published before the carrier (t {carrier.t:g} s) but found t = {embedded.t:.9g}"
+    return None
+
+
 def drained(subscription: Subscription, kind: str, drops: DropCounter) -> list[tuple[str, bytes, float]]:
     """``subscription.drain()``, with what its full queue let go since the last drain counted as dropped."""
     samples = subscription.drain()

@@ -206,7 +206,8 @@ class RecoveryStats(Record):
     redundant: int = Field(ge=0)  # recovered Y already held (the original arrived after all)
     served: int = Field(ge=0)  # Y this agent sent again as a sender
     served_bytes: int = Field(ge=0)
-    refused: int = Field(ge=0)  # requests it did not answer: undecodable
+    refused: int = Field(ge=0)  # requests it did not answer: undecodable, or from a robot it may not serve
+    implausible: int = Field(default=0, ge=0)  # Y sent again inside a carrier Y that were impossible: dropped
 
 
 def total_recovery(stats: list[RecoveryStats]) -> RecoveryStats | None:

@@ -84,9 +84,9 @@ class Member:
             for estimate, received in inbox:
                 self.reception.receive_estimate(j, estimate, received)
             inbox.clear()
-            self.reception.release(j, now)
+            released = self.reception.release(j, now)
             if self.recovery is not None:
-                self.recovery.collect(j, now, 0.0)
+                self.recovery.collect(j, now, 0.0, released)
 
 
 class Team:
@@ -200,6 +200,8 @@ class Team:
             header, y, alarms = member.sender.tick(out, b, t, t)
             if y is not None:
                 estimate = msg.Estimate(header, y)
+                if member.recovery is not None:  # as the node: requests and answers ride the Y
+                    estimate = msg.Estimate(header, y, *member.recovery.carry(t))
                 self._send(member.robot, estimate, t)
                 if member.recovery is not None:
                     member.recovery.published(estimate)

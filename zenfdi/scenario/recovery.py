@@ -28,3 +28,10 @@ class Recovery(Strict):
     # and come back before its tick: "auto", one retransmission on the slowest link (its wait, both
     # legs' delay, jitter and reordering, one period); 0: none, only the lag window's slack is used
     slack: Literal["auto"] | Annotated[float, Field(ge=0.0, le=MAX_DELAY)] = 0.0
+
+
+def two_way(arcs: list[tuple[int, int]] | set[tuple[int, int]], sender: int, receiver: int) -> bool:
+    """Whether recovery on the link ``sender`` -> ``receiver`` rides the Y themselves: the receiver's
+    requests inside its own Y, the sender's answers inside its Y, which needs the arc both ways (the
+    sender listens to the receiver's Y too). Else it uses the keys ``ask`` and ``resend`` of the pair."""
+    return (receiver, sender) in arcs and (sender, receiver) in arcs

@@ -7,9 +7,11 @@ message or raises :class:`WireError` (callers drop and count it). Robot numbers 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, Self, TypeVar
 
+import msgpack
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
@@ -87,18 +89,89 @@ def _validated(adapter: TypeAdapter[Any], data: Any, what: str, model: Any = Non
 
 @dataclass(frozen=True)
 class Estimate:
-    """``robot/<i>/y``: Y_i, robot i's estimate of y for the whole team, (N, 2) m."""
+    """``robot/<i>/y``: Y_i, robot i's estimate of y for the whole team, (N, 2) m.
+
+    With recovery (docs/recovery.md) a Y_i may also carry, on a link that exists both ways: ``asks``,
+    robot i's requests to its in-neighbours, (j, sequence numbers of Y_j wanted), at most one entry per
+    j; and ``resends``, earlier Y_i sent again, (asker k, that Y_i as first published, without anything
+    it carried). Both are empty on every other Y, whose encoding is then unchanged (fields ``a`` and
+    ``r`` absent)."""
 
     KIND: ClassVar[str] = "y"
     header: Header
     y: np.ndarray
+    asks: tuple[tuple[int, tuple[int, ...]], ...] = ()
+    resends: tuple[tuple[int, Estimate], ...] = ()
 
     def fields(self) -> dict[str, Any]:
-        return {"y": self.y}
+        out: dict[str, Any] = {"y": self.y}
+        if self.asks:
+            out["a"] = [[j, list(seqs)] for j, seqs in self.asks]
+        if self.resends:
+            out["r"] = [
+                [k, e.header.seq, float(e.header.t), float(e.header.wall), e.y.astype(np.float64, copy=False).tobytes()]
+                for k, e in self.resends
+            ]
+        return out
+
+    def plain(self) -> Estimate:
+        """This Y without what it carries (what is kept to be sent again)."""
+        return self if not (self.asks or self.resends) else Estimate(self.header, self.y)
 
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> Estimate:
-        return cls(header, body.array("y", (expect.count, 2)))
+        y = body.array("y", (expect.count, 2))
+        if not (body.has("a") or body.has("r")):
+            return cls(header, y)
+        return cls(header, y, _asks(body, expect.count), _resends(body, header.sender, expect.count))
+
+
+def carried_bytes(entry: tuple[int, Estimate] | tuple[int, tuple[int, ...]]) -> int:
+    """Bytes one entry takes inside a carrier Y: an answer (asker, earlier Y) or a request (robot, seqs)."""
+    who, what = entry
+    if isinstance(what, Estimate):
+        header = what.header
+        return len(msgpack.packb([who, header.seq, float(header.t), float(header.wall), what.y.tobytes()]))
+    return len(msgpack.packb([who, list(what)]))
+
+
+MAX_CARRIED = 64  # entries of one Y's asks or resends: a robot asks each in-neighbour once a tick
+
+
+def _entries(body: Body, name: str) -> list[Any]:
+    value = body.get(name) if body.has(name) else []
+    if type(value) is not list or len(value) > MAX_CARRIED:
+        found = f"{len(value)} items" if type(value) is list else type(value).__name__
+        raise WireError(f"{name}: expected a list of at most {MAX_CARRIED} entries but found {found}")
+    return value
+
+
+def _asks(body: Body, count: int) -> tuple[tuple[int, tuple[int, ...]], ...]:
+    out: list[tuple[int, tuple[int, ...]]] = []
+    for entry in _entries(body, "a"):
+        if type(entry) is not list or len(entry) != 2:
+            raise WireError(f"a: expected [robot, [seq, ...]] entries but found {entry!r:.40}")
+        target, seqs = entry
+        if type(target) is not int or not 1 <= target <= count:
+            raise WireError(f"a: expected a robot in 1..{count} but found {target!r:.40}")
+        out.append((target, tuple(_integers(Body({"a: seqs": seqs}), "a: seqs", 1, MAX_TICK + 1))))
+    return tuple(out)
+
+
+def _resends(body: Body, sender: int, count: int) -> tuple[tuple[int, Estimate], ...]:
+    out: list[tuple[int, Estimate]] = []
+    for entry in _entries(body, "r"):
+        if type(entry) is not list or len(entry) != 5:
+            raise WireError(f"r: expected [asker, seq, t, wall, y] entries but found {entry!r:.40}")
+        asker, seq, t, wall, y = entry
+        if type(asker) is not int or not 1 <= asker <= count:
+            raise WireError(f"r: expected an asker in 1..{count} but found {asker!r:.40}")
+        if type(seq) is not int or not 1 <= seq <= MAX_TICK + 1:
+            raise WireError(f"r: expected a sequence number in 1..{MAX_TICK + 1} but found {seq!r:.40}")
+        if type(t) is not float or type(wall) is not float or not (math.isfinite(t) and math.isfinite(wall)):
+            raise WireError(f"r: expected finite float times t and w but found {t!r:.40} and {wall!r:.40}")
+        out.append((asker, Estimate(Header(sender, seq, t, wall), Body({"r: y": y}).array("r: y", (count, 2)))))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
