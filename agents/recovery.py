@@ -102,14 +102,15 @@ def plan_requests(
     dt: float,
     window: int = 0,
     cover: dict[int, tuple[int, frozenset[int]]] | None = None,
+    retry: dict[int, float] | None = None,
 ) -> list[tuple[int, tuple[int, ...]]]:
     """The requests to send after the tick at run time t: (sender, sequence numbers), at most
     ``max_requests``, one per sender, each of at most ``max_ticks``, soonest last usable tick first.
     A wanted Y_j (sequence number s, published at ``(s - 1) dt``) is asked for when it is ``waits[j]``
     s overdue, it is needed (below), a reply can still be used by its last usable tick (it arrives
     ``round_trips[j]`` s later at the least, and is used from the first tick at or after its arrival,
-    the next tick at the earliest), and it was not asked for within the last ``2 waits[j]`` s
-    (``asked``: (sender, seq) -> run time of the last request).
+    the next tick at the earliest), and it was not asked for within the last ``retry[j]`` s (default
+    ``2 waits[j]``; ``asked``: (sender, seq) -> run time of the last request).
 
     Needed: with a lag window of K periods, the tick that plays Y_j^s out (s + D) keeps the guarantee
     without it if the buffer holds, or is using, one of Y_j^(s-K) .. Y_j^(s-1) (``cover``: sender ->
@@ -130,8 +131,10 @@ def plan_requests(
         if first_use > want.last + TICK:
             continue
         last_asked = asked.get((j, want.seq))
-        if last_asked is not None and t - last_asked < 2.0 * wait - TICK:
-            continue
+        if last_asked is not None:
+            again = retry[j] if retry is not None else 2.0 * wait
+            if t - last_asked < again - TICK:
+                continue
         seqs = chosen.get(j)
         if seqs is None:
             if len(chosen) >= max_requests:
@@ -207,6 +210,7 @@ class Recovery:
         self._back = {j: network.settings(robot, j).delay for j in self.carried}  # s: the delay of i -> j
         self.waits: dict[int, float] = {}  # s after publication before a Y_j not held is asked for
         self.trips: dict[int, float] = {}  # s: the shortest round trip a request to j allows
+        self.retry: dict[int, float] = {}  # s after a request to j before the same Y_j is asked for again
         for j in reception.neighbours:
             self._timing(j)
         for i in sorted({i for j, i in arcs if j == robot and not two_way(arcs, robot, i)}):  # one-way out-arcs
@@ -297,6 +301,7 @@ class Recovery:
                     self.dt,
                     window,
                     cover,
+                    self.retry,
                 )
                 lasts = {(w.sender, w.seq): w.last for w in wanted}
                 self._forget(wanted)
@@ -436,18 +441,27 @@ class Recovery:
         self._timing(source)
 
     def _timing(self, j: int) -> None:
-        """When a Y_j counts as missing, and the shortest round trip of a request: both legs at the
-        link's delay on a one-way link; inside the Y, the request reaches j after the delay of i -> j
-        (and the transport allowance), j answers in its Y of the next tick from then, which arrives
-        after the delay of j -> i."""
+        """When a Y_j counts as missing, the shortest round trip of a request, and when it is made again.
+
+        On a one-way link: the derived wait (:func:`wait_for`), both legs at the link's delay, again
+        after twice the wait. Inside the Y, the request reaches j after the delay of i -> j (and the
+        transport allowance), j answers in its Y of its next tick from then, which arrives after the
+        delay of j -> i: up to a period more than a direct answer. In exchange a derived wait counts no
+        period of its own (the Y_j is missing at the first tick of i after it should have arrived), and
+        a request is made again once its answer should have been there (the round trip, at least twice
+        the wait)."""
         settings = self._settings[j]
         wait = self.settings.wait
-        self.waits[j] = wait if wait is not None else wait_for(settings, self.dt, self.allowance)
+        derived = wait_for(settings, self.dt, self.allowance)
         if j in self.carried:
+            self.waits[j] = wait if wait is not None else derived - self.dt
             ticks = max(1, math.ceil((self._back[j] + self.allowance) / self.dt - TICK))
             self.trips[j] = ticks * self.dt + settings.delay
+            self.retry[j] = max(2.0 * self.waits[j], self.trips[j])
         else:
+            self.waits[j] = wait if wait is not None else derived
             self.trips[j] = 2.0 * settings.delay
+            self.retry[j] = 2.0 * self.waits[j]
 
     def stats(self) -> RecoveryStats:
         counters = self.counters

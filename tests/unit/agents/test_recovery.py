@@ -21,6 +21,7 @@ from zenfdi.errors import ScenarioError, WireError
 from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.orchestrator.results.alarm_log import read_alarm_log
 from zenfdi.orchestrator.results.summary import LinkAlarmRecord
+from zenfdi.plausibility import embedded_problem
 from zenfdi.scenario import Scenario
 from zenfdi.stats import DropCounter
 from zenfdi.wire import messages as msg
@@ -344,3 +345,166 @@ def test_without_loss_recovery_asks_nothing_and_changes_nothing(tmp_path):
     assert on.recovery is not None and on.recovery.requests == 0
     assert (tmp_path / "on" / "alarms.jsonl").read_bytes() == (tmp_path / "off" / "alarms.jsonl").read_bytes()
     assert on.model_copy(update={"recovery": None, "agents": off.agents}) == off
+
+
+# --- on arcs both ways (an undirected ring): requests and answers ride the Y -------------------------
+
+
+class Ring:
+    """Five robots on an undirected ring, each with its reception and recovery, ticking as the agent
+    node does: drain (every Y of the previous tick, encoded and decoded, but those in ``lose``), use,
+    then publish a Y carrying this tick's requests and answers."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.bus = MemoryBus(clock=lambda: 0.0)
+        age = admit(scenario, "lockstep")
+        self.robots = range(1, 6)
+        self.receptions = {r: Reception(scenario, r, age) for r in self.robots}
+        self.drops = {r: DropCounter() for r in self.robots}
+        self.recovery = {
+            r: Recovery(self.bus, scenario, KEYS, r, self.receptions[r], self.drops[r], "lockstep") for r in self.robots
+        }
+        self.outbox: dict[int, msg.Estimate] = {}
+        for r in self.robots:
+            for j in self.receptions[r].neighbours:
+                self.receptions[r].links[j].hold(y_of(j, 0), counted=False)
+        self.carried: list[msg.Estimate] = []  # every Y that carried something
+
+    def tick(self, n: int, lose: set[tuple[int, int, int]] = frozenset(), forge: dict | None = None) -> None:
+        """Tick n; ``lose``: (sender, receiver, seq) not delivered; ``forge``: sender -> a function that
+        rewrites its carrier before it goes out."""
+        now = n * DT
+        for r in self.robots:
+            reception = self.receptions[r]
+            for j in reception.neighbours:
+                sent = self.outbox.get(j)
+                if sent is not None and (j, r, sent.header.seq) not in lose:
+                    wire = msg.decode(msg.Estimate, msg.encode(sent), msg.Expect.robot(5, j))
+                    reception.receive_estimate(j, wire, now)
+                released = reception.release(j, now)
+                self.recovery[r].collect(j, now, 0.0, released)
+            reception.inputs(now, None)
+        for r in self.robots:
+            plain = y_of(r, n + 1)
+            asks, resends = self.recovery[r].carry(now)
+            carrier = msg.Estimate(plain.header, plain.y, asks, resends)
+            if forge and r in forge:
+                carrier = forge[r](carrier)
+            if asks or resends:
+                self.carried.append(carrier)
+            self.outbox[r] = carrier
+            self.recovery[r].published(carrier)
+            self.recovery[r].ask(now, now)
+
+
+def ring() -> Scenario:
+    return scenario_variant(**RECOVERING, graph={"kind": "ring"})
+
+
+def test_on_a_ring_a_lost_y_comes_back_inside_the_y_with_no_message_of_its_own():
+    team = Ring(ring())
+    asks = team.bus.subscribe(KEYS.recovery_request(1, 2))
+    for n in range(0, 20):
+        team.tick(n, lose={(1, 2, 3)})  # Y_1^3 (robot 1's tick 2) never reaches robot 2
+    got, served = team.recovery[2].stats(), team.recovery[1].stats()
+    # robot 2 asked inside its Y_2^4 of tick 3 (Y_1^3 overdue after one period), robot 1 read it at its
+    # tick 4 and sent Y_1^3 again inside its Y_1^5, which robot 2 held at tick 5, well before tick 11
+    request = next(c for c in team.carried if c.header.sender == 2)
+    assert request.asks == ((1, (3,)),) and request.header.seq == 4
+    answer = next(c for c in team.carried if c.header.sender == 1)
+    assert answer.header.seq == 5 and [(k, e.header.seq) for k, e in answer.resends] == [(2, 3)]
+    assert np.array_equal(answer.resends[0][1].y, y_of(1, 3).y)  # the very Y_1^3, through the wire
+    assert (got.requests, got.asked, got.replies, got.in_time, got.too_late, got.implausible) == (1, 1, 1, 1, 0, 0)
+    assert team.receptions[2].links[1].recovered == 1
+    assert served.served == 1 and served.served_bytes == got.reply_bytes > 16 * 5
+    assert asks.drain() == [] and not team.recovery[2].links  # no ask/resend keys on a ring
+    assert all(c.header.sender in (1, 2) for c in team.carried)  # nobody else asked or answered
+    assert team.recovery[3].stats().replies == 0  # robot 3 hears Y_2's request for robot 1 but it is not its
+
+
+def test_a_lost_carrier_loses_its_request_and_the_request_is_made_again():
+    team = Ring(ring())
+    for n in range(0, 20):
+        team.tick(n, lose={(1, 2, 3), (2, 1, 4)})  # Y_1^3 lost, and so is Y_2^4, which asked for it
+    got = team.recovery[2].stats()
+    assert got.requests == 2 and got.in_time == 1  # asked again after twice the wait, recovered in time
+    assert [c.asks for c in team.carried if c.header.sender == 2] == [((1, (3,)),), ((1, (3,)),)]
+
+
+def forged(make: object) -> object:
+    """Robot 1's carrier with one more answer for robot 2, made by ``make(carrier)``."""
+
+    def rewrite(carrier: msg.Estimate) -> msg.Estimate:
+        if carrier.header.seq != 8:
+            return carrier
+        return msg.Estimate(carrier.header, carrier.y, carrier.asks, (*carrier.resends, (2, make(carrier))))
+
+    return rewrite
+
+
+@pytest.mark.parametrize(
+    ("case", "make", "problem"),
+    [
+        ("from the future", lambda c: y_of(1, 12), "older than the carrier"),
+        ("the carrier itself", lambda c: y_of(1, 8), "older than the carrier"),
+        ("off the grid", lambda c: msg.Estimate(Header(1, 5, 5 * DT, 0.0), y_of(1, 5).y), "the tick of seq 5"),
+        ("past the cache", lambda c: y_of(1, 7), None),  # a history of 4 (below): 7 is within, 3 is not
+    ],
+)
+def test_an_impossible_embedded_answer_is_dropped_and_counted(case, make, problem):
+    base = {**RECOVERING, "agents__recovery": {"enabled": True, "history": 4}}
+    team = Ring(scenario_variant(**base, graph={"kind": "ring"}))
+    for n in range(0, 12):
+        # robot 2 misses Y_1^6 and Y_1^7 (ticks 5, 6); robot 1's Y_1^8 also carries what ``make`` forges
+        team.tick(n, lose={(1, 2, 6), (1, 2, 7)}, forge={1: forged(make)})
+    got = team.recovery[2].stats()
+    if problem is None:  # the control: a possible answer is taken (a duplicate of a genuine one here)
+        assert got.implausible == 0 and got.in_time == 2
+        return
+    assert got.implausible == 1, case
+    assert team.drops[2].counts["recover"] == 1 and problem in team.drops[2].last_reason["recover"]
+    assert got.in_time == 2  # the genuine answers were still taken
+    held_or_used = {e.header.seq for e in team.receptions[2].links[1].held} | {
+        team.receptions[2].links[1].used_seq()
+    }
+    assert 12 not in held_or_used or case != "from the future"
+
+
+def test_an_embedded_answer_older_than_the_senders_cache_or_of_another_sender_is_dropped():
+    carrier = Header(1, 10, 9 * DT, 9 * DT)
+    assert embedded_problem(carrier, Header(1, 6, 5 * DT, 5 * DT), DT, 4) is None
+    # on the wire an answer has no sender of its own (the carrier's); handed over (lockstep) it is checked
+    assert "expected sender 1" in str(embedded_problem(carrier, Header(3, 6, 5 * DT, 5 * DT), DT, 4))
+    assert "expected seq in 6..9" in str(embedded_problem(carrier, Header(1, 5, 4 * DT, 4 * DT), DT, 4))
+    assert "before the carrier" in str(embedded_problem(carrier, Header(1, 6, 5 * DT, 10.0), DT, 4))  # wall
+
+
+def test_on_a_ring_no_robot_is_granted_the_ask_or_resend_keys_and_one_way_arcs_keep_them():
+    grants = process_grants(ring(), KEYS)
+    for robot in range(1, 6):
+        keys = {*grants[robot_user(robot)].publishes, *grants[robot_user(robot)].subscribes}
+        assert not [k for k in keys if "/ask/" in k or "/resend/" in k], robot
+    paper = process_grants(recovering(), KEYS)  # arcs 1->2, 2->3, 3->4, 4->5, 5->1, 4->2: all one way
+    assert KEYS.recovery_request(1, 2) in paper[robot_user(2)].publishes
+    assert KEYS.recovery_request(1, 3) not in paper[robot_user(3)].publishes  # 3 does not hear 1
+
+
+def test_estimates_carrying_requests_and_answers_decode_or_raise_saying_what_was_expected():
+    carrier = msg.Estimate(Header(1, 9, 8 * DT, 8 * DT), y_of(1, 9).y, ((2, (6, 7)),), ((2, y_of(1, 6)),))
+    back = msg.decode(msg.Estimate, msg.encode(carrier), msg.Expect.robot(5, 1))
+    assert back.asks == carrier.asks and back.resends[0][1].header == y_of(1, 6).header
+    assert msg.encode(y_of(1, 9)) == msg.encode(carrier.plain())  # a Y that carries nothing: as before
+    body = msgpack.unpackb(msg.encode(carrier))
+    for field, value, error in (
+        ("a", [[9, [1]]], "expected a robot in 1..5"),
+        ("a", [[2, []]], "expected 1 to 64 items"),
+        ("a", [[2, [1], 3]], r"expected \[robot, \[seq, ...\]\]"),
+        ("a", [[2, [1]]] * 65, "at most 64 entries"),
+        ("r", [[2, 0, 0.0, 0.0, b""]], "expected a sequence number"),
+        ("r", [[2, 3, 1, 0.0, b""]], "finite float times"),
+        ("r", [[2, 3, 0.04, 0.0, b"\0" * 8]], "expected 80 bytes"),
+        ("r", {"2": 1}, "expected a list of at most 64 entries but found dict"),
+    ):
+        with pytest.raises(WireError, match=error):
+            msg.decode(msg.Estimate, msgpack.packb({**body, field: value}), msg.Expect.robot(5, 1))

@@ -62,6 +62,19 @@ CASES: dict[str, tuple[str, dict[str, Any]]] = {
             "faults": EARLY,
         },
     ),
+    "recovery-ring": (  # on arcs both ways: requests and answers ride the Y, through the Y's own link
+        "paper-simulation",
+        {
+            "duration": 10.0,
+            "graph": {"kind": "ring"},
+            "network": {"default": {"delay": 0.03, "loss": 0.3}, "down": IMPAIRED["down"]},
+            "agents__reception": "fixed_lag",
+            "agents__recovery": {"enabled": True, "max_requests": 1},
+            "thresholds__max_age": 0.2,
+            "thresholds__lag_window": 0.0,
+            "faults": [*EARLY, EVERY_FAULT[2]],  # robot 2 silent for a while: nothing carries its requests
+        },
+    ),
     "unbounded-jitter": (
         "paper-simulation",
         {"duration": 10.0, "network__default": {"jitter": {"kind": "exponential", "scale": 0.02}}, "faults": EARLY},
@@ -129,5 +142,8 @@ def test_the_batched_runner_gives_what_the_nodes_give(tmp_path, case):
     if case == "recovery":  # Y were asked for, lost on either leg, and recovered in time
         assert fast.recovery is not None, fast.recovery
         assert fast.recovery.in_time > 0 and fast.recovery.lost_request > 0 and fast.recovery.lost_reply > 0
+    if case == "recovery-ring":  # asked inside the Y, answered inside the Y, recovered in time
+        assert fast.recovery is not None, fast.recovery
+        assert fast.recovery.in_time > 0 and fast.recovery.lost_request == fast.recovery.lost_reply == 0
     if case == "command-timeouts":
         assert fast.plant is not None and fast.plant.events  # the plant stopped robots between commands
