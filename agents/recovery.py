@@ -445,8 +445,9 @@ class Recovery:
 
         On a one-way link: the derived wait (:func:`wait_for`), both legs at the link's delay, again
         after twice the wait. Inside the Y, the request reaches j after the delay of i -> j (and the
-        transport allowance), j answers in its Y of its next tick from then, which arrives after the
-        delay of j -> i: up to a period more than a direct answer. In exchange a derived wait counts no
+        transport allowance), j answers in its Y of its next tick from then, which i uses at its first
+        tick after the delay of j -> i (the round trip, in whole periods): up to a period more than a
+        direct answer. In exchange a derived wait counts no
         period of its own (the Y_j is missing at the first tick of i after it should have arrived), and
         a request is made again once its answer should have been there (the round trip, at least twice
         the wait)."""
@@ -455,8 +456,9 @@ class Recovery:
         derived = wait_for(settings, self.dt, self.allowance)
         if j in self.carried:
             self.waits[j] = wait if wait is not None else derived - self.dt
-            ticks = max(1, math.ceil((self._back[j] + self.allowance) / self.dt - TICK))
-            self.trips[j] = ticks * self.dt + settings.delay
+            there = max(1, math.ceil((self._back[j] + self.allowance) / self.dt - TICK))  # j's tick that answers
+            back = max(1, math.ceil((settings.delay + self.allowance) / self.dt - TICK))  # i's tick that uses it
+            self.trips[j] = (there + back) * self.dt
             self.retry[j] = max(2.0 * self.waits[j], self.trips[j])
         else:
             self.waits[j] = wait if wait is not None else derived
