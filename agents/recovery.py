@@ -189,6 +189,9 @@ class Recovery:
         self.owed: dict[int, dict[int, None]] = {}  # asker -> seqs of its requests, answered in the next Y_i
         self.last_usable: dict[int, dict[int, float]] = {j: {} for j in reception.neighbours}  # seq -> run time
         self._planned: tuple[float, Plan, dict[tuple[int, int], float]] | None = None  # this tick's plan
+        self._scan = dict.fromkeys(reception.neighbours, 1)  # per j: the oldest Y_j not yet found overdue
+        self._again: dict[tuple[int, int], float] = {}  # (j, seq) asked for -> run time it may be asked again
+        self._deferred = False  # the last plan used up a budget
         self.links: dict[int, RecoveryLink] = {}
         for j in reception.neighbours:
             if j in self.carried:
@@ -279,7 +282,7 @@ class Recovery:
             return planned[1], planned[2]
         plan: Plan = []
         lasts: dict[tuple[int, int], float] = {}
-        if self.missing(t):
+        if self.due(t):
             wanted = self.reception.wanted(t)
             if wanted:
                 window = self.reception.window
@@ -305,13 +308,18 @@ class Recovery:
                 )
                 lasts = {(w.sender, w.seq): w.last for w in wanted}
                 self._forget(wanted)
+                # a budget used up may have left a Y for the next tick: plan again then
+                self._deferred = len(plan) >= settings.max_requests or any(
+                    len(seqs) >= settings.max_ticks for _, seqs in plan
+                )
         self._planned = (t, plan, lasts)
         return plan, lasts
 
     def _record(self, j: int, seqs: tuple[int, ...], t: float, lasts: dict[tuple[int, int], float]) -> None:
-        last_usable = self.last_usable[j]
+        last_usable, again = self.last_usable[j], t + self.retry[j]
         for seq in seqs:
             self.asked[(j, seq)] = t
+            self._again[(j, seq)] = again
             last_usable[seq] = lasts[(j, seq)]
         counters = self.counters
         counters["requests"] += 1
@@ -334,6 +342,40 @@ class Recovery:
             self._record(j, seqs, t, lasts)
             self.counters["request_bytes"] += len(payload)
             self.bus.publish(link.ask_key, payload)
+
+    def due(self, t: float) -> bool:
+        """Whether the request rule may ask for something at run time t, checked in a few operations a
+        link before the hook lists what is wanted: some Y_j became overdue since the last tick and is
+        missing, or a Y_j asked for is missing still and may be asked for again now, or the last plan
+        used up a budget. Any other wanted Y_j was already left out for good (not needed, too late to be
+        of use: neither changes back) or was asked for too recently."""
+        found, self._deferred = self._deferred, False
+        dt, links = self.dt, self.reception.links
+        for j, wait in self.waits.items():
+            newest = math.floor((t - wait) / dt + TICK) + 1  # Y_j^newest, published at (newest - 1) dt
+            first = self._scan[j]
+            if newest < first:
+                continue
+            self._scan[j] = newest + 1
+            if found:
+                continue
+            link = links[j]
+            first = max(first, link.used_seq() + 1)
+            if first > newest:
+                continue
+            held = {e.header.seq for e in link.held}
+            found = any(s not in held for s in range(first, newest + 1))
+        if self._again:
+            latest = t + TICK
+            for key, again in list(self._again.items()):
+                j, seq = key
+                link = links.get(j)
+                if link is None or seq <= link.used_seq():
+                    del self._again[key]
+                elif again <= latest:
+                    del self._again[key]  # the plan asks again if it still may
+                    found = found or all(e.header.seq != seq for e in link.held)
+        return found
 
     def missing(self, t: float) -> bool:
         """Whether some in-neighbour's buffer lacks a Y that is overdue at run time t: the buffer holds
@@ -422,6 +464,10 @@ class Recovery:
         last = self.last_usable[j].pop(seq, None)
         if any(e.header.seq == seq for e in held.held):
             self.counters["redundant"] += 1
+            return
+        if last is None:  # not awaited: answered already (asked twice), or never asked
+            self.counters["redundant"] += 1
+            self.reception.receive_recovered(j, estimate, when)  # held if still of use, else counted stale
             return
         kept = self.reception.receive_recovered(j, estimate, when)
         if kept and last is not None and when <= last + TICK:

@@ -371,9 +371,11 @@ class Ring:
                 self.receptions[r].links[j].hold(y_of(j, 0), counted=False)
         self.carried: list[msg.Estimate] = []  # every Y that carried something
 
-    def tick(self, n: int, lose: set[tuple[int, int, int]] = frozenset(), forge: dict | None = None) -> None:
+    def tick(
+        self, n: int, lose: set[tuple[int, int, int]] = frozenset(), forge: dict | None = None, check=None
+    ) -> None:
         """Tick n; ``lose``: (sender, receiver, seq) not delivered; ``forge``: sender -> a function that
-        rewrites its carrier before it goes out."""
+        rewrites its carrier before it goes out; ``check(robot, t)`` called before each carrier is made."""
         now = n * DT
         for r in self.robots:
             reception = self.receptions[r]
@@ -381,11 +383,13 @@ class Ring:
                 sent = self.outbox.get(j)
                 if sent is not None and (j, r, sent.header.seq) not in lose:
                     wire = msg.decode(msg.Estimate, msg.encode(sent), msg.Expect.robot(5, j))
-                    reception.receive_estimate(j, wire, now)
+                    reception.receive_estimate(j, wire, sent.header.t)  # received as sent, as in lockstep
                 released = reception.release(j, now)
                 self.recovery[r].collect(j, now, 0.0, released)
             reception.inputs(now, None)
         for r in self.robots:
+            if check is not None:
+                check(r, now)
             plain = y_of(r, n + 1)
             asks, resends = self.recovery[r].carry(now)
             carrier = msg.Estimate(plain.header, plain.y, asks, resends)
@@ -396,6 +400,30 @@ class Ring:
             self.outbox[r] = carrier
             self.recovery[r].published(carrier)
             self.recovery[r].ask(now, now)
+
+
+def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for():
+    team = Ring(scenario_variant(**RECOVERING, graph={"kind": "ring"}, network__default={"delay": 0.03}))
+    rng = np.random.default_rng(7)
+    counts = {"checked": 0, "skipped": 0}
+
+    def check(robot: int, t: float) -> None:  # what the tick's check says, against the rule on a copy
+        rec = team.recovery[robot]
+        again, scan, deferred = dict(rec._again), dict(rec._scan), rec._deferred
+        wanted = team.receptions[robot].wanted(t)
+        full = plan_requests(wanted, t, rec.waits, rec.trips, dict(rec.asked), 4, 8, DT, 0, None, rec.retry)
+        if not rec.due(t):
+            assert full == [], (t, robot)
+            counts["skipped"] += 1
+        counts["checked"] += 1
+        rec._again, rec._scan, rec._deferred = again, scan, deferred  # the tick itself checks again
+
+    for n in range(0, 300):
+        lose = {(j, i, n) for j in team.robots for i in team.robots if rng.random() < 0.1}
+        team.tick(n, lose=lose, check=check)
+    got = team.recovery[2].stats()
+    assert got.in_time > 20 and got.redundant < 0.1 * got.replies
+    assert 0.3 * counts["checked"] < counts["skipped"] < counts["checked"], counts  # it did skip
 
 
 def ring() -> Scenario:
