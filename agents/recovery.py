@@ -258,8 +258,8 @@ class Recovery:
         resends: list[tuple[int, msg.Estimate]] = []
         if self.owed:
             counters = self.counters
-            for asker, seqs in self.owed.items():
-                for estimate in self.history.lookup(tuple(seqs)):
+            for asker, owed in self.owed.items():
+                for estimate in self.history.lookup(tuple(owed)):
                     resends.append((asker, estimate))
                     counters["served"] += 1
                     counters["served_bytes"] += msg.carried_bytes((asker, estimate))
@@ -369,12 +369,12 @@ class Recovery:
             latest = t + TICK
             for key, again in list(self._again.items()):
                 j, seq = key
-                link = links.get(j)
-                if link is None or seq <= link.used_seq():
+                pending = links.get(j)
+                if pending is None or seq <= pending.used_seq():
                     del self._again[key]
                 elif again <= latest:
                     del self._again[key]  # the plan asks again if it still may
-                    found = found or all(e.header.seq != seq for e in link.held)
+                    found = found or all(e.header.seq != seq for e in pending.held)
         return found
 
     def missing(self, t: float) -> bool:

@@ -4,17 +4,20 @@ on every link).
 
     python bench/recovery.py                       # N = 25 at 10 Hz, 30 % loss, 20 s, twice each
     python bench/recovery.py --robots 25 --rate 10 --loss 0.3 --duration 20 --repeat 2 --window auto
+    python bench/recovery.py --lockstep-repeat 5 --skip-emulator   # the lockstep runner only, 5 pairs
 
 For each run it prints, for the emulator (``zenfdi run``, real processes and Zenoh): the agents' steady
 CPU (user + system, sampled from /proc between t = 3 s and 1 s before the end, in cores), the whole
 command's CPU from the summary (children + orchestrator, start-up included), and the recovery's
-figures (requests, answers, bytes, recovered in time); for the lockstep runner: the process CPU of
-``simulate`` (thresholds from the cache). Then the ratio on / off of the medians.
+figures (requests, answers, bytes, recovered in time, too late, redundant); for the lockstep runner:
+the process CPU of ``simulate`` (thresholds from the cache), ``--lockstep-repeat`` pairs (its runs are
+short, so more of them). Then the ratio on / off of the medians, and the load average at the end.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -57,7 +60,7 @@ def figures(summary: Summary) -> str:
     return (
         f"{outside}; {rec.requests} requests ({rec.request_bytes / 1e3:.0f} kB), {rec.replies} answers "
         f"({rec.reply_bytes / 1e3:.0f} kB), {rec.in_time} in time, {rec.too_late} too late, "
-        f"lost {rec.lost_request} + {rec.lost_reply} on the legs"
+        f"{rec.redundant} redundant, lost {rec.lost_request} + {rec.lost_reply} on the legs"
     )
 
 
@@ -104,7 +107,8 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=10.0)
     parser.add_argument("--loss", type=float, default=0.3)
     parser.add_argument("--duration", type=float, default=20.0)
-    parser.add_argument("--repeat", type=int, default=2, help="runs of each side, alternating")
+    parser.add_argument("--repeat", type=int, default=2, help="emulator runs of each side, alternating")
+    parser.add_argument("--lockstep-repeat", type=int, default=5, help="lockstep runs of each side, alternating")
     parser.add_argument("--window", default="0", help="thresholds.lag_window: s, or auto (0: every loss asked for)")
     parser.add_argument("--skip-emulator", action="store_true")
     args = parser.parse_args()
@@ -117,13 +121,14 @@ def main() -> None:
     )
     lockstep_run(spec(args.robots, args.rate, args.duration, args.loss, True, args.window))  # fills the threshold cache
     cpu: dict[bool, list[float]] = {False: [], True: []}
-    for _ in range(args.repeat):
+    for _ in range(args.lockstep_repeat):
         for side in (False, True):
             seconds, summary = lockstep_run(spec(args.robots, args.rate, args.duration, args.loss, side, args.window))
             cpu[side].append(seconds)
             print(f"  recovery {sides[side]:>3}: {seconds:.2f} s CPU; {figures(summary)}")
     print(f"  on / off: {statistics.median(cpu[True]) / statistics.median(cpu[False]):.3f} (medians)")
     if args.skip_emulator:
+        print(f"load at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
         return
     print(f"emulator, same scenario (agents' steady CPU, t = {WARMUP_S:g} s to {END_MARGIN_S:g} s before the end):")
     agents: dict[bool, list[float]] = {False: [], True: []}
@@ -142,6 +147,7 @@ def main() -> None:
     if agents[False] and agents[True]:
         ratio = statistics.median(agents[True]) / statistics.median(agents[False])
         print(f"  on / off (agents' steady CPU, medians): {ratio:.3f}")
+    print(f"load at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import numpy as np
 
 from zenfdi.errors import ScenarioError
 from zenfdi.scenario import LinkSettings, Scenario
+from zenfdi.scenario.recovery import two_way
 
 Runner = Literal["lockstep", "emulator"]
 TICK = 1e-9  # s: tolerance when counting whole periods
@@ -126,14 +127,18 @@ def retransmission_slack(scenario: Scenario, worst: float, allowance: float) -> 
     """s of ``agents.recovery.slack`` (docs/recovery.md): with "auto", what one lost Y needs to be asked
     for again and used on the slowest link (``worst``: its delay + jitter bound + reordering): the
     wait before it counts as missing (``worst`` + one period + ``allowance``), both legs of the
-    retransmission (2 ``worst``) and one period to the tick that uses it."""
+    retransmission (2 ``worst``) and one period to the tick that uses it; where some arc is there
+    both ways, requests and answers ride the Y and an answer waits for the sender's next tick: one
+    period and ``allowance`` more."""
     recovery = scenario.agents.recovery
     if not recovery.enabled:
         return 0.0
     if recovery.slack != "auto":
         return float(recovery.slack)
     dt = scenario.agent_dt
-    return (worst + dt + allowance) + 2.0 * worst + dt
+    arcs = set(scenario.listened_arcs())
+    riding = any(two_way(arcs, j, i) for j, i in arcs)
+    return (worst + dt + allowance) + 2.0 * worst + dt + ((dt + allowance) if riding else 0.0)
 
 
 def resolve_age_bound(scenario: Scenario, runner: Runner) -> AgeBound:

@@ -242,6 +242,11 @@ def test_a_derived_base_lag_can_make_room_for_one_retransmission():
     # the wait (delay + one period), both legs (2 delays), one period to the tick that uses it
     assert roomy.max_age == pytest.approx(DT + 0.03 + (0.03 + DT) + 2 * 0.03 + DT)
     assert "one retransmission" in roomy.reason
+    ring = admit(
+        scenario_variant(**base, graph={"kind": "ring"}, agents__recovery={"enabled": True, "slack": "auto"}),
+        "lockstep",
+    )
+    assert ring.max_age == pytest.approx(roomy.max_age + DT)  # inside the Y the answer waits for a tick
     fixed = admit(scenario_variant(**base, agents__recovery={"enabled": True, "slack": 0.1}), "lockstep")
     assert fixed.max_age == pytest.approx(DT + 0.03 + 0.1)
     off = admit(
@@ -418,7 +423,7 @@ def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for():
         counts["checked"] += 1
         rec._again, rec._scan, rec._deferred = again, scan, deferred  # the tick itself checks again
 
-    for n in range(0, 300):
+    for n in range(300):
         lose = {(j, i, n) for j in team.robots for i in team.robots if rng.random() < 0.1}
         team.tick(n, lose=lose, check=check)
     got = team.recovery[2].stats()
@@ -433,7 +438,7 @@ def ring() -> Scenario:
 def test_on_a_ring_a_lost_y_comes_back_inside_the_y_with_no_message_of_its_own():
     team = Ring(ring())
     asks = team.bus.subscribe(KEYS.recovery_request(1, 2))
-    for n in range(0, 20):
+    for n in range(20):
         team.tick(n, lose={(1, 2, 3)})  # Y_1^3 (robot 1's tick 2) never reaches robot 2
     got, served = team.recovery[2].stats(), team.recovery[1].stats()
     # robot 2 asked inside its Y_2^4 of tick 3 (Y_1^3 overdue after one period), robot 1 read it at its
@@ -453,7 +458,7 @@ def test_on_a_ring_a_lost_y_comes_back_inside_the_y_with_no_message_of_its_own()
 
 def test_a_lost_carrier_loses_its_request_and_the_request_is_made_again():
     team = Ring(ring())
-    for n in range(0, 20):
+    for n in range(20):
         team.tick(n, lose={(1, 2, 3), (2, 1, 4)})  # Y_1^3 lost, and so is Y_2^4, which asked for it
     got = team.recovery[2].stats()
     assert got.requests == 2 and got.in_time == 1  # asked again after twice the wait, recovered in time
@@ -483,7 +488,7 @@ def forged(make: object) -> object:
 def test_an_impossible_embedded_answer_is_dropped_and_counted(case, make, problem):
     base = {**RECOVERING, "agents__recovery": {"enabled": True, "history": 4}}
     team = Ring(scenario_variant(**base, graph={"kind": "ring"}))
-    for n in range(0, 12):
+    for n in range(12):
         # robot 2 misses Y_1^6 and Y_1^7 (ticks 5, 6); robot 1's Y_1^8 also carries what ``make`` forges
         team.tick(n, lose={(1, 2, 6), (1, 2, 7)}, forge={1: forged(make)})
     got = team.recovery[2].stats()
@@ -493,9 +498,7 @@ def test_an_impossible_embedded_answer_is_dropped_and_counted(case, make, proble
     assert got.implausible == 1, case
     assert team.drops[2].counts["recover"] == 1 and problem in team.drops[2].last_reason["recover"]
     assert got.in_time == 2  # the genuine answers were still taken
-    held_or_used = {e.header.seq for e in team.receptions[2].links[1].held} | {
-        team.receptions[2].links[1].used_seq()
-    }
+    held_or_used = {e.header.seq for e in team.receptions[2].links[1].held} | {team.receptions[2].links[1].used_seq()}
     assert 12 not in held_or_used or case != "from the future"
 
 
