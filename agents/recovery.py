@@ -351,8 +351,10 @@ class Recovery:
         of use: neither changes back) or was asked for too recently."""
         found, self._deferred = self._deferred, False
         dt, links = self.dt, self.reception.links
+        latest_seq = round(t / dt)  # Y_j^n, of j's tick n - 1, is the newest j can have published by now
         for j, wait in self.waits.items():
-            newest = math.floor((t - wait) / dt + TICK) + 1  # Y_j^newest, published at (newest - 1) dt
+            # Y_j^newest, published at (newest - 1) dt, is the newest overdue
+            newest = min(math.floor((t - wait) / dt + TICK) + 1, latest_seq)
             first = self._scan[j]
             if newest < first:
                 continue

@@ -407,8 +407,9 @@ class Ring:
             self.recovery[r].ask(now, now)
 
 
-def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for():
-    team = Ring(scenario_variant(**RECOVERING, graph={"kind": "ring"}, network__default={"delay": 0.03}))
+@pytest.mark.parametrize("delay", [0.0, 0.03])  # 0: a derived wait of 0 inside the Y (lockstep)
+def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for(delay):
+    team = Ring(scenario_variant(**RECOVERING, graph={"kind": "ring"}, network__default={"delay": delay}))
     rng = np.random.default_rng(7)
     counts = {"checked": 0, "skipped": 0}
 
