@@ -11,7 +11,9 @@ CPU (user + system, sampled from /proc between t = 3 s and 1 s before the end, i
 command's CPU from the summary (children + orchestrator, start-up included), and the recovery's
 figures (requests, answers, bytes, recovered in time, too late, redundant); for the lockstep runner:
 the process CPU of ``simulate`` (thresholds from the cache), ``--lockstep-repeat`` pairs (its runs are
-short, so more of them). Then the ratio on / off of the medians, and the load average at the end.
+short, so more of them), and the CPU spent inside the recovery's methods in as many runs (``Inside``:
+its own work, which the load blurs less than the difference of two runs). Then the ratio on / off of
+the medians, and the load average at the end.
 """
 
 from __future__ import annotations
@@ -22,12 +24,15 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import yaml
 from emulator import WARMUP_S, cpu_seconds, launch, launchers_of, scenario
 from machine import describe
 
+from zenfdi.agents.recovery import Recovery
 from zenfdi.orchestrator.lockstep.runner import simulate
 from zenfdi.orchestrator.results.summary import Summary, read_summary
 from zenfdi.scenario import scenario_from_dict
@@ -93,11 +98,50 @@ def emulator_run(data: dict, duration: float) -> tuple[float, float, Summary] | 
     return steady, total, summary
 
 
-def lockstep_run(data: dict) -> tuple[float, Summary]:
+class Inside:
+    """CPU time spent inside the recovery's per-tick methods (``Recovery.carry``, ``ask``, ``collect``,
+    ``published``), summed over the team, while installed: a figure of the recovery's own work that
+    the load of a shared machine blurs far less than the difference of two runs. Each call costs two
+    ``time.process_time`` readings more (about 0.2 us each), counted in."""
+
+    METHODS = ("carry", "ask", "collect", "published")
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._saved: dict[str, Any] = {}
+
+    def __enter__(self) -> Inside:
+        for name in self.METHODS:
+            original = self._saved[name] = getattr(Recovery, name)
+            setattr(Recovery, name, self._timed(original))
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for name, original in self._saved.items():
+            setattr(Recovery, name, original)
+
+    def _timed(self, method: Callable[..., Any]) -> Callable[..., Any]:
+        clock = time.process_time
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            started = clock()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self.seconds += clock() - started
+
+        return timed
+
+
+def lockstep_run(data: dict, inside: Inside | None = None) -> tuple[float, Summary]:
     scenario_ = scenario_from_dict(data)
     with tempfile.TemporaryDirectory(prefix="zenfdi-bench-") as tmp:
         started = time.process_time()
-        summary = simulate(scenario_, Path(tmp) / "out", figures=False)
+        if inside is None:
+            summary = simulate(scenario_, Path(tmp) / "out", figures=False)
+        else:
+            with inside:
+                summary = simulate(scenario_, Path(tmp) / "out", figures=False)
         return time.process_time() - started, summary
 
 
@@ -127,6 +171,14 @@ def main() -> None:
             cpu[side].append(seconds)
             print(f"  recovery {sides[side]:>3}: {seconds:.2f} s CPU; {figures(summary)}")
     print(f"  on / off: {statistics.median(cpu[True]) / statistics.median(cpu[False]):.3f} (medians)")
+    shares = []
+    for _ in range(args.lockstep_repeat):
+        inside = Inside()
+        data = spec(args.robots, args.rate, args.duration, args.loss, True, args.window)
+        seconds, _summary = lockstep_run(data, inside)
+        shares.append(inside.seconds / (seconds - inside.seconds))
+        print(f"  inside recovery's methods: {inside.seconds:.3f} s of {seconds:.2f} s CPU")
+    print(f"  recovery's own CPU / the rest of the run: {statistics.median(shares):.3f} (median)")
     if args.skip_emulator:
         print(f"load at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
         return
