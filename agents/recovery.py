@@ -192,6 +192,7 @@ class Recovery:
         self._scan = dict.fromkeys(reception.neighbours, 1)  # per j: the oldest Y_j not yet found overdue
         self._again: dict[tuple[int, int], float] = {}  # (j, seq) asked for -> run time it may be asked again
         self._deferred = False  # the last plan used up a budget
+        self._again_first = math.inf  # the earliest of those run times
         self.links: dict[int, RecoveryLink] = {}
         for j in reception.neighbours:
             if j in self.carried:
@@ -321,6 +322,7 @@ class Recovery:
             self.asked[(j, seq)] = t
             self._again[(j, seq)] = again
             last_usable[seq] = lasts[(j, seq)]
+        self._again_first = min(self._again_first, again)
         counters = self.counters
         counters["requests"] += 1
         counters["asked"] += len(seqs)
@@ -352,23 +354,30 @@ class Recovery:
         found, self._deferred = self._deferred, False
         dt, links = self.dt, self.reception.links
         latest_seq = round(t / dt)  # Y_j^n, of j's tick n - 1, is the newest j can have published by now
+        scan = self._scan
         for j, wait in self.waits.items():
             # Y_j^newest, published at (newest - 1) dt, is the newest overdue
             newest = min(math.floor((t - wait) / dt + TICK) + 1, latest_seq)
-            first = self._scan[j]
+            first = scan[j]
             if newest < first:
                 continue
-            self._scan[j] = newest + 1
+            scan[j] = newest + 1
             if found:
                 continue
             link = links[j]
-            first = max(first, link.used_seq() + 1)
-            if first > newest:
-                continue
-            held = {e.header.seq for e in link.held}
-            found = any(s not in held for s in range(first, newest + 1))
-        if self._again:
-            latest = t + TICK
+            held = link.held
+            for seq in range(max(first, link.used_seq() + 1), newest + 1):
+                for estimate in held:  # a few, in increasing order
+                    if estimate.header.seq >= seq:
+                        break
+                else:
+                    found = True
+                    break
+                if estimate.header.seq != seq:
+                    found = True
+                    break
+        if self._again and self._again_first <= t + TICK:
+            latest, first_again = t + TICK, math.inf
             for key, again in list(self._again.items()):
                 j, seq = key
                 pending = links.get(j)
@@ -377,6 +386,9 @@ class Recovery:
                 elif again <= latest:
                     del self._again[key]  # the plan asks again if it still may
                     found = found or all(e.header.seq != seq for e in pending.held)
+                else:
+                    first_again = min(first_again, again)
+            self._again_first = first_again
         return found
 
     def missing(self, t: float) -> bool:

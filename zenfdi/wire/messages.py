@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, Self, TypeVar
 
-import msgpack
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
@@ -126,13 +125,21 @@ class Estimate:
         return cls(header, y, _asks(body, expect.count), _resends(body, header.sender, expect.count))
 
 
+def _uint_bytes(value: int) -> int:
+    """Bytes msgpack takes for a non-negative integer."""
+    return 1 if value < 128 else 2 if value < 256 else 3 if value < 65536 else 5 if value < 2**32 else 9
+
+
 def carried_bytes(entry: tuple[int, Estimate] | tuple[int, tuple[int, ...]]) -> int:
-    """Bytes one entry takes inside a carrier Y: an answer (asker, earlier Y) or a request (robot, seqs)."""
+    """Bytes one entry takes inside a carrier Y (msgpack, as :meth:`Estimate.fields` writes it): an
+    answer (asker, earlier Y) or a request (robot, seqs)."""
     who, what = entry
     if isinstance(what, Estimate):
-        header = what.header
-        return len(msgpack.packb([who, header.seq, float(header.t), float(header.wall), what.y.tobytes()]))
-    return len(msgpack.packb([who, list(what)]))
+        size = 16 * len(what.y)  # (N, 2) float64
+        binary = 2 if size < 256 else 3 if size < 65536 else 5
+        return 1 + _uint_bytes(who) + _uint_bytes(what.header.seq) + 9 + 9 + binary + size
+    array = 1 if len(what) < 16 else 3
+    return 1 + _uint_bytes(who) + array + sum(map(_uint_bytes, what))
 
 
 MAX_CARRIED = 64  # entries of one Y's asks or resends: a robot asks each in-neighbour once a tick

@@ -415,14 +415,14 @@ def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for(delay):
 
     def check(robot: int, t: float) -> None:  # what the tick's check says, against the rule on a copy
         rec = team.recovery[robot]
-        again, scan, deferred = dict(rec._again), dict(rec._scan), rec._deferred
+        again, scan, deferred, first = dict(rec._again), dict(rec._scan), rec._deferred, rec._again_first
         wanted = team.receptions[robot].wanted(t)
         full = plan_requests(wanted, t, rec.waits, rec.trips, dict(rec.asked), 4, 8, DT, 0, None, rec.retry)
         if not rec.due(t):
             assert full == [], (t, robot)
             counts["skipped"] += 1
         counts["checked"] += 1
-        rec._again, rec._scan, rec._deferred = again, scan, deferred  # the tick itself checks again
+        rec._again, rec._scan, rec._deferred, rec._again_first = again, scan, deferred, first  # the tick checks again
 
     for n in range(300):
         lose = {(j, i, n) for j in team.robots for i in team.robots if rng.random() < 0.1}
@@ -520,6 +520,15 @@ def test_on_a_ring_no_robot_is_granted_the_ask_or_resend_keys_and_one_way_arcs_k
     paper = process_grants(recovering(), KEYS)  # arcs 1->2, 2->3, 3->4, 4->5, 5->1, 4->2: all one way
     assert KEYS.recovery_request(1, 2) in paper[robot_user(2)].publishes
     assert KEYS.recovery_request(1, 3) not in paper[robot_user(3)].publishes  # 3 does not hear 1
+
+
+@pytest.mark.parametrize("count", [5, 25, 100])
+def test_the_bytes_counted_for_an_entry_are_those_msgpack_writes(count):
+    answer = msg.Estimate(Header(1, 70_000, 1.0, 2.0), np.zeros((count, 2)))
+    for who, seqs in ((2, (3,)), (200, tuple(range(120, 140))), (300, (70_000, 2**33))):
+        assert msg.carried_bytes((who, seqs)) == len(msgpack.packb([who, list(seqs)]))
+        entry = [who, 70_000, 1.0, 2.0, answer.y.tobytes()]
+        assert msg.carried_bytes((who, answer)) == len(msgpack.packb(entry))
 
 
 def test_estimates_carrying_requests_and_answers_decode_or_raise_saying_what_was_expected():
