@@ -391,23 +391,6 @@ class Recovery:
             self._again_first = first_again
         return found
 
-    def missing(self, t: float) -> bool:
-        """Whether some in-neighbour's buffer lacks a Y that is overdue at run time t: the buffer holds
-        sequence numbers newer than the one in use, increasing and each once, so it holds every one up
-        to the newest overdue m exactly when its entry ``m - used - 1`` is m (the common case, checked
-        in constant time before the hook lists what is wanted)."""
-        dt, links = self.dt, self.reception.links
-        for j, wait in self.waits.items():
-            newest = math.floor((t - wait) / dt + TICK) + 1  # Y_j^newest, published at (newest - 1) dt
-            link = links[j]
-            used = link.used_seq()
-            if newest <= used:
-                continue
-            held, at = link.held, newest - used - 1
-            if at >= len(held) or held[at].header.seq != newest:
-                return True
-        return False
-
     def _forget(self, wanted: list[Wanted]) -> None:
         """Drop what was asked and is no longer wanted (played out, held, or past its last tick)."""
         if len(self.asked) <= 4 * len(wanted) + 64:

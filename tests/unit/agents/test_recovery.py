@@ -181,10 +181,6 @@ def test_a_lossy_link_loses_retransmissions_too_each_leg_with_its_own_draws():
             else:
                 pair.receiver.links[j].hold(y_of(j, n), counted=True)
         pair.tick(n)
-        mine = pair.recovery[2]  # the constant-time check never hides a Y the full rule would ask for
-        wanted = pair.receiver.wanted(n * DT)
-        if not mine.missing(n * DT):
-            assert plan_requests(wanted, n * DT, mine.waits, mine.trips, {}, 4, 8, DT) == []
     got = pair.recovery[2].stats()
     assert got.requests > missing  # asked again after a loss
     assert got.asked - 1 <= got.replies <= got.asked  # the transport brought all back (the last is pending)
@@ -362,7 +358,8 @@ class Ring:
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
-        self.bus = MemoryBus(clock=lambda: 0.0)
+        self.now = 0.0
+        self.bus = MemoryBus(clock=lambda: self.now)  # one-way arcs: answers stamped at the tick
         age = admit(scenario, "lockstep")
         self.robots = range(1, 6)
         self.receptions = {r: Reception(scenario, r, age) for r in self.robots}
@@ -381,7 +378,7 @@ class Ring:
     ) -> None:
         """Tick n; ``lose``: (sender, receiver, seq) not delivered; ``forge``: sender -> a function that
         rewrites its carrier before it goes out; ``check(robot, t)`` called before each carrier is made."""
-        now = n * DT
+        now = self.now = n * DT
         for r in self.robots:
             reception = self.receptions[r]
             for j in reception.neighbours:
@@ -407,9 +404,12 @@ class Ring:
             self.recovery[r].ask(now, now)
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.03])  # 0: a derived wait of 0 inside the Y (lockstep)
-def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for(delay):
-    team = Ring(scenario_variant(**RECOVERING, graph={"kind": "ring"}, network__default={"delay": delay}))
+@pytest.mark.parametrize(
+    ("graph", "delay"), [("ring", 0.0), ("ring", 0.03), ("paper", 0.03)]
+)  # 0: a derived wait of 0 inside the Y (lockstep); the paper's graph: every arc one way, on the keys
+def test_the_cheap_check_never_hides_a_y_the_full_rule_would_ask_for(graph, delay):
+    ring = {"graph": {"kind": "ring"}} if graph == "ring" else {}
+    team = Ring(scenario_variant(**RECOVERING, **ring, network__default={"delay": delay}))
     rng = np.random.default_rng(7)
     counts = {"checked": 0, "skipped": 0}
 
