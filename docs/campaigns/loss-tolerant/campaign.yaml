@@ -1,5 +1,3 @@
-# The loss-tolerant campaign recovery variants only, with agents.recovery.slack: auto (made from configs/campaigns/loss-tolerant.yaml; base relative to configs/campaigns/):
-#   zenfdi campaign campaign-recovery.yaml --out results/lt-recovery --jobs 2
 name: loss-tolerant
 base: ../paper-simulation.yaml
 runner: lockstep
@@ -9,21 +7,6 @@ seeds:
 - 2
 - 3
 - 4
-set:
-  thresholds.mode: exact
-  thresholds.max_age: auto
-  thresholds.reentry_margin: 0.05
-variants:
-  recovery:
-    agents.reception: fixed_lag
-    thresholds.lag_window: auto
-    agents.recovery.enabled: true
-    agents.recovery.slack: auto
-  fixed-recovery:
-    agents.reception: fixed_lag
-    thresholds.lag_window: 0.0
-    agents.recovery.enabled: true
-    agents.recovery.slack: auto
 sweep:
   network.default:
   - delay: 0.03
@@ -118,5 +101,29 @@ sweep:
     reorder: 0.3
     reorder_delay: 0.05
     loss: 0.3
+variants:
+  newest:
+    agents.reception: newest
+  fixed:
+    agents.reception: fixed_lag
+    thresholds.lag_window: 0.0
+  window:
+    agents.reception: fixed_lag
+    thresholds.lag_window: auto
+  recovery:
+    agents.reception: fixed_lag
+    thresholds.lag_window: auto
+    agents.recovery.enabled: true
+    agents.recovery.slack: auto
+  fixed-recovery:
+    agents.reception: fixed_lag
+    thresholds.lag_window: 0.0
+    agents.recovery.enabled: true
+    agents.recovery.slack: auto
+set:
+  thresholds.mode: exact
+  thresholds.max_age: auto
+  thresholds.reentry_margin: 0.05
 margins:
 - 1.0
+zenfdi: 0.1.0
