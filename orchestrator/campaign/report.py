@@ -35,6 +35,21 @@ def link_columns(summary: Summary) -> dict[str, float | None]:
     }
 
 
+def recovery_columns(summary: Summary) -> dict[str, int]:
+    """What the team's recovery cost and brought (docs/recovery.md), in runs that recover at all."""
+    recovery = summary.recovery
+    if recovery is None:
+        return {}
+    return {
+        "recovery_requests": recovery.requests,
+        "recovery_request_bytes": recovery.request_bytes,
+        "recovery_replies": recovery.replies,
+        "recovery_reply_bytes": recovery.reply_bytes,
+        "recovery_in_time": recovery.in_time,
+        "recovery_too_late": recovery.too_late,
+    }
+
+
 def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
     rows = []
     for run, folder in zip(runs, folders, strict=True):
@@ -61,6 +76,7 @@ def table_rows(runs: Sequence[Run], folders: Sequence[Path]) -> list[Row]:
             "false_alarms_while_impaired": summary.false_alarms_while_impaired,
             "missed_tick_fraction": summary.timing.missed_tick_fraction if summary.timing else None,
             **link_columns(summary),
+            **recovery_columns(summary),
         }
         if not summary.faults:
             rows.append(common)

@@ -125,3 +125,26 @@ def test_an_emulator_report_says_how_many_ticks_its_agents_missed():
     assert emulator[2].endswith("| 3.12% |")  # the worst seed, so that one loaded run cannot hide
     lockstep = point_table([row("lockstep", 0, 0.0)])
     assert "missed ticks" not in lockstep[0] and lockstep[2].count("|") == lockstep[0].count("|")
+
+
+def test_a_campaign_table_gives_what_recovery_cost_in_runs_that_recover(tmp_path):
+    from zenfdi.orchestrator.campaign.report import table_rows
+    from zenfdi.orchestrator.campaign.spec import load_campaign
+    from zenfdi.orchestrator.lockstep.runner import simulate
+
+    spec = tmp_path / "c.yaml"
+    spec.write_text(
+        f"name: c\nbase: {CONFIGS / 'paper-simulation.yaml'}\nrunner: lockstep\nseeds: [0]\n"
+        "set: {duration: 6.0, faults: [], network.default.delay: 0.03, network.default.loss: 0.3,"
+        " agents.reception: fixed_lag}\n"
+        "variants: {off: {}, on: {agents.recovery.enabled: true, agents.recovery.slack: auto}}\n"
+    )
+    _, runs = load_campaign(spec, "lockstep")
+    rows = {}
+    for run in runs:
+        simulate(run.scenario, tmp_path / run.name, figures=False)
+        rows[run.params["variant"]] = table_rows([run], [tmp_path / run.name])[0]
+    assert "recovery_requests" not in rows["off"]
+    on = rows["on"]
+    assert on["recovery_requests"] > 0 and on["recovery_request_bytes"] > on["recovery_requests"]
+    assert 0 < on["recovery_in_time"] <= on["recovery_replies"]

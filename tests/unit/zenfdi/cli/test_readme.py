@@ -87,16 +87,22 @@ def test_every_other_zenfdi_command_of_the_readme_is_accepted(line, tmp_path, mo
     assert main([*shlex.split(line)[1:], "--check"]) == 0, line
 
 
-def test_the_output_the_readme_explains_is_the_shape_the_code_prints():
+def shape(line: str) -> str:
+    """A printed line with its numbers, paths and runner left out: what a run of the same scenario keeps."""
+    line = re.sub(r"runner=\w+", "runner=R", line)
+    line = re.sub(r"results in \S+", "results in DIR", line)
+    return re.sub(r"-?\d+(\.\d+)?", "N", line)
+
+
+def test_the_output_the_readme_explains_is_the_shape_the_code_prints(tmp_path, capsys):
     shown = re.findall(r"```\n(threshold=.*?)```", section("Two commands"), flags=re.S)
     assert len(shown) == 1
-    lines = shown[0].splitlines()
-    assert re.fullmatch(r"threshold=exact seed=\d+ runner=emulator max_age=[\d.]+ proven=(True|False)", lines[0])
-    for line in lines[1:3]:
-        assert re.fullmatch(
-            r"  robot \d+ \w+ from [\d.]+ s: detected by \[(\d+:([\d.]+|-)(, )?)+\], median delay [\d.]+ s", line
-        ), line
-    assert re.fullmatch(r"  false alarms: \d+, communication alarms: \d+", lines[3])
+    assert main(["simulate", str(ROOT / "configs" / "paper-simulation.yaml"), "--out", str(tmp_path / "run"),
+                 "--no-figures", "--no-mcap"]) == 0  # fmt: skip
+    printed = [
+        line for line in capsys.readouterr().out.splitlines() if line.startswith(("threshold=", "  ", "results"))
+    ]
+    assert [shape(line) for line in shown[0].splitlines()] == [shape(line) for line in printed]
     explained = section("What the output means")
     for term in ("Y_i", "μ_ik", "proven=True", "detected by [1:21.34", "observer:time", "max_age"):
         assert term in explained, term
