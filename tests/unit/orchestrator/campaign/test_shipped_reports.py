@@ -31,11 +31,9 @@ SPEC_FIELDS = ("name", "base", "runner", "seeds", "sweep", "variants", "set", "m
 COMPARED = ("detected_by_all", "observers_detecting", "delay_median_s", "delay_last_s", "false_alarms")
 ROWS_CHECKED = 3  # runs made again per lockstep report: the first, middle and last grid point, first seed
 
-DEFAULTS = "agents.reception defaults to fixed_lag under delay (issue 22)"
-STALE_SPEC = {  # the campaign file changed since the report was made
-    "delay-aware-emulator": "its exact-age variant now says agents.reception: newest (the default changed)",
+STALE_SPEC: dict[str, str] = {  # the campaign file changed since the report was made
 }
-STALE_ROWS = {  # today's code gives other rows
+STALE_ROWS: dict[str, str] = {  # today's code gives other rows
 }
 # Emulator reports cannot be remade here (real time, not deterministic); their rows are not checked.
 # delay-loss, an emulator campaign, ships a lockstep report (its report says so), whose rows are.
