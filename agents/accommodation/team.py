@@ -13,7 +13,10 @@ Per tick, for observer row b (robot ``observers[b]``):
 
 A switch changes the thresholds table from its tick on (:func:`.reduced.reduced_block`, with the error
 bound that held before it) and the formation slots (:func:`.slots.reassign`). Views are computed once
-per (team, switch tick) and shared by the observers that switch together.
+per (team, switch tick) and shared by the observers that switch together; they are made as soon as a
+quorum has fixed the switch tick, during the commit lag, so that the switch itself costs no time: on
+the emulator an agent busy at the switch misses ticks whose new commands the plant never applies
+while every observer integrates them (docs/accommodation.md, "on the emulator").
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from zenfdi.agents.accommodation.decision import (
     decide,
     merge,
     quorum_reached,
+    switch_ticks,
     write_own_row,
 )
 from zenfdi.agents.accommodation.reduced import (
@@ -187,6 +191,8 @@ class Accommodator:
                     if not self.members[b, robot] or self.halted[b]:
                         out[b] = 0.0
                         continue
+                else:
+                    self._prepare(b, tick)
             if mode.compensates:
                 out[b] = self._compensate(b, robot, tick, t, active[b], measured[b], commands[b])
             self._inflate_compensated(b, tick)
@@ -257,6 +263,18 @@ class Accommodator:
         self.reference = self.reference.with_row(b, view.stage_positions)
         for k in gone:
             self.events.append(Event(t, robot + 1, "exclude", k, (view.bound.y0,)))
+
+    def _prepare(self, b: int, tick: int) -> None:
+        """The views of the switches a quorum has already fixed for a later tick (one robot leaving each):
+        made now, in the commit lag, and found by :meth:`_view` at the switch."""
+        members = self.members[b]
+        due = switch_ticks(self.books[b], self.decision, members)
+        for k in np.flatnonzero((due > tick) & members):
+            remaining = members.copy()
+            remaining[k] = False
+            if strongly_connected(reduced_adjacency(self.scenario.adjacency(), remaining)):
+                switch = int(due[k])
+                self._view(self.views[b], remaining, switch, switch * self.scenario.agent_dt)
 
     def _view(self, before: View, members: np.ndarray, tick: int, t: float) -> View:
         key = (tuple(bool(v) for v in members), tick)
