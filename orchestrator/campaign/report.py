@@ -464,7 +464,7 @@ def point_table(rows: Sequence[Row]) -> list[str]:
             f"{mean_of(unique, 'y_age_p99_s', 1e3):.1f}"
         )
         if real_time:
-            missed = [r.get("missed_tick_fraction") for r in unique if r.get("missed_tick_fraction") is not None]
+            missed = [float(r["missed_tick_fraction"]) for r in unique if r.get("missed_tick_fraction") is not None]
             measured += f" | {max(missed):.2%}" if missed else " | "
         lines.append(
             f"| {point} | " + " | ".join(cells) + f" | {false} ({held}) | {links} | {proven:.0%} | {measured} |"
