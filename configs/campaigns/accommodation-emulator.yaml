@@ -14,3 +14,4 @@ sweep:
   accommodation.mode: [none, exclude, both]
   network.default.delay: [0.0, 0.1]
   network.default.loss: [0.0, 0.1]
+margins: [0.5, 0.75, 1.0, 1.25, 1.5, 2.0]  # the default, as the report was made

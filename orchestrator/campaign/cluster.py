@@ -35,6 +35,7 @@ from zenfdi.errors import RunError
 from zenfdi.orchestrator.campaign.spec import CampaignSpec, Run, interruption, run_dir, temporary_run_dir
 from zenfdi.orchestrator.campaign.worker_task import CALIBRATION_NAME, RUN_RESOURCE, RunJob, RunOutcome, run_on_worker
 from zenfdi.scenario import scenario_to_yaml
+from zenfdi.scenario.io import run_input
 
 if TYPE_CHECKING:
     from distributed import Client, Future
@@ -92,7 +93,7 @@ def check_workers(client: Client, address: str) -> None:
 
 def job_for(run: Run, runner: str, traces: bool) -> RunJob:
     """The run as a worker needs it: its scenario, with a calibration file's content rather than its path."""
-    data = run.scenario.model_dump(mode="json")
+    data = run_input(run.scenario)
     calibration = run.scenario.calibration_path()
     content = None
     if calibration is not None and calibration.is_file():  # a missing one fails the run as it would locally

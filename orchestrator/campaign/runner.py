@@ -29,6 +29,7 @@ from zenfdi.orchestrator.campaign.forks import LockstepForks
 from zenfdi.orchestrator.campaign.resume import check_resume, recorded_campaign
 from zenfdi.orchestrator.campaign.spec import CampaignSpec, Run, interruption, load_campaign, run_dir, temporary_run_dir
 from zenfdi.processes.forkserver import Forked
+from zenfdi.scenario.io import run_input
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +113,7 @@ class RunPool:
             shutil.rmtree(leftover, ignore_errors=True)
         final.parent.mkdir(parents=True, exist_ok=True)
         source = final.parent / f".input-seed-{run.seed}.yaml"  # outside the run's own --out
-        source.write_text(yaml.safe_dump(run.scenario.model_dump(mode="json"), sort_keys=False))
+        source.write_text(yaml.safe_dump(run_input(run.scenario), sort_keys=False))
         with self._lock:
             if self.interrupted.is_set():
                 return None

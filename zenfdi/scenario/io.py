@@ -145,6 +145,15 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     return scenario_from_dict(data, base_dir=path.parent)
 
 
+def run_input(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as another process runs it: every field, but ``accommodation`` only when the scenario
+    names it (a run scores its accommodation only then, and a full dump would name it everywhere)."""
+    data: dict[str, Any] = scenario.model_dump(mode="json")
+    if "accommodation" not in scenario.model_fields_set:
+        del data["accommodation"]
+    return data
+
+
 def scenario_to_yaml(scenario: Scenario) -> str:
     return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
 
