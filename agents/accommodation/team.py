@@ -272,8 +272,10 @@ class Accommodator:
         for k in np.flatnonzero((due > tick) & members):
             remaining = members.copy()
             remaining[k] = False
+            switch = int(due[k])
+            if (tuple(bool(v) for v in remaining), switch) in self._views:
+                continue  # prepared on an earlier tick of the commit lag
             if strongly_connected(reduced_adjacency(self.scenario.adjacency(), remaining)):
-                switch = int(due[k])
                 self._view(self.views[b], remaining, switch, switch * self.scenario.agent_dt)
 
     def _view(self, before: View, members: np.ndarray, tick: int, t: float) -> View:
