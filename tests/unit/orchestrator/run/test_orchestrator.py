@@ -185,7 +185,13 @@ def test_the_plant_sends_the_poses_the_agents_use_or_every_step(tmp_path, poses)
     in_periods = [round(t / 0.02, 6) for t in stamps]
     on_grid = [p == round(p) for p in in_periods]
     if poses == "ticks":
-        assert all(on_grid) and len(stamps) >= 45, stamps
+        # a step a whole plant period late jumps over a tick and sends its pose all the same, stamped
+        # at its own end (plant/process.py): off the grid there, and only there
+        loop = summary.plant.loop if summary.plant else None
+        assert loop is not None and len(loop.skips) < 50, loop  # the first 50 skips are all reported
+        late = {round((run + 1) * 0.005, 9) for run, _behind in loop.skips}
+        off_grid = [t for t, on in zip(stamps, on_grid, strict=True) if not on]
+        assert all(round(t, 9) in late for t in off_grid) and len(stamps) >= 45, (stamps, loop.skips)
     else:
         assert on_grid.count(False) > 2 * on_grid.count(True) and len(stamps) >= 180, stamps
 
