@@ -7,6 +7,7 @@ single integrator, the near-identity point ``p = c + l [cos th, sin th]`` for a 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -102,6 +103,20 @@ def unicycle_arc(heading: np.ndarray, velocity: np.ndarray, offset: float, dt: f
     safe = np.where(straight, 1.0, turn)
     drive = np.where(straight, ahead, (ahead + offset * (1.0 - np.cos(turn))) * safe / np.sin(safe))
     return drive, turn
+
+
+def unicycle_arc_of(heading: float, ux: float, uy: float, offset: float, dt: float) -> tuple[float, float]:
+    """:func:`unicycle_arc` for one robot, in floats: (drive m, turn rad) over ``dt`` s for its point to move
+    by (ux, uy) m/s times dt. The ROS 2 adapter calls it for every robot at the command rate, in a thread
+    that has just woken, where each numpy call on a five-element array costs more than the arithmetic
+    (docs/performance.md). Equal to the batch form within rounding (tests/unit/agents/test_core_math.py)."""
+    dx, dy = ux * dt, uy * dt
+    cos, sin = math.cos(heading), math.sin(heading)
+    ahead = cos * dx + sin * dy
+    turn = 2.0 * math.atan2(-sin * dx + cos * dy, ahead + 2.0 * offset)
+    if abs(turn) < 1e-9:
+        return ahead, turn
+    return (ahead + offset * (1.0 - math.cos(turn))) * turn / math.sin(turn), turn
 
 
 def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: float) -> PlantState:

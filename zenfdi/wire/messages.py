@@ -8,9 +8,11 @@ message or raises :class:`WireError` (callers drop and count it). Robot numbers 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, Self, TypeVar
 
+import msgpack
 import numpy as np
 from pydantic import TypeAdapter, ValidationError
 
@@ -18,7 +20,7 @@ from zenfdi.errors import ImplausibleError, WireError
 from zenfdi.scenario import Fault, LinkSettings
 from zenfdi.stats import AgentStats, PlantStats
 from zenfdi.validation import describe_validation_error
-from zenfdi.wire.codec import Body, Header, pack, unpack
+from zenfdi.wire.codec import MAX_PAYLOAD_BYTES, SCHEMA_VERSION, Body, Header, pack, unpack
 
 PROCESS = 0  # sender number of the plant and the orchestrator
 MAX_BATCH_ROWS = 100_000
@@ -260,6 +262,47 @@ class Command:
     @classmethod
     def read(cls, header: Header, body: Body, expect: Expect) -> Command:
         return cls(header, body.array("u", (2,)))
+
+
+_PAIR = struct.Struct("<2d")
+_isfinite = math.isfinite
+
+
+def command_values(payload: bytes, expect: Expect) -> tuple[int, float, float]:
+    """(sequence number, u_x, u_y) of a ``robot/<i>/cmd``: the values of ``decode(Command, payload,
+    expect)``, which it is for anything the plain form does not hold. The plain form, the one every
+    agent sends, is read here directly, without the message object and the numpy array: the ROS 2
+    adapter takes every robot's command at the command rate, in a thread that has just woken, where
+    each call costs (docs/performance.md). Tested against ``decode`` on both sides of every check
+    (tests/unit/zenfdi/wire/test_command_values.py)."""
+    try:
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception:  # noqa: BLE001 - garbage: decode below says what it is
+        data = None
+    if type(data) is dict and len(payload) <= MAX_PAYLOAD_BYTES:
+        get = data.get
+        version, sender, seq, t, wall, u = get("v"), get("s"), get("q"), get("t"), get("w"), get("u")
+        if (
+            type(version) is int
+            and version == SCHEMA_VERSION
+            and get("k") == Command.KIND
+            and type(sender) is int
+            and sender in expect.senders
+            and type(seq) is int
+            and seq >= 0
+            and type(t) is float
+            and type(wall) is float
+            and _isfinite(t)
+            and _isfinite(wall)
+            and type(u) is bytes
+            and len(u) == _PAIR.size
+        ):
+            ux, uy = _PAIR.unpack(u)
+            if _isfinite(ux) and _isfinite(uy):
+                return seq, ux, uy
+    command = decode(Command, payload, expect)  # raises, saying what was wrong
+    ux, uy = command.u.tolist()
+    return command.header.seq, ux, uy
 
 
 @dataclass(frozen=True)

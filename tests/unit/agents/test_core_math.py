@@ -14,7 +14,7 @@ from zenfdi.agents.thresholds import continuous as th
 from zenfdi.agents.thresholds.calibration import load_calibration
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import adjacency, laplacian, named_arcs
-from zenfdi.plant.dynamics import PlantState, unicycle_commands, unicycle_step
+from zenfdi.plant.dynamics import PlantState, unicycle_arc, unicycle_arc_of, unicycle_commands, unicycle_step
 from zenfdi.plant.noise import bounded_noise
 
 
@@ -195,6 +195,21 @@ def test_unicycle_low_level_controller_tracks_the_point_velocity():
     state = PlantState(points=np.zeros((2, 2)), heading=heading)
     # exact arc integration: the point moves u dt up to a second-order term in dt
     assert np.allclose(unicycle_step(state, u, 0.05, 1e-4).points, 1e-4 * u, atol=1e-8, rtol=0)
+
+
+def test_the_one_robot_arc_is_the_batch_arc():
+    rng = np.random.default_rng(7)
+    heading = rng.uniform(-np.pi, np.pi, 400)
+    velocity = rng.normal(scale=0.5, size=(400, 2))
+    velocity[:50] = 0.0  # standing still
+    velocity[50:100] = 0.3 * np.column_stack([np.cos(heading[50:100]), np.sin(heading[50:100])])  # straight ahead
+    velocity[100:110] *= 1e3  # large turns, up to the back of the robot
+    drive, turn = unicycle_arc(heading, velocity, 0.05, 0.02)
+    one = np.array([unicycle_arc_of(th, ux, uy, 0.05, 0.02) for th, (ux, uy) in zip(heading, velocity, strict=True)])
+    assert np.allclose(one[:, 0], drive, rtol=1e-12, atol=1e-15) and np.allclose(
+        one[:, 1], turn, rtol=1e-12, atol=1e-15
+    )
+    assert np.count_nonzero(np.abs(turn) < 1e-9) >= 50 and np.abs(turn).max() > 1.0
 
 
 def test_calibration_made_for_another_rate_is_refused(tmp_path):

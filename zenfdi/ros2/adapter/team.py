@@ -12,7 +12,7 @@ Each robot's command (the agents' ``robot/<i>/cmd``, held newest by sequence num
 ``plant.command_timeout`` s without one) goes out as ``geometry_msgs/msg/Twist`` at
 ``plant.team.command_rate``: the actuator faults acting then applied to it
 (:func:`zenfdi.plant.dynamics.faulty_input`), then the plant's low-level controller
-(:func:`zenfdi.plant.dynamics.unicycle_arc` over one command period, from the robot's latest heading)
+(:func:`zenfdi.plant.dynamics.unicycle_arc_of` over one command period, from the robot's latest heading)
 for a unicycle, the velocity itself (linear x, y) for a single integrator.
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from zenfdi.bus import Bus
 from zenfdi.errors import RunError, WireError
-from zenfdi.plant.dynamics import acting, faulty_input, unicycle_arc
+from zenfdi.plant.dynamics import acting, faulty_input, unicycle_arc_of
 from zenfdi.plant.measurement import measure
 from zenfdi.ros2 import attachment
 from zenfdi.ros2.adapter.ros import RosNode, RosPublisher
@@ -42,7 +42,6 @@ from zenfdi.stats import DropCounter, LoopTiming, PlantEventRecord, PlantStats, 
 from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import Header, pack
 from zenfdi.wire.keys import Keys
-from zenfdi.wire.receive import decoded
 
 TELEMETRY_EVERY = 20  # command periods per plant telemetry batch
 SEGMENTS_HELD = 256  # command changes kept per robot to evaluate ``applied`` at a past pose time
@@ -228,11 +227,15 @@ class TeamNode:
             samples = subscription.drain()
             if not samples:
                 continue
-            for _key, command, _ in decoded(msg.Command, samples, expect, self.drops, "cmd"):
-                if command.header.seq <= self._command_seq[row]:
+            for _key, payload, _ in samples:
+                try:
+                    seq, ux, uy = msg.command_values(payload, expect)
+                except WireError as exc:
+                    self.drops.reject("cmd", exc)
                     continue
-                ux, uy = command.u.tolist()
-                self._command_seq[row], self.commands[row], self._last_command_t[row] = command.header.seq, (ux, uy), t
+                if seq <= self._command_seq[row]:
+                    continue
+                self._command_seq[row], self.commands[row], self._last_command_t[row] = seq, (ux, uy), t
                 if self.timed_out[row]:
                     self.timed_out[row] = False
                     self._event(t, wall, "command_resumed", row + 1)
@@ -252,13 +255,17 @@ class TeamNode:
         if heading is None:
             with self._lock:
                 heading = list(self.heading)
-        held = np.array(self.commands if commands is None else commands)
-        velocity = faulty_input(held, self.actuator_faults, np.array([t]))[0] if self.actuator_faults else held
+        velocity = list(self.commands if commands is None else commands)
+        if self.actuator_faults:
+            velocity = faulty_input(np.array(velocity), self.actuator_faults, np.array([t]))[0].tolist()
         if not self.unicycle:
-            return [(vx, vy, 0.0) for vx, vy in velocity.tolist()]
-        drive, turn = unicycle_arc(np.array(heading), velocity, self.offset, self.period)
-        period = self.period
-        return [(d / period, 0.0, a / period) for d, a in zip(drive.tolist(), turn.tolist(), strict=True)]
+            return [(vx, vy, 0.0) for vx, vy in velocity]
+        offset, period = self.offset, self.period
+        twists = []
+        for th, (ux, uy) in zip(heading, velocity, strict=True):
+            drive, turn = unicycle_arc_of(th, ux, uy, offset, period)
+            twists.append((drive / period, 0.0, turn / period))
+        return twists
 
     def step(self, wall: float) -> None:
         """One command period: receive the agents' commands, send every robot its Twist, record. Plain
