@@ -53,6 +53,9 @@ def handshake_every(count: int) -> float:
     return min(HANDSHAKE_EVERY_MAX_S, max(HANDSHAKE_EVERY_S, count / HANDSHAKE_REPEATS_PER_S))
 
 
+SLEEP_SLICE_S = 0.1  # s, the longest a fixed-rate loop sleeps before it looks at its stop flag again
+
+
 class StopFlag:
     """Set by SIGINT/SIGTERM (or by the shell itself); ``wait`` sleeps but wakes at once when set."""
 
@@ -70,6 +73,19 @@ class StopFlag:
 
     def wait(self, seconds: float) -> bool:
         return self._event.wait(max(0.0, seconds))
+
+    def sleep(self, seconds: float) -> bool:
+        """Like :meth:`wait`, but by plain timed sleeps of at most :data:`SLEEP_SLICE_S` each, the flag
+        looked at between them: a set flag is seen within a slice instead of at once. For the fixed-rate
+        loops, which wait once a period: a timed sleep costs this machine's kernel about 65 us of CPU,
+        an event's timed wait about 120 (docs/performance.md, "Waiting")."""
+        end = time.monotonic() + seconds
+        while not self._event.is_set():
+            left = end - time.monotonic()
+            if left <= 0.0:
+                return False
+            time.sleep(min(left, SLEEP_SLICE_S))
+        return True
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -127,7 +143,7 @@ class FixedRate:
         """Index of the tick to run now, or None when stopped while waiting."""
         target = self.tick + 1
         deadline = self.start + target * self.period
-        if self.stop.wait(deadline - self.clock()):
+        if self.stop.sleep(deadline - self.clock()):
             return None
         now = self.clock()
         behind = math.floor((now - deadline) / self.period)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -16,7 +19,7 @@ from zenfdi.injection import apply_change
 from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import LinkSettings
-from zenfdi.shell import FixedRate, handshake_every
+from zenfdi.shell import FixedRate, StopFlag, handshake_every
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys
 from zenfdi.wire.messages import runtime_fault
@@ -32,7 +35,7 @@ class FakeTime:
     def __call__(self) -> float:
         return self.now
 
-    def wait(self, seconds: float) -> bool:
+    def sleep(self, seconds: float) -> bool:
         self.now += max(0.0, seconds) + self.late
         return False
 
@@ -220,3 +223,18 @@ def test_before_the_start_a_team_repeats_its_initial_messages_at_most_500_times_
     for team in range(1, 2001):  # every team size: at most 500 Y a second up to 500 robots, at most 1 s apart
         assert 0.1 <= handshake_every(team) <= 1.0
         assert team / handshake_every(team) <= max(500.0, team / 1.0) + 1e-9
+
+
+def test_a_stop_flag_sleep_ends_early_when_the_flag_is_set_and_runs_out_otherwise():
+    flag = StopFlag()
+    started = time.monotonic()
+    assert flag.sleep(0.03) is False and time.monotonic() - started >= 0.03
+    setter = threading.Timer(0.05, flag.set, args=("test",))
+    setter.start()
+    started = time.monotonic()
+    try:
+        assert flag.sleep(60.0) is True  # seen within a slice of SLEEP_SLICE_S, not after the minute
+    finally:
+        setter.cancel()
+    assert time.monotonic() - started < 60.0 and flag.reason == "test"
+    assert flag.sleep(5.0) is True  # a set flag: at once
