@@ -14,7 +14,9 @@ by a parent-death signal and killed by PID at the end:
 - the team (one runtime thread too): every period each robot's ``geometry_msgs/msg/PoseStamped`` on its
   rmw_zenoh data key, real CDR bytes (zenfdi.ros2.messages) with the header stamped just before the put
   and the 33-byte rmw_zenoh attachment, then each robot's zenfdi ``Command`` on ``robot/<i>/cmd`` (real
-  msgpack, standing for the agents' commands); it also subscribes to the Twists, as a team does;
+  msgpack, standing for the agents' commands), each at its agent's tick phase (robot i (i - 1) ms after
+  the poses, the agents' stagger of agents/process.py: 5 arrivals a period, as the adapter sees them);
+  it also subscribes to the Twists, as a team does;
 - the probe (its own client, the default runtime, as bench/ros2.py's probe): every pose both on the
   ROS 2 key (the direct path, team -> router -> probe) and on the zenfdi key the forwarder republishes
   it on (team -> router -> forwarder -> router -> probe), each aged from its header stamp;
@@ -58,6 +60,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from zenfdi.agents.process import STAGGER_SPREAD, STAGGER_STEP  # noqa: E402
 from zenfdi.bus.zenoh_bus import ONE_THREAD_RUNTIME, zenoh_config  # noqa: E402
 from zenfdi.endpoints import free_port  # noqa: E402
 from zenfdi.processes.linux import set_parent_death_signal  # noqa: E402
@@ -134,6 +137,7 @@ def run_team(endpoint: str, robots: int, rate: float) -> None:
     ]
     say(READY)
     period = 1.0 / rate
+    stagger = min(STAGGER_STEP, STAGGER_SPREAD * period / robots)  # the agents' ticks' spread (agents/process.py)
     clock = FixedRate(start=time.time(), period=period, stop=StopFlag())
     u = np.array([0.1, -0.05])
     while (tick := clock.next_tick()) is not None:
@@ -143,7 +147,9 @@ def run_team(endpoint: str, robots: int, rate: float) -> None:
             sec, nanosec = divmod(now, 1_000_000_000)
             payload[_STAMP_AT : _STAMP_AT + 8] = sec.to_bytes(4, "little") + nanosec.to_bytes(4, "little")
             publisher.put(bytes(payload), attachment=attachment.encode(tick + 1, now, gid))
+        ticked = clock.start + tick * period
         for robot, publisher in enumerate(commands, start=1):
+            time.sleep(max(0.0, ticked + (robot - 1) * stagger - time.time()))  # each agent ticks at its phase
             publisher.put(msg.encode(msg.Command(Header(robot, tick, tick * period, time.time()), u)))
     del kept  # held until here: the Twists are subscribed to as long as the team publishes
 
