@@ -14,7 +14,11 @@ every robot's PoseStamped at 50 Hz and integrating the Twists it gets. Measured 
   tick: a pose later by that much is used by that much older);
 - the adapter's CPU, from /proc/<pid>/stat between 2 s after t = 0 and 1 s before the end, in cores
   (fraction of one), with its out side (estimates, diagnostics, alarms to ROS 2) on and off;
-- the agents' pose age p99 (their summary's ``pose_age_s``), for the record.
+- the agents' pose age p99 (their summary's ``pose_age_s``), for the record, and the team's phase
+  (``team_phase_ms``: how long after the start of an agent period, t = k dt, its poses are stamped,
+  median): an agent ticks 0-4 ms into the period (agents/process.py's stagger) and uses the newest pose
+  stamped at or before its tick that has arrived, so a team stamping just before the agents' ticks has
+  its poses arrive just after them, and they are used a period older.
 
 Runs alternate out side on, off, on, off, ... so that drifts of the machine's load hit both alike.
 ``--against DIR`` also runs another checkout's code (with its own ``.venv`` if it has one), run for run
@@ -106,7 +110,7 @@ class Code:
 class Probe:
     """A client session receiving the ROS 2 poses and the adapter's zenfdi poses, each timed from its source."""
 
-    def __init__(self, endpoint: str, run: str, count: int) -> None:
+    def __init__(self, endpoint: str, run: str, count: int, period: float) -> None:
         conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps("client"))
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -114,6 +118,8 @@ class Probe:
         self.session = zenoh.open(conf)
         self.count, self.start_wall = count, None
         self.direct: list[float] = []
+        self.phases: list[float] = []  # s, a pose's stamp after the last agent period's start (t = k dt)
+        self.period = period
         self.adapted: list[float] = []
         self.lock = threading.Lock()
         cb = zenoh.handlers.Callback
@@ -131,8 +137,10 @@ class Probe:
         now = time.time()
         stamp = STORE.deserialize_cdr(sample.payload.to_bytes(), POSE_STAMPED).header.stamp
         if self.start_wall is not None:
+            source = stamp.sec + stamp.nanosec * 1e-9
             with self.lock:
-                self.direct.append(now - (stamp.sec + stamp.nanosec * 1e-9))
+                self.direct.append(now - source)
+                self.phases.append((source - self.start_wall) % self.period)
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
         now = time.time()
@@ -175,7 +183,7 @@ def one_run(count: int, out_side: bool, duration: float, work: Path, code: Code 
                 pids = dict(item.split("=") for item in match.group(1).split())
                 adapter_pid = int(pids["ros2"])
                 points = initial_positions(scenario.robots, scenario.seed)
-                probe = Probe(endpoint, run_id, count)
+                probe = Probe(endpoint, run_id, count, scenario.agent_dt)
                 team = FakeTeam(endpoint, points, scenario.robots.heading, scenario.plant.offset)
             if match := re.search(START_LOG, line):
                 start = wall_of(match.group(1))
@@ -225,6 +233,7 @@ def one_run(count: int, out_side: bool, duration: float, work: Path, code: Code 
         "added_p99_ms": 1e3 * float(np.percentile(adapted, 99) - np.percentile(direct, 99)),
         "poses": float(len(adapted)),
         "agent_pose_age_p99_ms": 1e3 * pose_age,
+        "team_phase_ms": 1e3 * float(np.median(probe.phases)),
         "false_alarms": float(len(summary["false_alarms"])),
     }
 
