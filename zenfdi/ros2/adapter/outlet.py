@@ -16,7 +16,6 @@ changes:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -87,10 +86,8 @@ class Outlet:
     def stamp_ns(self, t: float) -> int:
         return round((self.start_wall + t) * 1e9)
 
-    def drain(self, observers: Sequence[int] | None = None) -> None:
-        """Publish what observers ``observers`` (default all) sent since their last drain: each alarm
-        change, and the state of their newest telemetry batch."""
-        for i in range(1, self.count + 1) if observers is None else observers:
+    def drain(self) -> None:
+        for i in range(1, self.count + 1):
             for _key, change, _ in decoded(
                 msg.AlarmChange, self._alarms[i].drain(), self._expect[i], self.drops, "alarm"
             ):

@@ -83,17 +83,14 @@ def _run(
             team.start(start)
         period = team.period if team is not None else scenario.agent_dt
         rate = FixedRate(start=start + period, period=period, stop=stop)
-        # the outlet looks at each observer once per telemetry batch (agents send one every
-        # telemetry_every ticks), a share of the observers a period: all at once held the GIL, and with it
-        # the pose callbacks, for about 0.75 ms every fifth period at N = 5 (docs/performance.md)
+        # the outlet looks once per telemetry batch (agents send one every telemetry_every ticks)
         every = max(1, round(scenario.emulator.telemetry_every * scenario.agent_dt / period))
-        shares = [list(range(1 + phase, scenario.robots.count + 1, every)) for phase in range(every)]
 
         def step(tick: int) -> None:
             if team is not None:
                 team.step(time.time())
-            if outlet is not None:
-                outlet.drain(shares[tick % every])
+            if outlet is not None and tick % every == 0:
+                outlet.drain()
 
         cpu = fixed_rate_loop(rate, round(scenario.duration / period), step, controls.drain)
         if outlet is not None:
