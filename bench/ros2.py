@@ -16,9 +16,9 @@ every robot's PoseStamped at 50 Hz and integrating the Twists it gets. Measured 
   (fraction of one), with its out side (estimates, diagnostics, alarms to ROS 2) on and off;
 - the agents' pose age p99 (their summary's ``pose_age_s``), for the record, and the team's phase
   (``team_phase_ms``: how long after the start of an agent period, t = k dt, its poses are stamped,
-  median): an agent ticks 0-4 ms into the period (agents/process.py's stagger) and uses the newest pose
-  stamped at or before its tick that has arrived, so a team stamping just before the agents' ticks has
-  its poses arrive just after them, and they are used a period older.
+  median, in (-dt/2, dt/2]): an agent ticks a little after t = k dt (agents/process.py's stagger, 0-4 ms
+  at N = 5) and uses the newest pose stamped at or before its tick that has arrived, so a team stamping
+  just before the agents' ticks has its poses arrive just after them, and they are used a period older.
 
 Runs alternate out side on, off, on, off, ... so that drifts of the machine's load hit both alike.
 ``--against DIR`` also runs another checkout's code (with its own ``.venv`` if it has one), run for run
@@ -140,7 +140,9 @@ class Probe:
             source = stamp.sec + stamp.nanosec * 1e-9
             with self.lock:
                 self.direct.append(now - source)
-                self.phases.append((source - self.start_wall) % self.period)
+                # centred on the period's start: a phase jittering about 0 is not read as half a period
+                half = self.period / 2
+                self.phases.append((source - self.start_wall + half) % self.period - half)
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
         now = time.time()

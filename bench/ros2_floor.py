@@ -14,8 +14,10 @@ by a parent-death signal and killed by PID at the end:
 - the team (one runtime thread too): every period each robot's ``geometry_msgs/msg/PoseStamped`` on its
   rmw_zenoh data key, real CDR bytes (zenfdi.ros2.messages) with the header stamped just before the put
   and the 33-byte rmw_zenoh attachment, then each robot's zenfdi ``Command`` on ``robot/<i>/cmd`` (real
-  msgpack, standing for the agents' commands), each at its agent's tick phase (robot i (i - 1) ms after
-  the poses, the agents' stagger of agents/process.py: 5 arrivals a period, as the adapter sees them);
+  msgpack, standing for the agents' commands), each at its agent's tick: robot i (i - 1) ms after the
+  grid's tick k / rate (the agents' stagger step of agents/process.py, in robot order rather than the
+  agents' graph order: the same five arrivals a period the adapter sees), the poses half a period after
+  it; the forwarder's Twist loop keeps the same grid, as the adapter's does in a run;
   it also subscribes to the Twists, as a team does;
 - the probe (its own client, the default runtime, as bench/ros2.py's probe): every pose both on the
   ROS 2 key (the direct path, team -> router -> probe) and on the zenfdi key the forwarder republishes
@@ -44,6 +46,7 @@ import argparse
 import contextlib
 import hashlib
 import json
+import math
 import os
 import queue
 import statistics
@@ -119,6 +122,15 @@ def run_router(endpoint: str) -> None:
         session.close()
 
 
+POSE_PHASE = 0.5  # of a period: when the team stamps its poses after the grid's ticks
+
+
+def on_grid(period: float) -> float:
+    """The next wall time k * period: the team's commands (the agents' ticks) and the forwarder's Twist
+    loop (the adapter's) keep the same grid, as they do in a run, in every run of the bench."""
+    return math.ceil(time.time() / period) * period
+
+
 def let_go(_sample: zenoh.Sample) -> None:
     """A sample received and not looked at."""
 
@@ -137,8 +149,9 @@ def run_team(endpoint: str, robots: int, rate: float) -> None:
     ]
     say(READY)
     period = 1.0 / rate
-    stagger = min(STAGGER_STEP, STAGGER_SPREAD * period / robots)  # the agents' ticks' spread (agents/process.py)
-    clock = FixedRate(start=time.time(), period=period, stop=StopFlag())
+    # the agents' ticks' spread (agents/process.py), within the half period before the next poses
+    stagger = min(STAGGER_STEP, STAGGER_SPREAD * period / robots, POSE_PHASE * period / robots)
+    clock = FixedRate(start=on_grid(period) + POSE_PHASE * period, period=period, stop=StopFlag())
     u = np.array([0.1, -0.05])
     while (tick := clock.next_tick()) is not None:
         payload = bytearray(template)
@@ -147,7 +160,7 @@ def run_team(endpoint: str, robots: int, rate: float) -> None:
             sec, nanosec = divmod(now, 1_000_000_000)
             payload[_STAMP_AT : _STAMP_AT + 8] = sec.to_bytes(4, "little") + nanosec.to_bytes(4, "little")
             publisher.put(bytes(payload), attachment=attachment.encode(tick + 1, now, gid))
-        ticked = clock.start + tick * period
+        ticked = clock.start - POSE_PHASE * period + (tick + 1) * period  # the agents' next tick
         for robot, publisher in enumerate(commands, start=1):
             time.sleep(max(0.0, ticked + (robot - 1) * stagger - time.time()))  # each agent ticks at its phase
             publisher.put(msg.encode(msg.Command(Header(robot, tick, tick * period, time.time()), u)))
@@ -174,7 +187,7 @@ def run_forwarder(endpoint: str, robots: int, rate: float, arm: str) -> None:
     twists = [(session.declare_publisher(twist_key(i)), gid_of(f"adapter/twist/{i}")) for i in range(1, robots + 1)]
     twist = encode_twist(0.1, 0.0, -0.05)
     say(READY)
-    clock = FixedRate(start=time.time(), period=1.0 / rate, stop=StopFlag())
+    clock = FixedRate(start=on_grid(1.0 / rate), period=1.0 / rate, stop=StopFlag())
     while (tick := clock.next_tick()) is not None:
         for fifo in fifos:
             while fifo.try_recv() is not None:
@@ -311,10 +324,13 @@ class BenchError(Exception):
 class Child:
     """A child process of this script in one role: its stdout lines read by a thread into a queue."""
 
-    def __init__(self, name: str, role_args: list[str], env: dict[str, str] | None = None) -> None:
+    def __init__(self, name: str, role_args: list[str], one_thread: bool = False) -> None:
         self.name = name
+        env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}  # the default runtime ...
+        if one_thread:
+            env["ZENOH_RUNTIME"] = ONE_THREAD_RUNTIME  # ... or the adapter's
         self.process = subprocess.Popen(
-            [sys.executable, str(Path(__file__).resolve()), *role_args],
+            [sys.executable, str(Path(__file__).resolve()), *role_args, "--parent", str(os.getpid())],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -361,9 +377,8 @@ class Child:
 
 def one_run(arm: str, endpoint: str, probe: Child, args: argparse.Namespace) -> dict[str, float | None]:
     """One forwarder in ``arm``: warm up, then its CPU and switches and the probe's ages over the window."""
-    env = dict(os.environ, ZENOH_RUNTIME=ONE_THREAD_RUNTIME)
-    role = ["--role", "forwarder", "--endpoint", endpoint, "--arm", arm]
-    forwarder = Child(f"forwarder ({arm})", [*role, "--robots", str(args.robots), "--rate", str(args.rate)], env)
+    role = ["--role", "forwarder", "--endpoint", endpoint, "--arm", arm, "--robots", str(args.robots)]
+    forwarder = Child(f"forwarder ({arm})", [*role, "--rate", str(args.rate)], one_thread=True)
     try:
         forwarder.wait_ready()
         time.sleep(args.warmup)
@@ -416,7 +431,7 @@ def measure(args: argparse.Namespace) -> None:
         router = Child("router", ["--role", "router", "--endpoint", endpoint])
         children.append(router)
         router.wait_ready()
-        team = Child("team", ["--role", "team", *flow], dict(os.environ, ZENOH_RUNTIME=ONE_THREAD_RUNTIME))
+        team = Child("team", ["--role", "team", *flow], one_thread=True)
         children.append(team)
         team.wait_ready()
         probe = Child("probe", ["--role", "probe", *flow])
@@ -448,7 +463,10 @@ def main() -> None:
     parser.add_argument("--role", choices=("router", "team", "probe", "forwarder"), help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--arm", choices=ARMS, default="idle", help=argparse.SUPPRESS)
+    parser.add_argument("--parent", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.parent is not None and os.getppid() != args.parent:
+        raise SystemExit(f"expected to run under the bench (pid {args.parent}) but it is gone")  # before prctl took
     if args.robots < 1 or args.rate <= 0 or args.duration <= 0 or args.repeat < 1 or args.warmup < 0:
         parser.error(f"expected robots >= 1, rate > 0, duration > 0, repeat >= 1, warmup >= 0 but found {vars(args)}")
     if args.role is None:

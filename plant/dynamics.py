@@ -83,6 +83,9 @@ def faulty_input(commands: np.ndarray, faults: Sequence[Fault], times: np.ndarra
     return applied
 
 
+STRAIGHT_TURN = 1e-9  # rad: a smaller turn is driven as a straight line (turn / sin(turn) is 1 there)
+
+
 def unicycle_commands(heading: np.ndarray, velocity: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
     """Low-level controller: ``v = cos th u_x + sin th u_y``, ``w = (-sin th u_x + cos th u_y) / l``,
     which makes the near-identity point track ``p_dot = u``."""
@@ -93,13 +96,14 @@ def unicycle_commands(heading: np.ndarray, velocity: np.ndarray, offset: float) 
 def unicycle_arc(heading: np.ndarray, velocity: np.ndarray, offset: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The sampled low-level controller's (v dt, w dt) of :func:`unicycle_step`: the distance (m) to drive
     along the arc and the angle (rad) to turn over ``dt`` s for the near-identity point to move by
-    ``velocity`` (N, 2) m/s times dt; a real unicycle holding ``(v, w) = (drive, turn) / dt`` does the same."""
+    ``velocity`` (N, 2) m/s times dt; a real unicycle holding ``(v, w) = (drive, turn) / dt`` does the same.
+    :func:`unicycle_arc_of` is its one-robot form in floats and changes with it (a test ties the two)."""
     displacement = velocity * dt
     cos, sin = np.cos(heading), np.sin(heading)
     ahead = cos * displacement[:, 0] + sin * displacement[:, 1]
     aside = -sin * displacement[:, 0] + cos * displacement[:, 1]
     turn = 2.0 * np.arctan2(aside, ahead + 2.0 * offset)
-    straight = np.abs(turn) < 1e-9
+    straight = np.abs(turn) < STRAIGHT_TURN
     safe = np.where(straight, 1.0, turn)
     drive = np.where(straight, ahead, (ahead + offset * (1.0 - np.cos(turn))) * safe / np.sin(safe))
     return drive, turn
@@ -114,7 +118,7 @@ def unicycle_arc_of(heading: float, ux: float, uy: float, offset: float, dt: flo
     cos, sin = math.cos(heading), math.sin(heading)
     ahead = cos * dx + sin * dy
     turn = 2.0 * math.atan2(-sin * dx + cos * dy, ahead + 2.0 * offset)
-    if abs(turn) < 1e-9:
+    if abs(turn) < STRAIGHT_TURN:
         return ahead, turn
     return (ahead + offset * (1.0 - math.cos(turn))) * turn / math.sin(turn), turn
 
@@ -130,7 +134,7 @@ def unicycle_step(state: PlantState, velocity: np.ndarray, offset: float, dt: fl
     """
     drive, turn = unicycle_arc(state.heading, velocity, offset, dt)
     cos, sin = np.cos(state.heading), np.sin(state.heading)
-    straight = np.abs(turn) < 1e-9
+    straight = np.abs(turn) < STRAIGHT_TURN
     safe = np.where(straight, 1.0, turn)
     chord_ahead = np.where(straight, drive, drive * np.sin(safe) / safe)
     chord_aside = np.where(straight, 0.0, drive * (1.0 - np.cos(safe)) / safe)

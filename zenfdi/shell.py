@@ -57,7 +57,8 @@ SLEEP_SLICE_S = 0.1  # s, the longest a fixed-rate loop sleeps before it looks a
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM (or by the shell itself); ``wait`` sleeps but wakes at once when set."""
+    """Set by SIGINT/SIGTERM (or by the shell itself); ``wait`` sleeps but wakes at once when set,
+    ``sleep`` (the fixed-rate loops') wakes within :data:`SLEEP_SLICE_S`."""
 
     def __init__(self) -> None:
         self._event = threading.Event()
@@ -78,11 +79,11 @@ class StopFlag:
         """Like :meth:`wait`, but by plain timed sleeps of at most :data:`SLEEP_SLICE_S` each, the flag
         looked at between them: a set flag is seen within a slice instead of at once. For the fixed-rate
         loops, which wait once a period: a timed sleep costs this machine's kernel about 65 us of CPU,
-        an event's timed wait about 120 (docs/performance.md, "Waiting")."""
-        end = time.monotonic() + seconds
+        an event's timed wait about 120 (docs/performance.md, "Waiting for the next period")."""
+        end = time.monotonic() + max(0.0, seconds)  # NaN: no wait, as for ``wait``
         while not self._event.is_set():
             left = end - time.monotonic()
-            if left <= 0.0:
+            if not left > 0.0:
                 return False
             time.sleep(min(left, SLEEP_SLICE_S))
         return True

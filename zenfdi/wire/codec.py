@@ -137,6 +137,9 @@ def unpack(payload: bytes, kind: str) -> tuple[Header, Body]:
         ) from None
     if type(data) is not dict:
         raise WireError(f"expected a msgpack map but found {_type_name(data)}")
+    header = plain_header(data, kind)
+    if header is not None:
+        return header, Body(data)
     get = data.get
     version, found_kind = get("v"), get("k")
     if type(version) is not int or version != SCHEMA_VERSION or found_kind != kind:
@@ -144,11 +147,29 @@ def unpack(payload: bytes, kind: str) -> tuple[Header, Body]:
             f"expected a {kind!r} message of schema {SCHEMA_VERSION} but found {found_kind!r:.40} of {version!r:.20}"
         )
     body = Body(data)
-    sender: Any = get("s")  # checked at once, as every message passes here
-    seq: Any = get("q")
-    if type(sender) is not int or type(seq) is not int or sender < 0 or seq < 0:
-        sender, seq = body.integer("s", low=0), body.integer("q", low=0)  # raises, saying which and how
+    body.integer("s", low=0)  # raises, saying how, unless the times are what is wrong
+    body.integer("q", low=0)
     t, wall = get("t"), get("w")
-    if type(t) is not float or type(wall) is not float or not (math.isfinite(t) and math.isfinite(wall)):
-        raise WireError(f"expected finite float times t and w but found {t!r:.40} and {wall!r:.40}")
-    return Header(sender, seq, t, wall), body
+    raise WireError(f"expected finite float times t and w but found {t!r:.40} and {wall!r:.40}")
+
+
+def plain_header(data: dict[Any, Any], kind: str) -> Header | None:
+    """The header of a decoded map of ``kind`` that passes every check of :func:`unpack` (schema, kind,
+    sender and sequence number, finite times), or None for :func:`unpack` to say what is wrong."""
+    get = data.get
+    version, sender, seq, t, wall = get("v"), get("s"), get("q"), get("t"), get("w")
+    if (
+        type(version) is int
+        and version == SCHEMA_VERSION
+        and get("k") == kind
+        and type(sender) is int
+        and sender >= 0
+        and type(seq) is int
+        and seq >= 0
+        and type(t) is float
+        and type(wall) is float
+        and math.isfinite(t)
+        and math.isfinite(wall)
+    ):
+        return Header(sender, seq, t, wall)
+    return None

@@ -20,7 +20,7 @@ from zenfdi.errors import ImplausibleError, WireError
 from zenfdi.scenario import Fault, LinkSettings
 from zenfdi.stats import AgentStats, PlantStats
 from zenfdi.validation import describe_validation_error
-from zenfdi.wire.codec import MAX_PAYLOAD_BYTES, SCHEMA_VERSION, Body, Header, pack, unpack
+from zenfdi.wire.codec import MAX_PAYLOAD_BYTES, Body, Header, pack, plain_header, unpack
 
 PROCESS = 0  # sender number of the plant and the orchestrator
 MAX_BATCH_ROWS = 100_000
@@ -271,35 +271,22 @@ _isfinite = math.isfinite
 def command_values(payload: bytes, expect: Expect) -> tuple[int, float, float]:
     """(sequence number, u_x, u_y) of a ``robot/<i>/cmd``: the values of ``decode(Command, payload,
     expect)``, which it is for anything the plain form does not hold. The plain form, the one every
-    agent sends, is read here directly, without the message object and the numpy array: the ROS 2
-    adapter takes every robot's command at the command rate, in a thread that has just woken, where
-    each call costs (docs/performance.md). Tested against ``decode`` on both sides of every check
+    agent sends, is read here directly (the header by :func:`zenfdi.wire.codec.plain_header`, the one
+    check of every message), without the message object and the numpy array: the ROS 2 adapter takes
+    every robot's command at the command rate, in a thread that has just woken, where each call costs
+    (docs/performance.md). Tested against ``decode`` on both sides of every check
     (tests/unit/zenfdi/wire/test_command_values.py)."""
-    try:
-        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
-    except Exception:  # noqa: BLE001 - garbage: decode below says what it is
-        data = None
-    if type(data) is dict and len(payload) <= MAX_PAYLOAD_BYTES:
-        get = data.get
-        version, sender, seq, t, wall, u = get("v"), get("s"), get("q"), get("t"), get("w"), get("u")
-        if (
-            type(version) is int
-            and version == SCHEMA_VERSION
-            and get("k") == Command.KIND
-            and type(sender) is int
-            and sender in expect.senders
-            and type(seq) is int
-            and seq >= 0
-            and type(t) is float
-            and type(wall) is float
-            and _isfinite(t)
-            and _isfinite(wall)
-            and type(u) is bytes
-            and len(u) == _PAIR.size
-        ):
-            ux, uy = _PAIR.unpack(u)
-            if _isfinite(ux) and _isfinite(uy):
-                return seq, ux, uy
+    if len(payload) <= MAX_PAYLOAD_BYTES:
+        try:
+            data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+        except Exception:  # noqa: BLE001 - msgpack raises many unrelated types for garbage; decode says which
+            data = None
+        if type(data) is dict and (header := plain_header(data, Command.KIND)) is not None:
+            u = data.get("u")
+            if header.sender in expect.senders and type(u) is bytes and len(u) == _PAIR.size:
+                ux, uy = _PAIR.unpack(u)
+                if _isfinite(ux) and _isfinite(uy):
+                    return header.seq, ux, uy
     command = decode(Command, payload, expect)  # raises, saying what was wrong
     ux, uy = command.u.tolist()
     return command.header.seq, ux, uy

@@ -204,12 +204,13 @@ def test_the_one_robot_arc_is_the_batch_arc():
     velocity[:50] = 0.0  # standing still
     velocity[50:100] = 0.3 * np.column_stack([np.cos(heading[50:100]), np.sin(heading[50:100])])  # straight ahead
     velocity[100:110] *= 1e3  # large turns, up to the back of the robot
+    velocity[110:115] = -20.0 * np.column_stack([np.cos(heading[110:115]), np.sin(heading[110:115])])  # behind
     drive, turn = unicycle_arc(heading, velocity, 0.05, 0.02)
     one = np.array([unicycle_arc_of(th, ux, uy, 0.05, 0.02) for th, (ux, uy) in zip(heading, velocity, strict=True)])
-    assert np.allclose(one[:, 0], drive, rtol=1e-12, atol=1e-15) and np.allclose(
-        one[:, 1], turn, rtol=1e-12, atol=1e-15
-    )
-    assert np.count_nonzero(np.abs(turn) < 1e-9) >= 50 and np.abs(turn).max() > 1.0
+    assert np.allclose(one[:, 1], turn, rtol=1e-12, atol=1e-15)
+    # near a whole turn, turn / sin(turn) magnifies the trigonometric functions' last-bit differences
+    assert np.allclose(one[:, 0], drive, rtol=1e-9, atol=1e-15)
+    assert np.count_nonzero(np.abs(turn) < 1e-9) >= 50 and np.abs(turn).max() > np.pi
 
 
 def test_calibration_made_for_another_rate_is_refused(tmp_path):

@@ -19,7 +19,7 @@ from zenfdi.injection import apply_change
 from zenfdi.orchestrator.run.inject import InjectionDesk
 from zenfdi.plant.node import PlantNode, plant_rng
 from zenfdi.scenario import LinkSettings
-from zenfdi.shell import FixedRate, StopFlag, handshake_every
+from zenfdi.shell import SLEEP_SLICE_S, FixedRate, StopFlag, handshake_every
 from zenfdi.wire import messages as msg
 from zenfdi.wire.keys import Keys
 from zenfdi.wire.messages import runtime_fault
@@ -233,8 +233,15 @@ def test_a_stop_flag_sleep_ends_early_when_the_flag_is_set_and_runs_out_otherwis
     setter.start()
     started = time.monotonic()
     try:
-        assert flag.sleep(60.0) is True  # seen within a slice of SLEEP_SLICE_S, not after the minute
+        assert flag.sleep(60.0) is True
     finally:
         setter.cancel()
-    assert time.monotonic() - started < 60.0 and flag.reason == "test"
+        setter.join()
+    # seen within a slice after it was set (a second of slack for a loaded machine), not after the minute
+    assert time.monotonic() - started < 0.05 + SLEEP_SLICE_S + 1.0 and flag.reason == "test"
     assert flag.sleep(5.0) is True  # a set flag: at once
+
+
+@pytest.mark.parametrize("seconds", [-1.0, 0.0, float("nan")])
+def test_a_stop_flag_sleep_of_no_time_returns_at_once(seconds):
+    assert StopFlag().sleep(seconds) is False

@@ -188,7 +188,7 @@ def test_the_plant_sends_the_poses_the_agents_use_or_every_step(tmp_path, poses)
         # a step a whole plant period late jumps over a tick and sends its pose all the same, stamped
         # at its own end (plant/process.py): off the grid there, and only there
         loop = summary.plant.loop if summary.plant else None
-        assert loop is not None and len(loop.skips) < 50, loop  # the first 50 skips are all reported
+        assert loop is not None and sum(skipped for _run, skipped in loop.skips) == loop.missed, loop  # all listed
         late = {round((run + 1) * 0.005, 9) for run, _behind in loop.skips}
         off_grid = [t for t, on in zip(stamps, on_grid, strict=True) if not on]
         assert all(round(t, 9) in late for t in off_grid) and len(stamps) >= 45, (stamps, loop.skips)

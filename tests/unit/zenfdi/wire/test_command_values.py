@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from zenfdi.errors import WireError
 from zenfdi.wire import messages as msg
-from zenfdi.wire.codec import Header
+from zenfdi.wire.codec import MAX_PAYLOAD_BYTES, Header
 
 EXPECT = msg.Expect.robot(5, 3)
 
@@ -83,7 +83,7 @@ ODD_FIELDS = {
         np.array([0.0, math.inf]).tobytes(),
         DROP,
     ],
-    "extra": [1, "x"],
+    "extra": [1, "x", b"x" * MAX_PAYLOAD_BYTES],
 }
 
 
