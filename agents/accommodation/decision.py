@@ -135,13 +135,20 @@ def switch_ticks(book: VoteBook, params: DecisionParams, members: np.ndarray, gr
 
 
 def decide(
-    book: VoteBook, params: DecisionParams, members: np.ndarray, own_active: np.ndarray, tick: int
+    book: VoteBook,
+    params: DecisionParams,
+    members: np.ndarray,
+    own_active: np.ndarray,
+    tick: int,
+    due: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) bool: the robots this agent excludes at ``tick``: a quorum's switch tick reached and its own
-    alarm on the robot up (``own_active`` (N,) bool); ``members`` (N,) bool the team as this agent sees it."""
+    alarm on the robot up (``own_active`` (N,) bool); ``members`` (N,) bool the team as this agent sees it;
+    ``due`` the book's :func:`switch_ticks` if the caller has them already."""
     if not params.excludes:
         return np.zeros(params.count, bool)
-    due = switch_ticks(book, params, members)
+    if due is None:
+        due = switch_ticks(book, params, members)
     return (due >= 0) & (tick >= due) & own_active & members
 
 

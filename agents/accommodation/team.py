@@ -185,14 +185,15 @@ class Accommodator:
                 out[b] = 0.0
                 continue
             if mode.excludes:
-                leaving = decide(book, self.decision, members, active[b], tick)
+                due = switch_ticks(book, self.decision, members)
+                leaving = decide(book, self.decision, members, active[b], tick, due)
                 if leaving.any():
                     self._switch(b, leaving, tick, t)
                     if not self.members[b, robot] or self.halted[b]:
                         out[b] = 0.0
                         continue
                 else:
-                    self._prepare(b, tick)
+                    self._prepare(b, tick, due)
             if mode.compensates:
                 out[b] = self._compensate(b, robot, tick, t, active[b], measured[b], commands[b])
             self._inflate_compensated(b, tick)
@@ -264,11 +265,11 @@ class Accommodator:
         for k in gone:
             self.events.append(Event(t, robot + 1, "exclude", k, (view.bound.y0,)))
 
-    def _prepare(self, b: int, tick: int) -> None:
-        """The views of the switches a quorum has already fixed for a later tick (one robot leaving each):
-        made now, in the commit lag, and found by :meth:`_view` at the switch."""
+    def _prepare(self, b: int, tick: int, due: np.ndarray) -> None:
+        """The views of the switches a quorum has already fixed for a later tick (one robot leaving each;
+        ``due`` the book's :func:`switch_ticks` this tick): made now, in the commit lag, and found by
+        :meth:`_view` at the switch."""
         members = self.members[b]
-        due = switch_ticks(self.books[b], self.decision, members)
         for k in np.flatnonzero((due > tick) & members):
             remaining = members.copy()
             remaining[k] = False
