@@ -28,7 +28,9 @@ by a parent-death signal and killed by PID at the end:
               that republishes the payload's bytes on ``zenfdi/<run>/robot/<i>/pose``;
   ``full``    forward, and a main thread at the rate (zenfdi.shell.FixedRate) that drains one
               ``FifoChannel`` subscription per robot's command and puts one Twist (its CDR size) with an
-              rmw_zenoh attachment per robot: the adapter's flow, without its decoding, state and outlet.
+              rmw_zenoh attachment per robot: the adapter's flow, without its decoding, state and outlet;
+  ``commanded`` forward, and each robot's Twist put from its command's callback as the command comes
+              (no main thread, no command period): the other design, for comparison.
 
 Measured per arm over ``--duration`` s after ``--warmup`` s: the forwarder's CPU in cores (fraction of
 one; utime + stime of /proc/<pid>/stat, every thread, counted in clock ticks: at 100 a second, 0.1 % of
@@ -75,7 +77,7 @@ from zenfdi.wire import messages as msg  # noqa: E402
 from zenfdi.wire.codec import Header  # noqa: E402
 from zenfdi.wire.keys import Keys  # noqa: E402
 
-ARMS = ("idle", "forward", "full")
+ARMS = ("idle", "forward", "full", "commanded")
 RUN = "bench-ros2-floor"  # the run id of the zenfdi keys
 DOMAIN = 0
 READY = "ready"
@@ -167,12 +169,25 @@ def run_team(endpoint: str, robots: int, rate: float) -> None:
     del kept  # held until here: the Twists are subscribed to as long as the team publishes
 
 
+class TwistOut:
+    """One robot's Twist, put from its command's callback (the ``commanded`` arm)."""
+
+    def __init__(self, publisher: zenoh.Publisher, gid: bytes) -> None:
+        self.publisher, self.gid, self.sent = publisher, gid, 0
+        self.twist = encode_twist(0.1, 0.0, -0.05)
+
+    def on_command(self, sample: zenoh.Sample) -> None:
+        sample.payload.to_bytes()
+        self.sent += 1
+        self.publisher.put(self.twist, attachment=attachment.encode(self.sent, time.time_ns(), self.gid))
+
+
 def run_forwarder(endpoint: str, robots: int, rate: float, arm: str) -> None:
     """The measured client: see the module's docstring for what each arm does."""
     session = client(endpoint)
     keys = Keys(RUN)
     kept: list[zenoh.Subscriber] = []
-    if arm in ("forward", "full"):
+    if arm in ("forward", "full", "commanded"):
         for robot in range(1, robots + 1):
             out = session.declare_publisher(keys.pose(robot))
 
@@ -180,6 +195,11 @@ def run_forwarder(endpoint: str, robots: int, rate: float, arm: str) -> None:
                 out.put(sample.payload.to_bytes())
 
             kept.append(session.declare_subscriber(pose_key(robot), zenoh.handlers.Callback(forward, indirect=False)))
+    if arm == "commanded":
+        for robot in range(1, robots + 1):
+            twist_out = TwistOut(session.declare_publisher(twist_key(robot)), gid_of(f"adapter/twist/{robot}"))
+            callback = zenoh.handlers.Callback(twist_out.on_command, indirect=False)
+            kept.append(session.declare_subscriber(keys.cmd(robot), callback))
     if arm != "full":
         say(READY)
         sleep_for_ever()
