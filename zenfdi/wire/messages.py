@@ -265,7 +265,6 @@ class Command:
 
 
 _PAIR = struct.Struct("<2d")
-_isfinite = math.isfinite
 
 
 def command_values(payload: bytes, expect: Expect) -> tuple[int, float, float]:
@@ -285,7 +284,7 @@ def command_values(payload: bytes, expect: Expect) -> tuple[int, float, float]:
             u = data.get("u")
             if header.sender in expect.senders and type(u) is bytes and len(u) == _PAIR.size:
                 ux, uy = _PAIR.unpack(u)
-                if _isfinite(ux) and _isfinite(uy):
+                if math.isfinite(ux) and math.isfinite(uy):
                     return header.seq, ux, uy
     command = decode(Command, payload, expect)  # raises, saying what was wrong
     ux, uy = command.u.tolist()

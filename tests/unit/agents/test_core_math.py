@@ -14,7 +14,14 @@ from zenfdi.agents.thresholds import continuous as th
 from zenfdi.agents.thresholds.calibration import load_calibration
 from zenfdi.errors import CalibrationError
 from zenfdi.graph import adjacency, laplacian, named_arcs
-from zenfdi.plant.dynamics import PlantState, unicycle_arc, unicycle_arc_of, unicycle_commands, unicycle_step
+from zenfdi.plant.dynamics import (
+    STRAIGHT_TURN,
+    PlantState,
+    unicycle_arc,
+    unicycle_arc_of,
+    unicycle_commands,
+    unicycle_step,
+)
 from zenfdi.plant.noise import bounded_noise
 
 
@@ -210,7 +217,7 @@ def test_the_one_robot_arc_is_the_batch_arc():
     assert np.allclose(one[:, 1], turn, rtol=1e-12, atol=1e-15)
     # near a whole turn, turn / sin(turn) magnifies the trigonometric functions' last-bit differences
     assert np.allclose(one[:, 0], drive, rtol=1e-9, atol=1e-15)
-    assert np.count_nonzero(np.abs(turn) < 1e-9) >= 50 and np.abs(turn).max() > np.pi
+    assert np.count_nonzero(np.abs(turn) < STRAIGHT_TURN) >= 50 and np.abs(turn).max() > np.pi
 
 
 def test_calibration_made_for_another_rate_is_refused(tmp_path):

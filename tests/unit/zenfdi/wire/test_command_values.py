@@ -16,6 +16,7 @@ from zenfdi.wire import messages as msg
 from zenfdi.wire.codec import MAX_PAYLOAD_BYTES, Header
 
 EXPECT = msg.Expect.robot(5, 3)
+DROP = object()  # a field left out of the message
 
 
 def reference(payload: bytes) -> tuple[int, float, float] | str:
@@ -46,9 +47,6 @@ def plain(**changes: object) -> dict[str, object]:
     }
     body.update(changes)
     return {k: v for k, v in body.items() if v is not DROP}
-
-
-DROP = object()
 
 
 def test_a_plain_command_reads_as_decode_reads_it():
